@@ -1,0 +1,347 @@
+"""Rigid-body kinematics and dynamics of the CFSR with Pinocchio (zero gravity).
+
+Conventions (q, qdot, frames, units) are those of :mod:`cfsr_gym.conventions`. The robot is read from a
+URDF (default: the shipped ``cfsr.urdf``) and given the composite ``Translation + SphericalZYX`` root
+joint, so ``q, qdot`` are exactly the paper's 12-vectors.
+
+:class:`RobotModel` keeps one Pinocchio ``Model`` and its ``Data``; the methods are thin wrappers over
+Pinocchio algorithms (``crba``, ``computeCoriolisMatrix``, ``nonLinearEffects``, ``aba``, ``rnea``,
+frame Jacobians, ``computeCentroidalMomentum``). The only mutation of the model is the base inertia,
+which follows the remaining fuel (:meth:`RobotModel.set_fuel`).
+
+Coupling (paper §2.2.1, SPEC §4): with ``X = [r_T, phi]`` and the block split
+``D = [[D_sc, D_scm], [D_scm^T, D_m]]`` of the mass matrix,
+
+* ``f_coup`` is the generalized base wrench the arm's motion exerts on the base:
+  ``f_coup = -(D_scm theta_ddot + (C qdot)_base)``, i.e. the base rows of the dynamics with the base held
+  (``X_ddot = 0``) and no base actuation;
+* ``X_dot_coup = -D_sc^{-1} D_scm theta_dot`` is the base velocity the arm's motion would induce on a
+  free base that starts at rest (zero total momentum).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from cfsr_gym.conventions import ARM, BASE, NQ
+from cfsr_gym.params import RobotParams
+from cfsr_gym.urdf import BODY_NAMES, EE_FRAME, default_urdf_path
+
+
+def _root_joint() -> pin.JointModelComposite:
+    root = pin.JointModelComposite(2)
+    root.addJoint(pin.JointModelTranslation())
+    root.addJoint(pin.JointModelSphericalZYX())
+    return root
+
+
+@dataclass(frozen=True)
+class BodyShape:
+    """Collision primitive of one body, in the body's geometry frame (URDF ``<collision>`` origin).
+
+    ``kind`` is ``"box"`` (``size`` = full edge lengths, 3) or ``"cylinder"`` (``size`` = (radius,
+    length), the axis is the geometry frame's z).
+    """
+
+    name: str
+    kind: str
+    size: tuple[float, ...]
+
+
+def check_vector(name: str, x, n: int) -> np.ndarray:
+    """Return ``x`` as a float array of shape ``(n,)``; raise a clear ``ValueError`` otherwise."""
+    a = np.asarray(x, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or inf: {a}")
+    return a
+
+
+class RobotModel:
+    """Pinocchio model + data of the CFSR, with fuel-dependent base inertia.
+
+    Args:
+        params: robot parameters (for the fuel model and limits). Defaults to the paper robot.
+        urdf_path: URDF to load instead of the shipped one (a user's own arm). It must have a root link
+            named ``base``, six revolute joints and an ``ee`` frame; collision bodies are taken from its
+            ``<collision>`` elements.
+        fuel: initial fuel (kg); defaults to a full tank.
+    """
+
+    def __init__(
+        self,
+        params: RobotParams | None = None,
+        urdf_path: str | Path | None = None,
+        fuel: float | None = None,
+    ) -> None:
+        self.params = params or RobotParams()
+        path = Path(urdf_path) if urdf_path is not None else default_urdf_path()
+        if not path.is_file():
+            raise FileNotFoundError(f"URDF file not found: {path}")
+        self.urdf_path = path
+        try:
+            self.model = pin.buildModelFromUrdf(str(path), _root_joint())
+            self.geom_model = pin.buildGeomFromUrdf(self.model, str(path), pin.GeometryType.COLLISION)
+        except Exception as exc:  # pinocchio raises a bare RuntimeError/ValueError
+            raise ValueError(f"could not read URDF {path}: {exc}") from exc
+        if self.model.nq != NQ or self.model.nv != NQ:
+            raise ValueError(
+                f"URDF {path} gives nq={self.model.nq - 6} arm joints; cfsr-gym needs exactly 6 revolute "
+                "arm joints (nq = nv = 12 with the floating base)."
+            )
+        if not self.model.existFrame(EE_FRAME):
+            raise ValueError(f"URDF {path} has no frame named '{EE_FRAME}' (the end-effector point).")
+        self.model.gravity.linear[:] = 0.0
+        self.ee_frame = self.model.getFrameId(EE_FRAME)
+        # The geometry objects, renamed from pinocchio's "<link>_0" to the link name.
+        self.body_shapes: dict[str, BodyShape] = {}
+        self._geom_index: dict[str, int] = {}
+        for gi, obj in enumerate(self.geom_model.geometryObjects):
+            name = obj.name.rsplit("_", 1)[0]
+            g = obj.geometry
+            if type(g).__name__ == "Box":
+                shape = BodyShape(name, "box", tuple(float(x) for x in 2 * g.halfSide))
+            elif type(g).__name__ == "Cylinder":
+                shape = BodyShape(name, "cylinder", (float(g.radius), float(2 * g.halfLength)))
+            else:
+                raise ValueError(f"URDF {path}: collision geometry of '{name}' must be a box or a cylinder")
+            self.body_shapes[name] = shape
+            self._geom_index[name] = gi
+        self.body_names: tuple[str, ...] = tuple(self.body_shapes)
+        missing = [b for b in BODY_NAMES if b not in self.body_shapes] if path == default_urdf_path() else []
+        if missing:
+            raise ValueError(f"URDF {path} lacks collision bodies {missing}")
+        # Joint index carrying each body and the body's CoM in that joint frame.
+        self.body_joint = {
+            n: self.geom_model.geometryObjects[i].parentJoint for n, i in self._geom_index.items()
+        }
+        self.data = self.model.createData()
+        self.geom_data = self.geom_model.createData()
+        self._base_joint = 1
+        self._base_com = self.model.inertias[self._base_joint].lever.copy()
+        self.fuel = float(self.params.fuel_mass if fuel is None else fuel)
+        self.set_fuel(self.fuel)
+
+    # ------------------------------------------------------------------------------------ mass model
+    def set_fuel(self, fuel: float) -> None:
+        """Set the remaining fuel (kg) and rescale the base mass and inertia accordingly."""
+        if not np.isfinite(fuel) or fuel < -1e-12 or fuel > self.params.fuel_mass + 1e-9:
+            raise ValueError(f"fuel must lie in [0, {self.params.fuel_mass}] kg, got {fuel}")
+        self.fuel = max(float(fuel), 0.0)
+        m = self.params.base_dry_mass + self.fuel
+        self.model.inertias[self._base_joint] = pin.Inertia(
+            m, self._base_com, self.params.base_inertia(self.fuel)
+        )
+
+    def set_base_mass(self, mass: float) -> None:
+        """Set the total base mass (kg) directly (e.g. a controller's estimate); inertia scales with it."""
+        if not np.isfinite(mass) or mass <= 0:
+            raise ValueError(f"base mass must be finite and > 0, got {mass}")
+        inertia = np.eye(3) * mass * self.params.base_side**2 / 6.0
+        self.model.inertias[self._base_joint] = pin.Inertia(float(mass), self._base_com, inertia)
+
+    @property
+    def base_mass(self) -> float:
+        """Current base mass including fuel (kg)."""
+        return float(self.model.inertias[self._base_joint].mass)
+
+    @property
+    def total_mass(self) -> float:
+        """Current total mass of the robot (kg)."""
+        return float(sum(self.model.inertias[i].mass for i in range(1, self.model.njoints)))
+
+    def copy(self) -> RobotModel:
+        """Independent copy (own model and data)."""
+        return copy.deepcopy(self)
+
+    def __deepcopy__(self, memo):
+        new = RobotModel.__new__(RobotModel)
+        memo[id(self)] = new
+        for k, v in self.__dict__.items():
+            if k in ("data", "geom_data"):
+                continue
+            new.__dict__[k] = copy.deepcopy(v, memo) if k not in ("model", "geom_model") else v.copy()
+        new.data = new.model.createData()
+        new.geom_data = new.geom_model.createData()
+        return new
+
+    def __getstate__(self):
+        return {
+            "params": self.params,
+            "urdf_path": str(self.urdf_path),
+            "fuel": self.fuel,
+            "inertia_mass": self.base_mass,
+        }
+
+    def __setstate__(self, state):
+        self.__init__(state["params"], state["urdf_path"], state["fuel"])
+        self.set_base_mass(state["inertia_mass"])
+
+    # ------------------------------------------------------------------------------------ kinematics
+    def forward(self, q: np.ndarray) -> None:
+        """Update joint, frame and geometry placements for configuration ``q``."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        pin.updateGeometryPlacements(self.model, self.data, self.geom_model, self.geom_data)
+
+    def ee_position(self, q: np.ndarray) -> np.ndarray:
+        """End-effector point r_e in W (m)."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.data.oMf[self.ee_frame].translation.copy()
+
+    def ee_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """6×12 EE Jacobian, LOCAL_WORLD_ALIGNED: ``[r_e_dot; omega_e] = J qdot``."""
+        return pin.computeFrameJacobian(
+            self.model, self.data, q, self.ee_frame, pin.LOCAL_WORLD_ALIGNED
+        ).copy()
+
+    def ee_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """EE linear velocity in W (m/s)."""
+        return self.ee_jacobian(q)[:3] @ v
+
+    def body_placements(self, q: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """4×4 world placement of each collision body's geometry frame (after :meth:`forward` if q None)."""
+        if q is not None:
+            self.forward(q)
+        return {n: self.geom_data.oMg[i].homogeneous.copy() for n, i in self._geom_index.items()}
+
+    def link_coms(self, q: np.ndarray) -> np.ndarray:
+        """World positions of the CoM of the base and of every body with mass, shape (n_bodies, 3)."""
+        pin.forwardKinematics(self.model, self.data, q)
+        return np.array([self.data.oMi[j].act(self.model.inertias[j].lever) for j in self._massive_joints()])
+
+    def com_jacobians(self, q: np.ndarray) -> np.ndarray:
+        """Linear Jacobians of the base and link CoMs, shape (n_bodies, 3, 12)."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        out = []
+        for j in self._massive_joints():
+            jac = pin.getJointJacobian(self.model, self.data, j, pin.LOCAL_WORLD_ALIGNED)
+            c = self.data.oMi[j].rotation @ self.model.inertias[j].lever
+            # Shift the linear part from the joint origin to the CoM: v_c = v_o + omega x c.
+            out.append(jac[:3] - np.cross(c, jac[3:].T).T)
+        return np.array(out)
+
+    def _massive_joints(self) -> list[int]:
+        return [j for j in range(1, self.model.njoints) if self.model.inertias[j].mass > 0]
+
+    def manipulability(self, q: np.ndarray) -> float:
+        """Paper eq. (3): ``M = sqrt(det(J_rot J_rot^T))``, J_rot = 6×9 EE Jacobian over [phi, theta]."""
+        j_rot = self.ee_jacobian(q)[:, 3:]
+        return float(np.sqrt(max(np.linalg.det(j_rot @ j_rot.T), 0.0)))
+
+    # ------------------------------------------------------------------------------------ dynamics
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Symmetric mass matrix D(q), 12×12 (CRBA, both triangles filled)."""
+        m = pin.crba(self.model, self.data, q)
+        return np.triu(m) + np.triu(m, 1).T
+
+    def mass_matrix_derivatives(self, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
+        """``dD/dq_k`` for every k, shape (12, 12, 12) (central differences of CRBA; D does not depend on
+        r_T, so those three slices are exactly zero)."""
+        out = np.zeros((NQ, NQ, NQ))
+        for k in range(3, NQ):
+            dq = np.zeros(NQ)
+            dq[k] = h
+            out[k] = (self.mass_matrix(q + dq) - self.mass_matrix(q - dq)) / (2 * h)
+        return out
+
+    def coriolis_matrix(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Christoffel Coriolis matrix C(q, qdot): ``C qdot`` = :meth:`nonlinear_effects` and
+        ``D_dot - 2C`` is skew-symmetric.
+
+        Built from the Christoffel symbols of ``dD/dq`` (:meth:`mass_matrix_derivatives`), not from
+        ``pin.computeCoriolisMatrix``: with the composite Translation + SphericalZYX root, Pinocchio
+        4.1's ``computeCoriolisMatrix`` (and ``computeRNEADerivatives``) disagree with its own RNEA in
+        the Euler-rate rows (``C v != nle`` by O(100) N m at random poses; found by
+        ``tests/test_dynamics.py``), while CRBA, RNEA and ABA agree with each other and with the
+        conservation laws. Costs 18 CRBA calls: use :meth:`coriolis_product` on hot paths.
+        """
+        dd = self.mass_matrix_derivatives(q)  # dd[k, i, j] = dD_ij / dq_k
+        # C_ij = 1/2 sum_k (dD_ij/dq_k + dD_ik/dq_j - dD_jk/dq_i) v_k
+        return 0.5 * (
+            np.einsum("kij,k->ij", dd, v) + np.einsum("jik,k->ij", dd, v) - np.einsum("ijk,k->ij", dd, v)
+        )
+
+    def coriolis_product(self, q: np.ndarray, v: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Symmetric Coriolis form ``B(v, b) = (nle(q, v + b) - nle(q, v - b)) / 4`` (two RNEA calls).
+
+        ``B(v, v) = C(q, v) v`` exactly; for ``b != v`` it is the symmetric part of the Christoffel
+        product, the usual cheap stand-in for ``C(q, v) b`` in tracking controllers.
+        """
+        return (self.nonlinear_effects(q, v + b) - self.nonlinear_effects(q, v - b)) / 4.0
+
+    def nonlinear_effects(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``C(q, qdot) qdot`` (zero gravity)."""
+        return pin.nonLinearEffects(self.model, self.data, q, v).copy()
+
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Joint accelerations from ABA: ``qddot = D^{-1}(tau - C qdot)``."""
+        return pin.aba(self.model, self.data, q, v, tau).copy()
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Generalized forces from RNEA: ``tau = D a + C qdot``."""
+        return pin.rnea(self.model, self.data, q, v, a).copy()
+
+    def rk4_step(
+        self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One fixed-step classical RK4 step of the dynamics with tau held constant.
+
+        ``integrate`` is plain addition for this root joint (conventions), so the state update is
+        vector arithmetic.
+        """
+        f = self.forward_dynamics
+        k1v = f(q, v, tau)
+        k1q = v
+        k2q = v + 0.5 * dt * k1v
+        k2v = f(q + 0.5 * dt * k1q, k2q, tau)
+        k3q = v + 0.5 * dt * k2v
+        k3v = f(q + 0.5 * dt * k2q, k3q, tau)
+        k4q = v + dt * k3v
+        k4v = f(q + dt * k3q, k4q, tau)
+        q_new = q + dt / 6.0 * (k1q + 2 * k2q + 2 * k3q + k4q)
+        v_new = v + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        return q_new, v_new
+
+    def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """Kinetic energy ``0.5 qdot^T D qdot`` (J)."""
+        return float(pin.computeKineticEnergy(self.model, self.data, q, v))
+
+    def momentum(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Total linear momentum (kg m/s) and angular momentum about the world origin (kg m^2/s), in W."""
+        h = pin.computeCentroidalMomentum(self.model, self.data, q, v)
+        com = self.data.com[0]
+        lin = np.array(h.linear)
+        ang = np.array(h.angular) + np.cross(com, lin)
+        return lin, ang
+
+    def centroidal_map(self, q: np.ndarray) -> np.ndarray:
+        """6×12 centroidal momentum matrix A_g with ``h_G = A_g qdot`` (about the CoM, in W)."""
+        return pin.computeCentroidalMap(self.model, self.data, q).copy()
+
+    # ------------------------------------------------------------------------------------ coupling
+    def coupling_blocks(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(D_sc, D_scm)``: the 6×6 base block and the 6×6 base-arm block of D(q)."""
+        d = self.mass_matrix(q)
+        return d[BASE, BASE], d[BASE, ARM]
+
+    def coupling_velocity(self, q: np.ndarray, theta_dot: np.ndarray) -> np.ndarray:
+        """``X_dot_coup = -D_sc^{-1} D_scm theta_dot``: arm-induced base velocity (free base at rest)."""
+        d_sc, d_scm = self.coupling_blocks(q)
+        return -np.linalg.solve(d_sc, d_scm @ theta_dot)
+
+    def coupling_matrix(self, q: np.ndarray) -> np.ndarray:
+        """``K = -D_sc^{-1} D_scm`` so that ``X_dot_coup = K theta_dot`` (6×6)."""
+        d_sc, d_scm = self.coupling_blocks(q)
+        return -np.linalg.solve(d_sc, d_scm)
+
+    def coupling_wrench(self, q: np.ndarray, v: np.ndarray, theta_ddot: np.ndarray) -> np.ndarray:
+        """``f_coup``: generalized wrench on the base from the arm's motion, base held (6,)."""
+        a = np.zeros(NQ)
+        a[ARM] = theta_ddot
+        return -self.inverse_dynamics(q, v, a)[BASE]

@@ -1,0 +1,93 @@
+"""Layout of the flat observation vector (one place; the env encodes and agents decode with it).
+
+All entries are float32, SI units, world frame (see :mod:`cfsr_gym.conventions`):
+
+=================  =====  ==================================================================
+name               size   meaning
+=================  =====  ==================================================================
+q                  12     r_T (m), phi ZYX (rad), theta (rad)
+qdot               12     r_T_dot (m/s), phi_dot (rad/s), theta_dot (rad/s)
+ee_pos             3      r_e, end-effector point (m)
+ee_vel             3      r_e_dot (m/s)
+goal               3      r_ef, grasp point (m)
+goal_vec           3      r_d = r_ef - r_e (m)
+distance           1      d = ||r_d|| (m)
+manipulability     1      M of paper eq. (3)
+clearance          6      minimum surface distance of each robot body (base, link1..5) to any
+                          obstacle (m), capped at ``clearance_cap``; the target counts for every
+                          body except the end-effector link
+obstacles          4*K    per obstacle slot: centre (3, m) and bounding radius (1, m); empty
+                          slots are all zero
+fuel               1      fuel remaining (kg)
+segment            1      0 obstacle-free, 1 collision avoidance, 2 safety (paper Table 1)
+last_action        12     previous normalised action in [-1, 1]
+=================  =====  ==================================================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+FIELDS: tuple[tuple[str, int], ...] = (
+    ("q", 12),
+    ("qdot", 12),
+    ("ee_pos", 3),
+    ("ee_vel", 3),
+    ("goal", 3),
+    ("goal_vec", 3),
+    ("distance", 1),
+    ("manipulability", 1),
+    ("clearance", 6),
+    ("obstacles", -1),  # 4 * max_obstacles
+    ("fuel", 1),
+    ("segment", 1),
+    ("last_action", 12),
+)
+
+SEGMENT_FREE, SEGMENT_AVOID, SEGMENT_SAFETY = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Slices of each named field in the flat observation for ``max_obstacles`` obstacle slots."""
+
+    max_obstacles: int = 3
+
+    @property
+    def slices(self) -> dict[str, slice]:
+        out, i = {}, 0
+        for name, n in FIELDS:
+            n = 4 * self.max_obstacles if n < 0 else n
+            out[name] = slice(i, i + n)
+            i += n
+        return out
+
+    @property
+    def size(self) -> int:
+        return max(s.stop for s in self.slices.values())
+
+    def encode(self, **values: np.ndarray) -> np.ndarray:
+        """Build the float32 vector from every field (missing or mis-sized fields raise)."""
+        out = np.zeros(self.size, dtype=np.float32)
+        sl = self.slices
+        missing = set(sl) - set(values)
+        if missing:
+            raise ValueError(f"observation fields missing: {sorted(missing)}")
+        for name, value in values.items():
+            if name not in sl:
+                raise ValueError(f"unknown observation field {name!r}; valid: {list(sl)}")
+            v = np.asarray(value, dtype=np.float32).ravel()
+            width = sl[name].stop - sl[name].start
+            if v.size != width:
+                raise ValueError(f"observation field {name!r} needs {width} values, got {v.size}")
+            out[sl[name]] = v
+        return out
+
+    def decode(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        """Split a flat observation (or a batch, last axis) into named float64 arrays."""
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.shape[-1] != self.size:
+            raise ValueError(f"observation must have last dimension {self.size}, got shape {obs.shape}")
+        return {name: obs[..., s] for name, s in self.slices.items()}

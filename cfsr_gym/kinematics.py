@@ -1,0 +1,167 @@
+"""Batched forward kinematics and Jacobians for many configurations at once (numpy, no Python per sample).
+
+The planner evaluates ~10^4 candidate configurations per agent step; calling Pinocchio once per candidate
+costs microseconds of Python overhead each, so this module re-implements the *kinematic* chain only, as
+vectorised numpy over a leading batch axis. It reads every constant (joint placements, axes, frame and
+geometry offsets, link CoMs) from a :class:`~cfsr_gym.dynamics.RobotModel`, and the tests check it against
+Pinocchio configuration by configuration. Conventions: :mod:`cfsr_gym.conventions`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from cfsr_gym.conventions import NQ, euler_zyx_rate_matrix, rot_zyx
+from cfsr_gym.dynamics import RobotModel
+
+
+def _axis_angle_batch(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rodrigues rotation about a fixed unit ``axis`` (3,) by ``angle`` (N,), shape (N, 3, 3)."""
+    x, y, z = axis
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    k2 = k @ k
+    s = np.sin(angle)[:, None, None]
+    c = (1.0 - np.cos(angle))[:, None, None]
+    return np.eye(3) + s * k + c * k2
+
+
+@dataclass
+class KinematicsBatch:
+    """Result of :meth:`BatchKinematics.forward` for N configurations.
+
+    Attributes:
+        q: the configurations, (N, 12).
+        joint_rot: world rotation of each arm joint frame, (N, 6, 3, 3).
+        joint_pos: world origin of each arm joint, (N, 6, 3).
+        joint_axis: world unit axis of each arm joint, (N, 6, 3).
+        base_rot: base rotation R_WB, (N, 3, 3).
+        ee_pos: end-effector point, (N, 3).
+        com_pos: CoM of the base and of each link with mass, (N, n_massive, 3).
+        body_placements: world placement of each collision body's geometry frame, name -> (N, 4, 4).
+    """
+
+    q: np.ndarray
+    joint_rot: np.ndarray
+    joint_pos: np.ndarray
+    joint_axis: np.ndarray
+    base_rot: np.ndarray
+    ee_pos: np.ndarray
+    com_pos: np.ndarray
+    body_placements: dict[str, np.ndarray]
+
+
+class BatchKinematics:
+    """Vectorised FK / Jacobians of the robot described by ``robot`` (a :class:`RobotModel`)."""
+
+    def __init__(self, robot: RobotModel) -> None:
+        m = robot.model
+        self.robot = robot
+        self.njoints = m.njoints
+        self.parents = list(m.parents)
+        self.placement_rot = [np.array(m.jointPlacements[j].rotation) for j in range(m.njoints)]
+        self.placement_pos = [np.array(m.jointPlacements[j].translation) for j in range(m.njoints)]
+        # Local axis of each revolute joint = angular part of its motion subspace, read off the local
+        # joint Jacobian at the neutral configuration (works for RX/RY/RZ and RevoluteUnaligned alike).
+        data = m.createData()
+        q0 = pin.neutral(m)
+        pin.computeJointJacobians(m, data, q0)
+        self.axes: dict[int, np.ndarray] = {}
+        for j in range(2, m.njoints):
+            jac = pin.getJointJacobian(m, data, j, pin.LOCAL)
+            self.axes[j] = jac[3:, m.joints[j].idx_v].copy()
+        ee = m.frames[robot.ee_frame]
+        self.ee_joint = ee.parentJoint
+        self.ee_offset = np.array(ee.placement.translation)
+        self.massive = robot._massive_joints()
+        self.com_local = [np.array(m.inertias[j].lever) for j in self.massive]
+        self.geoms = {
+            name: (
+                robot.body_joint[name],
+                np.array(robot.geom_model.geometryObjects[i].placement.rotation),
+                np.array(robot.geom_model.geometryObjects[i].placement.translation),
+            )
+            for name, i in robot._geom_index.items()
+        }
+
+    def _check(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.ndim == 1:
+            q = q[None]
+        if q.ndim != 2 or q.shape[1] != NQ:
+            raise ValueError(f"q must have shape (N, {NQ}), got {q.shape}")
+        return q
+
+    def _chain(self, q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        n = q.shape[0]
+        rots: list[np.ndarray] = [np.broadcast_to(np.eye(3), (n, 3, 3))] * self.njoints
+        poss: list[np.ndarray] = [np.zeros((n, 3))] * self.njoints
+        rots[1] = rot_zyx(q[:, 3:6])
+        poss[1] = q[:, 0:3].copy()
+        for j in range(2, self.njoints):
+            p = self.parents[j]
+            r_parent = rots[p] @ self.placement_rot[j]
+            poss[j] = poss[p] + rots[p] @ self.placement_pos[j]
+            rots[j] = r_parent @ _axis_angle_batch(self.axes[j], q[:, 4 + j])
+        return rots, poss
+
+    def forward(self, q: np.ndarray) -> KinematicsBatch:
+        """FK of every joint, the EE point, link CoMs and collision-body placements for q (N, 12)."""
+        q = self._check(q)
+        rots, poss = self._chain(q)
+        ee = poss[self.ee_joint] + rots[self.ee_joint] @ self.ee_offset
+        coms = np.stack([poss[j] + rots[j] @ c for j, c in zip(self.massive, self.com_local)], axis=1)
+        bodies = {}
+        for name, (j, r_loc, p_loc) in self.geoms.items():
+            t = np.zeros((q.shape[0], 4, 4))
+            t[:, :3, :3] = rots[j] @ r_loc
+            t[:, :3, 3] = poss[j] + rots[j] @ p_loc
+            t[:, 3, 3] = 1.0
+            bodies[name] = t
+        arm = range(2, self.njoints)
+        joint_rot = np.stack([rots[j] for j in arm], axis=1)
+        joint_axis = np.stack([rots[j] @ self.axes[j] for j in arm], axis=1)
+        return KinematicsBatch(
+            q=q,
+            joint_rot=joint_rot,
+            joint_pos=np.stack([poss[j] for j in arm], axis=1),
+            joint_axis=joint_axis,
+            base_rot=rots[1],
+            ee_pos=ee,
+            com_pos=coms,
+            body_placements=bodies,
+        )
+
+    def ee_position(self, q: np.ndarray) -> np.ndarray:
+        """End-effector points for q (N, 12), shape (N, 3)."""
+        return self.forward(q).ee_pos
+
+    def point_jacobian(self, fk: KinematicsBatch, point: np.ndarray, upto: int | None = None) -> np.ndarray:
+        """LOCAL_WORLD_ALIGNED Jacobian (N, 6, 12) of world points ``point`` (N, 3) rigidly attached to
+        arm joint index ``upto`` (0..5; default 5 = the last joint, i.e. the end-effector chain)."""
+        n = fk.q.shape[0]
+        upto = 5 if upto is None else upto
+        jac = np.zeros((n, 6, NQ))
+        jac[:, 0:3, 0:3] = np.eye(3)
+        e = euler_zyx_rate_matrix(fk.q[:, 3:6])  # (N, 3, 3) columns = world axes of the Euler rates
+        rel = point - fk.q[:, 0:3]
+        jac[:, 0:3, 3:6] = np.cross(np.swapaxes(e, 1, 2), rel[:, None, :]).transpose(0, 2, 1)
+        jac[:, 3:6, 3:6] = e
+        z = fk.joint_axis[:, : upto + 1]
+        r = point[:, None, :] - fk.joint_pos[:, : upto + 1]
+        jac[:, 0:3, 6 : 7 + upto] = np.cross(z, r).transpose(0, 2, 1)
+        jac[:, 3:6, 6 : 7 + upto] = z.transpose(0, 2, 1)
+        return jac
+
+    def ee_jacobian(self, q: np.ndarray, fk: KinematicsBatch | None = None) -> np.ndarray:
+        """End-effector Jacobians (N, 6, 12), same convention as :meth:`RobotModel.ee_jacobian`."""
+        fk = fk if fk is not None else self.forward(q)
+        return self.point_jacobian(fk, fk.ee_pos)
+
+    def manipulability(self, q: np.ndarray, fk: KinematicsBatch | None = None) -> np.ndarray:
+        """Paper eq. (3) for each configuration: sqrt(det(J_rot J_rot^T)), J_rot = J[:, :, 3:] (6×9)."""
+        j_rot = self.ee_jacobian(q, fk)[:, :, 3:]
+        det = np.linalg.det(j_rot @ np.swapaxes(j_rot, 1, 2))
+        return np.sqrt(np.maximum(det, 0.0))
