@@ -1,0 +1,743 @@
+"""Collision and clearance queries between the robot, the target and obstacles (trimesh + python-fcl).
+
+Semantics (SPEC §5). Every robot body (base cube, links 1..5) and every object (the target, obstacles) is an
+``fcl.CollisionObject`` built once (see *Geometry* below). The robot's objects are moved *in place* by
+:meth:`CollisionScene.update` (world placements of the body geometry frames, e.g. from
+:meth:`cfsr_gym.dynamics.RobotModel.body_placements`); the objects are static. Every query makes fresh fcl
+request/result objects (reused ones give stale answers).
+
+* **Collision** (:meth:`CollisionScene.check`): a robot body touching or penetrating an object, or two robot
+  bodies that are not adjacent in the kinematic chain touching each other, is a collision. Adjacent bodies
+  (and any extra excluded pairs) are never tested. One exception is the goal: the end-effector body
+  (``ee_body``, default ``"link5"``) touching the **target** with every contact point within
+  ``grasp_radius`` (default :data:`DEFAULT_GRASP_RADIUS` = 0.05 m) of the grasp point ``r_ef`` is reported as
+  ``grasp_contact`` and is not a collision; the EE buried in the target (no surface crossing) is a collision.
+* **Distance** (:meth:`CollisionScene.distances`): for every robot body and object the minimum surface
+  distance (m) and the nearest points (world frame, m). The exact fcl distance is computed only for pairs
+  whose cheap lower bound (the larger of the bounding-sphere and the AABB distances) is below ``margin``
+  (default the scenario's ``d_sphere``); the others report that lower bound, with ``exact = False`` and NaN
+  nearest points. Overlapping or nested pairs report distance 0 (penetration depth is not computed;
+  that is collision's job).
+* **Geometry.** Robot bodies and sphere/box objects are queried as exact fcl primitives (``fcl.Box``,
+  ``fcl.Cylinder``, ``fcl.Sphere``; GJK/EPA, volumetric), which is exact and ~30x faster than mesh-mesh
+  distance (2 µs vs 50-300 µs per pair, measured). Every body and object also has a trimesh mesh wrapped as
+  an ``fcl.BVHModel``; it is used for mesh obstacles (:class:`MeshObstacle`) and for the EE-target contact
+  points of the grasp test, and its transform is synced lazily, only when such a query needs it. Cylinder
+  (``cylinder_sections`` facets, default 32) and sphere (icosphere, 3 subdivisions) meshes are
+  *circumscribed*: each facet is tangent to the true surface, so the mesh contains the true solid and
+  mesh-path distances are never larger than the true ones, smaller by at most the sag
+  ``r (1/cos(pi/sections) - 1)`` = 0.19 mm for the 0.04 m links. BVHs test surfaces only, so a body wholly
+  inside a mesh object (or the reverse) is caught by a separate winding-number test.
+
+Conventions (frames, units) are those of :mod:`cfsr_gym.conventions`: world frame W, metres, 4×4
+homogeneous placements ``[[R, t], [0, 1]]`` mapping geometry-frame coordinates to W.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import fcl
+import numpy as np
+import trimesh
+
+from cfsr_gym.dynamics import BodyShape
+from cfsr_gym.params import ScenarioParams
+
+#: Default radius (m) around the grasp point r_ef inside which the EE may touch the target (our choice:
+#: slightly more than the 0.04 m link radius, so a flat EE face centred on r_ef counts as a grasp).
+DEFAULT_GRASP_RADIUS = 0.05
+#: Name of the end-effector body (its tip is the EE point).
+DEFAULT_EE_BODY = "link5"
+#: Facets around a cylinder; sag of the circumscribed polygon r (1/cos(pi/32) - 1) = 0.5 % of r.
+DEFAULT_CYLINDER_SECTIONS = 32
+#: Icosphere subdivisions for sphere obstacles (1280 facets).
+DEFAULT_SPHERE_SUBDIVISIONS = 3
+#: Most contacts fcl reports for the EE-target pair when testing the grasp exemption.
+_GRASP_MAX_CONTACTS = 1000
+_MESH_SUFFIXES = (".stl", ".obj", ".glb", ".gltf", ".ply", ".off")
+
+
+# ------------------------------------------------------------------------------------------ meshes
+def load_mesh(path: str | Path) -> trimesh.Trimesh:
+    """Load a closed triangle mesh (STL, OBJ, GLB/GLTF, PLY, OFF) as one ``trimesh.Trimesh``.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError: the file cannot be read as a mesh, or the mesh is not a closed volume (not watertight,
+            inconsistent winding or non-positive volume).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"mesh file not found: {path}")
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=True)
+    except Exception as exc:  # trimesh raises many exception types for bad files
+        raise ValueError(
+            f"could not read mesh file {path} ({exc}); supported: {', '.join(_MESH_SUFFIXES)}"
+        ) from exc
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"mesh file {path} contains no triangles; supported: {', '.join(_MESH_SUFFIXES)}")
+    check_volume(mesh, str(path))
+    return mesh
+
+
+def check_volume(mesh: trimesh.Trimesh, what: str) -> None:
+    """Raise ``ValueError`` naming ``what`` unless ``mesh`` is a closed, consistently wound volume."""
+    if not mesh.is_volume:
+        raise ValueError(
+            f"mesh {what} is not a closed volume (watertight={mesh.is_watertight}, "
+            f"winding_consistent={mesh.is_winding_consistent}); collision needs a solid: close the holes "
+            "(e.g. trimesh's mesh.fill_holes() or a repair tool such as MeshLab/Blender 3D-print toolbox), "
+            "fix the normals (mesh.fix_normals()) and export again."
+        )
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ValueError(f"mesh {what} has NaN or inf vertices")
+
+
+def box_mesh(extents: Sequence[float]) -> trimesh.Trimesh:
+    """Box centred at the origin with full edge lengths ``extents`` (m)."""
+    return trimesh.creation.box(extents=np.asarray(extents, dtype=float))
+
+
+def cylinder_mesh(radius: float, length: float, sections: int = DEFAULT_CYLINDER_SECTIONS) -> trimesh.Trimesh:
+    """Circumscribed prism around the cylinder (axis z, centred): every side facet is tangent to it."""
+    r_out = radius / math.cos(math.pi / sections)
+    return trimesh.creation.cylinder(radius=r_out, height=length, sections=sections)
+
+
+def sphere_mesh(radius: float, subdivisions: int = DEFAULT_SPHERE_SUBDIVISIONS) -> trimesh.Trimesh:
+    """Circumscribed icosphere around the sphere (centred): the closest facet plane is at ``radius``."""
+    unit = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    inscribed = float(np.min(np.einsum("ij,ij->i", unit.face_normals, unit.triangles[:, 0])))
+    return trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius / inscribed)
+
+
+def body_mesh(shape: BodyShape, cylinder_sections: int = DEFAULT_CYLINDER_SECTIONS) -> trimesh.Trimesh:
+    """Mesh of one robot body in its geometry frame."""
+    if shape.kind == "box":
+        return box_mesh(shape.size)
+    if shape.kind == "cylinder":
+        return cylinder_mesh(shape.size[0], shape.size[1], cylinder_sections)
+    raise ValueError(f"body '{shape.name}': unknown shape kind '{shape.kind}' (use 'box' or 'cylinder')")
+
+
+# ------------------------------------------------------------------------------------------ objects
+def _vec(owner: str, name: str, x, n: int = 3) -> tuple[float, ...]:
+    a = np.asarray(x, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"{owner}.{name} must have {n} entries, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{owner}.{name} contains NaN or inf: {a}; pass finite numbers (m)")
+    return tuple(float(v) for v in a)
+
+
+def _rotation(owner: str, r) -> tuple[tuple[float, ...], ...]:
+    a = np.asarray(r, dtype=float)
+    if a.shape != (3, 3) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{owner}.rotation must be a finite 3x3 matrix, got shape {a.shape}")
+    if not np.allclose(a.T @ a, np.eye(3), atol=1e-6) or np.linalg.det(a) < 0:
+        raise ValueError(f"{owner}.rotation must be a proper rotation matrix (R^T R = I, det R = +1)")
+    return tuple(tuple(float(v) for v in row) for row in a)
+
+
+@dataclass(frozen=True)
+class SphereObstacle:
+    """A sphere of ``radius`` (m) centred at ``center`` (W, m)."""
+
+    center: tuple[float, float, float]
+    """Centre in W (m)."""
+    radius: float
+    """Radius (m), > 0."""
+    name: str = "sphere"
+    """Unique name used in reports."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", _vec("SphereObstacle", "center", self.center))
+        if not (np.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"SphereObstacle.radius must be finite and > 0 (m), got {self.radius!r}")
+        object.__setattr__(self, "radius", float(self.radius))
+
+    @property
+    def center_point(self) -> np.ndarray:
+        """Obstacle centre in W (m), used for the paper's CoM-to-centre distances."""
+        return np.array(self.center)
+
+    def world_mesh(self, subdivisions: int = DEFAULT_SPHERE_SUBDIVISIONS) -> trimesh.Trimesh:
+        """Closed mesh in W."""
+        return sphere_mesh(self.radius, subdivisions).apply_translation(self.center)
+
+
+@dataclass(frozen=True)
+class BoxObstacle:
+    """A box of full edge lengths ``extents`` (m), centred at ``center``, rotated by ``rotation`` (W)."""
+
+    center: tuple[float, float, float]
+    """Centre in W (m)."""
+    extents: tuple[float, float, float]
+    """Full edge lengths along the box axes (m), each > 0."""
+    rotation: tuple[tuple[float, ...], ...] | None = None
+    """3×3 rotation box frame -> W; ``None`` = axis-aligned."""
+    name: str = "box"
+    """Unique name used in reports."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", _vec("BoxObstacle", "center", self.center))
+        ext = _vec("BoxObstacle", "extents", self.extents)
+        if min(ext) <= 0:
+            raise ValueError(f"BoxObstacle.extents must all be > 0 (m), got {ext}")
+        object.__setattr__(self, "extents", ext)
+        if self.rotation is not None:
+            object.__setattr__(self, "rotation", _rotation("BoxObstacle", self.rotation))
+
+    @property
+    def center_point(self) -> np.ndarray:
+        """Obstacle centre in W (m)."""
+        return np.array(self.center)
+
+    def world_mesh(self) -> trimesh.Trimesh:
+        """Closed mesh in W."""
+        t = np.eye(4)
+        if self.rotation is not None:
+            t[:3, :3] = self.rotation
+        t[:3, 3] = self.center
+        return box_mesh(self.extents).apply_transform(t)
+
+
+@dataclass(frozen=True)
+class MeshObstacle:
+    """A closed mesh (a file path or a ``trimesh.Trimesh``) placed in W by the 4×4 ``transform``."""
+
+    mesh: str | Path | trimesh.Trimesh = field(compare=False)
+    """Mesh file (STL/OBJ/GLB/PLY) or mesh, in its own frame (m)."""
+    transform: tuple[tuple[float, ...], ...] | None = None
+    """4×4 placement mesh frame -> W; ``None`` = identity."""
+    name: str = "mesh"
+    """Unique name used in reports."""
+    _loaded: trimesh.Trimesh = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.mesh, trimesh.Trimesh):
+            check_volume(self.mesh, f"of MeshObstacle '{self.name}'")
+            loaded = self.mesh.copy()
+        else:
+            loaded = load_mesh(self.mesh)
+        object.__setattr__(self, "_loaded", loaded)
+        if self.transform is not None:
+            t = np.asarray(self.transform, dtype=float)
+            if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+                raise ValueError(f"MeshObstacle.transform must be a finite 4x4 matrix, got shape {t.shape}")
+            _rotation("MeshObstacle", t[:3, :3])
+            if not np.allclose(t[3], [0, 0, 0, 1]):
+                raise ValueError("MeshObstacle.transform's last row must be [0, 0, 0, 1]")
+            object.__setattr__(self, "transform", tuple(tuple(float(v) for v in row) for row in t))
+
+    @property
+    def center_point(self) -> np.ndarray:
+        """Volume centroid in W (m)."""
+        return np.asarray(self.world_mesh().center_mass, dtype=float)
+
+    def world_mesh(self) -> trimesh.Trimesh:
+        """Closed mesh in W."""
+        m = self._loaded.copy()
+        if self.transform is not None:
+            m.apply_transform(np.asarray(self.transform))
+        return m
+
+
+Obstacle = SphereObstacle | BoxObstacle | MeshObstacle
+
+
+def default_target(scenario: ScenarioParams | None = None) -> BoxObstacle:
+    """The paper's target: a cube of edge ``target_size`` at ``target_center``, named ``"target"``."""
+    sc = scenario or ScenarioParams()
+    s = float(sc.target_size)
+    return BoxObstacle(center=tuple(sc.target_center), extents=(s, s, s), name="target")
+
+
+def adjacent_body_pairs(robot) -> set[tuple[str, str]]:
+    """Pairs of bodies that are neighbours in the kinematic chain of a ``RobotModel``.
+
+    Two bodies are adjacent when one's joint is the first geometry-carrying ancestor of the other's
+    (joints without geometry, e.g. the massless wrist between link4 and link5, are skipped).
+    """
+    joint_body = {j: name for name, j in robot.body_joint.items()}
+    pairs = set()
+    for name, j in robot.body_joint.items():
+        p = robot.model.parents[j]
+        while p > 0 and p not in joint_body:
+            p = robot.model.parents[p]
+        if p in joint_body:
+            pairs.add((joint_body[p], name))
+    return pairs
+
+
+# ------------------------------------------------------------------------------------------ reports
+@dataclass(frozen=True)
+class CollisionReport:
+    """Result of :meth:`CollisionScene.check`."""
+
+    is_collision: bool
+    """Any contact other than the grasp contact."""
+    pairs: list[tuple[str, str]]
+    """Colliding pairs: ``(robot body, object)`` and ``(robot body, robot body)`` (non-adjacent)."""
+    grasp_contact: bool
+    """The EE body touches the target only within ``grasp_radius`` of the grasp point (the goal)."""
+
+
+@dataclass(frozen=True)
+class DistanceReport:
+    """Result of :meth:`CollisionScene.distances`; rows are bodies, columns are objects (target first)."""
+
+    body_names: tuple[str, ...]
+    object_names: tuple[str, ...]
+    distance: np.ndarray
+    """(n_bodies, n_objects) minimum surface distance (m); 0 on overlap; a lower bound where not exact."""
+    nearest_points_body: np.ndarray
+    """(n_bodies, n_objects, 3) nearest point on the body (W, m); NaN where not exact or overlapping."""
+    nearest_points_object: np.ndarray
+    """(n_bodies, n_objects, 3) nearest point on the object (W, m); NaN where not exact or overlapping."""
+    exact: np.ndarray
+    """(n_bodies, n_objects) True where fcl computed the distance, False where it is the broad-phase bound."""
+    target_column: int | None
+    """Column of the target, or None."""
+    ee_row: int | None
+    """Row of the EE body, or None."""
+
+    @property
+    def min_clearance(self) -> np.ndarray:
+        """(n_bodies,) distance of each body to its closest object (m); inf without objects."""
+        return self.distance.min(axis=1, initial=np.inf)
+
+    @property
+    def clearance_to_obstacles(self) -> np.ndarray:
+        """(n_bodies,) distance of each body to its closest obstacle, the target excluded (m)."""
+        cols = [k for k in range(len(self.object_names)) if k != self.target_column]
+        return self.distance[:, cols].min(axis=1, initial=np.inf)
+
+    @property
+    def clearance_to_target(self) -> np.ndarray:
+        """(n_bodies,) distance of each body to the target (m); inf without a target."""
+        if self.target_column is None:
+            return np.full(len(self.body_names), np.inf)
+        return self.distance[:, self.target_column].copy()
+
+    def overall_clearance(self, exclude_ee_target: bool = False) -> float:
+        """Smallest body-object distance (m), optionally without the EE-target pair."""
+        d = self.distance
+        if exclude_ee_target and self.ee_row is not None and self.target_column is not None:
+            d = d.copy()
+            d[self.ee_row, self.target_column] = np.inf
+        return float(d.min(initial=np.inf))
+
+
+# ------------------------------------------------------------------------------------------ helpers
+def _fcl_object(mesh: trimesh.Trimesh) -> fcl.CollisionObject:
+    geom = fcl.BVHModel()
+    geom.beginModel(len(mesh.vertices), len(mesh.faces))
+    geom.addSubModel(np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64))
+    geom.endModel()
+    return fcl.CollisionObject(geom, fcl.Transform())
+
+
+def _fcl_primitive(kind: str, size: Sequence[float], placement: np.ndarray) -> fcl.CollisionObject:
+    """Exact fcl primitive (box: full extents; cylinder: (radius, length) along z; sphere: (radius,))."""
+    if kind == "box":
+        geom = fcl.Box(*(float(v) for v in size))
+    elif kind == "cylinder":
+        geom = fcl.Cylinder(float(size[0]), float(size[1]))
+    elif kind == "sphere":
+        geom = fcl.Sphere(float(size[0]))
+    else:
+        raise ValueError(f"unknown primitive kind '{kind}' (use 'box', 'cylinder' or 'sphere')")
+    obj = fcl.CollisionObject(geom, fcl.Transform())
+    obj.setRotation(placement[:3, :3])
+    obj.setTranslation(placement[:3, 3])
+    return obj
+
+
+def _primitive_spec(o) -> tuple[str, tuple[float, ...], np.ndarray] | None:
+    t = np.eye(4)
+    t[:3, 3] = o.center_point if not isinstance(o, MeshObstacle) else 0.0
+    if isinstance(o, SphereObstacle):
+        return "sphere", (o.radius,), t
+    if isinstance(o, BoxObstacle):
+        if o.rotation is not None:
+            t[:3, :3] = o.rotation
+        return "box", o.extents, t
+    return None
+
+
+def _inside(triangles: np.ndarray, p: np.ndarray) -> bool:
+    """Generalised winding number of a closed mesh (F, 3, 3) around point p: inside iff ~1."""
+    a, b, c = (triangles[:, i] - p for i in range(3))
+    la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, c))
+    det = np.einsum("ij,ij->i", a, np.cross(b, c))
+    den = la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", b, c) * la
+    den += np.einsum("ij,ij->i", c, a) * lb
+    w = np.sum(np.arctan2(det, den)) / (2.0 * np.pi)
+    return bool(w > 0.5)
+
+
+def _aabb_distance(lo1, hi1, lo2, hi2) -> np.ndarray:
+    gap = np.maximum(np.maximum(lo1 - hi2, lo2 - hi1), 0.0)
+    return np.sqrt(np.sum(gap * gap, axis=-1))
+
+
+# ------------------------------------------------------------------------------------------ scene
+class CollisionScene:
+    """Robot bodies, the target and obstacles as fcl objects, with collision and distance queries.
+
+    Args:
+        robot_shapes: body name -> :class:`~cfsr_gym.dynamics.BodyShape` (``RobotModel.body_shapes``).
+        target: the target object (its contact with ``ee_body`` near ``grasp_point`` is the goal), or None.
+        obstacles: further objects; every contact with them is a collision.
+        excluded_pairs: robot-body pairs never tested for self-collision (the adjacent links).
+        grasp_point: r_ef in W (m); None = no exemption (every target contact is a collision).
+        grasp_radius: radius (m) around ``grasp_point`` within which all EE-target contacts must lie.
+        ee_body: name of the end-effector body.
+        margin: exact distances are computed only for pairs whose lower bound is below this (m).
+        cylinder_sections: facets of the cylinder meshes.
+    """
+
+    def __init__(
+        self,
+        robot_shapes: Mapping[str, BodyShape],
+        target: Obstacle | None = None,
+        obstacles: Sequence[Obstacle] = (),
+        *,
+        excluded_pairs: Iterable[tuple[str, str]] = (),
+        grasp_point: Sequence[float] | None = None,
+        grasp_radius: float = DEFAULT_GRASP_RADIUS,
+        ee_body: str = DEFAULT_EE_BODY,
+        margin: float = 0.2,
+        cylinder_sections: int = DEFAULT_CYLINDER_SECTIONS,
+    ) -> None:
+        self.robot_shapes = dict(robot_shapes)
+        self.body_names: tuple[str, ...] = tuple(self.robot_shapes)
+        if not self.body_names:
+            raise ValueError("CollisionScene needs at least one robot body")
+        self.target = target
+        self.obstacles: tuple[Obstacle, ...] = tuple(obstacles)
+        objs = ([target] if target is not None else []) + list(self.obstacles)
+        self.object_names: tuple[str, ...] = tuple(o.name for o in objs)
+        self.obstacle_names: tuple[str, ...] = tuple(o.name for o in self.obstacles)
+        names = list(self.body_names) + list(self.object_names)
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"names must be unique across robot bodies and objects; repeated: {dup}")
+        self.excluded_pairs = {frozenset(p) for p in excluded_pairs}
+        for p in self.excluded_pairs:
+            if not p <= set(self.body_names):
+                raise ValueError(f"excluded pair {sorted(p)} names unknown bodies; bodies: {self.body_names}")
+        self.grasp_point = (
+            None if grasp_point is None else np.array(_vec("CollisionScene", "grasp_point", grasp_point))
+        )
+        if not (np.isfinite(grasp_radius) and grasp_radius > 0):
+            raise ValueError(f"grasp_radius must be finite and > 0 (m), got {grasp_radius!r}")
+        self.grasp_radius = float(grasp_radius)
+        if not margin >= 0:  # inf allowed: every distance exact
+            raise ValueError(f"margin must be >= 0 (m), got {margin!r}")
+        self.margin = float(margin)
+        self.ee_body = ee_body
+        self.cylinder_sections = int(cylinder_sections)
+        if self.cylinder_sections < 3:
+            raise ValueError(f"cylinder_sections must be >= 3, got {cylinder_sections}")
+        self._ee_index = self.body_names.index(ee_body) if ee_body in self.body_names else None
+        self._target_index = 0 if target is not None else None
+        # Meshes (picklable) and derived constants.
+        self.body_meshes = [body_mesh(self.robot_shapes[n], self.cylinder_sections) for n in self.body_names]
+        self.object_meshes = [o.world_mesh() for o in objs]
+        self._body_tris = [np.asarray(m.triangles) for m in self.body_meshes]
+        self._body_v0 = np.array([m.vertices[0] for m in self.body_meshes])
+        self._body_radius = np.array([np.max(np.linalg.norm(m.vertices, axis=1)) for m in self.body_meshes])
+        kinds = [self.robot_shapes[n].kind for n in self.body_names]
+        self._is_cyl = np.array([k == "cylinder" for k in kinds])
+        self._half = np.array(
+            [np.abs(m.vertices).max(axis=0) for m in self.body_meshes]
+        )  # box half extents; for cylinders (r_out, r_out, L/2)
+        self._obj_tris = [np.asarray(m.triangles) for m in self.object_meshes]
+        self._obj_lo = np.array([m.bounds[0] for m in self.object_meshes]).reshape(-1, 3)
+        self._obj_hi = np.array([m.bounds[1] for m in self.object_meshes]).reshape(-1, 3)
+        self._obj_center = 0.5 * (self._obj_lo + self._obj_hi)
+        self._obj_radius = np.array(
+            [
+                np.max(np.linalg.norm(m.vertices - c, axis=1))
+                for m, c in zip(self.object_meshes, self._obj_center, strict=True)
+            ]
+        )
+        self._obj_v0 = np.array([m.vertices[0] for m in self.object_meshes]).reshape(-1, 3)
+        self._obj_prim_specs = [_primitive_spec(o) for o in objs]
+        self._obj_centers = np.array([o.center_point for o in objs]).reshape(-1, 3)
+        nb = len(self.body_names)
+        self._self_pairs = np.array(
+            [
+                (i, j)
+                for i in range(nb)
+                for j in range(i + 1, nb)
+                if frozenset((self.body_names[i], self.body_names[j])) not in self.excluded_pairs
+            ],
+            dtype=int,
+        ).reshape(-1, 2)
+        self._T = np.tile(np.eye(4), (nb, 1, 1))
+        self._build_fcl()
+        self._update_bounds()
+
+    @classmethod
+    def from_robot(
+        cls,
+        robot,
+        scenario: ScenarioParams | None = None,
+        obstacles: Sequence[Obstacle] = (),
+        **kwargs,
+    ) -> CollisionScene:
+        """Scene for a ``RobotModel``: adjacent links excluded, the scenario's target, r_ef and d_sphere."""
+        sc = scenario or ScenarioParams()
+        kwargs.setdefault("grasp_point", tuple(sc.grasp_point))
+        kwargs.setdefault("margin", float(sc.d_sphere))
+        return cls(
+            robot.body_shapes,
+            default_target(sc),
+            obstacles,
+            excluded_pairs=adjacent_body_pairs(robot),
+            **kwargs,
+        )
+
+    # -------------------------------------------------------------------------------- state
+    def _build_fcl(self) -> None:
+        self._body_prims = [
+            _fcl_primitive(sh.kind, sh.size, t)
+            for sh, t in zip(self.robot_shapes.values(), self._T, strict=True)
+        ]
+        self._body_objs = [_fcl_object(m) for m in self.body_meshes]
+        self._mesh_dirty = np.ones(len(self.body_names), dtype=bool)
+        self._obj_prims = [None if spec is None else _fcl_primitive(*spec) for spec in self._obj_prim_specs]
+        self._obj_objs = [_fcl_object(m) for m in self.object_meshes]
+
+    def _mesh(self, i: int) -> fcl.CollisionObject:
+        """BVH object of body i, moved to the current placement only when a mesh query needs it."""
+        obj = self._body_objs[i]
+        if self._mesh_dirty[i]:
+            obj.setRotation(self._T[i, :3, :3])
+            obj.setTranslation(self._T[i, :3, 3])
+            self._mesh_dirty[i] = False
+        return obj
+
+    def _move(self, i: int) -> None:
+        obj = self._body_prims[i]
+        obj.setRotation(self._T[i, :3, :3])
+        obj.setTranslation(self._T[i, :3, 3])
+        self._mesh_dirty[i] = True
+
+    def __getstate__(self) -> dict:
+        # fcl objects do not pickle; everything else (meshes, specs, placements) does.
+        drop = ("_body_prims", "_body_objs", "_obj_prims", "_obj_objs", "_mesh_dirty")
+        return {k: v for k, v in self.__dict__.items() if k not in drop}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._T = np.array(self._T)
+        self._build_fcl()
+
+    @property
+    def placements(self) -> dict[str, np.ndarray]:
+        """Current 4×4 placement of every robot body (copies)."""
+        return {n: self._T[i].copy() for i, n in enumerate(self.body_names)}
+
+    def update(self, placements: Mapping[str, np.ndarray]) -> None:
+        """Move the robot bodies to the given 4×4 world placements of their geometry frames (in place)."""
+        for i, name in enumerate(self.body_names):
+            try:
+                t = placements[name]
+            except KeyError:
+                raise KeyError(f"placements lack body '{name}'; expected all of {self.body_names}") from None
+            self._T[i] = t
+            self._move(i)
+        if not np.all(np.isfinite(self._T)):
+            raise ValueError("placements contain NaN or inf")
+        self._update_bounds()
+
+    def _update_bounds(self) -> None:
+        self._lo, self._hi = self._body_aabbs(self._T)
+
+    def _body_aabbs(self, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World AABBs of the body meshes for placements T (..., n_bodies, 4, 4)."""
+        rot = T[..., :3, :3]
+        half = np.einsum("...ij,...j->...i", np.abs(rot), self._half)
+        if self._is_cyl.any():
+            # Exact AABB of a disc-swept cylinder: r sqrt(1 - a_i^2) + L/2 |a_i| (a = axis in W).
+            axis = rot[..., :, 2]
+            r = self._half[:, 0][:, None]
+            h = self._half[:, 2][:, None]
+            cyl = r * np.sqrt(np.clip(1.0 - axis * axis, 0.0, None)) + h * np.abs(axis)
+            half = np.where(self._is_cyl[:, None], np.minimum(half, cyl), half)
+        c = T[..., :3, 3]
+        return c - half, c + half
+
+    # -------------------------------------------------------------------------------- collision
+    def _nested_in_mesh(self, i: int, k: int) -> bool:
+        """Body i wholly inside mesh object k, or k wholly inside body i (BVHs test surfaces only)."""
+        lo, hi, olo, ohi = self._lo[i], self._hi[i], self._obj_lo[k], self._obj_hi[k]
+        t = self._T[i]
+        if np.all(lo >= olo) and np.all(hi <= ohi):
+            p = t[:3, :3] @ self._body_v0[i] + t[:3, 3]
+            if _inside(self._obj_tris[k], p):
+                return True
+        if np.all(olo >= lo) and np.all(ohi <= hi):
+            p = t[:3, :3].T @ (self._obj_v0[k] - t[:3, 3])
+            if _inside(self._body_tris[i], p):
+                return True
+        return False
+
+    def _touches(self, i: int, k: int) -> bool:
+        """Body i touches or overlaps object k (exact primitives, or meshes plus the nesting test)."""
+        prim = self._obj_prims[k]
+        if prim is not None:
+            return fcl.collide(self._body_prims[i], prim, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+        hit = fcl.collide(self._mesh(i), self._obj_objs[k], fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+        return hit or self._nested_in_mesh(i, k)
+
+    def _grasp_only(self, i: int, k: int) -> bool:
+        """All contacts of body i with object k within ``grasp_radius`` of the grasp point (given contact)."""
+        req = fcl.CollisionRequest(num_max_contacts=_GRASP_MAX_CONTACTS, enable_contact=True)
+        res = fcl.CollisionResult()
+        if fcl.collide(self._mesh(i), self._obj_objs[k], req, res) == 0:
+            return False  # contact without surface crossing: the EE is buried in the target
+        if len(res.contacts) >= _GRASP_MAX_CONTACTS:
+            return False  # unseen contacts may lie outside the ball: be conservative
+        pos = np.array([c.pos for c in res.contacts])
+        return bool(np.all(np.linalg.norm(pos - self.grasp_point, axis=1) <= self.grasp_radius))
+
+    def check(self) -> CollisionReport:
+        """Boolean collision of the current placements (see the module docstring for the semantics)."""
+        pairs: list[tuple[str, str]] = []
+        grasp = False
+        eps = 1e-9
+        # Broad phase: AABB overlap, vectorised over all body-object and self pairs.
+        overlap = np.all(
+            (self._lo[:, None] <= self._obj_hi[None] + eps) & (self._obj_lo[None] <= self._hi[:, None] + eps),
+            axis=2,
+        )
+        for i, k in zip(*np.nonzero(overlap), strict=True):
+            if not self._touches(i, k):
+                continue
+            if i == self._ee_index and k == self._target_index and self.grasp_point is not None:
+                if self._grasp_only(i, k):
+                    grasp = True
+                    continue
+            pairs.append((self.body_names[i], self.object_names[k]))
+        if len(self._self_pairs):
+            a, b = self._self_pairs[:, 0], self._self_pairs[:, 1]
+            ov = np.all((self._lo[a] <= self._hi[b] + eps) & (self._lo[b] <= self._hi[a] + eps), axis=1)
+            for i, j in self._self_pairs[ov]:
+                # Convex primitives: fcl's GJK/EPA test is volumetric, nesting included.
+                if fcl.collide(
+                    self._body_prims[i], self._body_prims[j], fcl.CollisionRequest(), fcl.CollisionResult()
+                ):
+                    pairs.append((self.body_names[i], self.body_names[j]))
+        return CollisionReport(is_collision=bool(pairs), pairs=pairs, grasp_contact=grasp)
+
+    # -------------------------------------------------------------------------------- distance
+    def _lower_bounds(self, T: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Lower bound (..., n_bodies, n_objects) of the surface distances: max(sphere, AABB) distance."""
+        c = T[..., :3, 3]
+        d_center = np.linalg.norm(c[..., :, None, :] - self._obj_center, axis=-1)
+        sphere = d_center - self._body_radius[:, None] - self._obj_radius[None, :]
+        box = _aabb_distance(lo[..., :, None, :], hi[..., :, None, :], self._obj_lo, self._obj_hi)
+        return np.maximum(np.maximum(sphere, box), 0.0)
+
+    def _exact(self, i: int, k: int) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+        res = fcl.DistanceResult()
+        req = fcl.DistanceRequest(enable_nearest_points=True)
+        prim = self._obj_prims[k]
+        if prim is not None:
+            d = fcl.distance(self._body_prims[i], prim, req, res)
+        else:
+            d = fcl.distance(self._mesh(i), self._obj_objs[k], req, res)
+            if d > 0 and self._nested_in_mesh(i, k):
+                d = 0.0
+        if d <= 0:
+            return 0.0, None, None
+        return float(d), res.nearest_points[0], res.nearest_points[1]
+
+    def distances(self) -> DistanceReport:
+        """Body-object surface distances of the current placements (exact within ``margin``)."""
+        nb, no = len(self.body_names), len(self.object_names)
+        dist = self._lower_bounds(self._T, self._lo, self._hi)
+        exact = dist < self.margin
+        p_body = np.full((nb, no, 3), np.nan)
+        p_obj = np.full((nb, no, 3), np.nan)
+        for i, k in zip(*np.nonzero(exact), strict=True):
+            d, pa, pb = self._exact(i, k)
+            dist[i, k] = d
+            if pa is not None:
+                p_body[i, k], p_obj[i, k] = pa, pb
+        return DistanceReport(
+            body_names=self.body_names,
+            object_names=self.object_names,
+            distance=dist,
+            nearest_points_body=p_body,
+            nearest_points_object=p_obj,
+            exact=exact,
+            target_column=self._target_index,
+            ee_row=self._ee_index,
+        )
+
+    def _columns(self, include_target: bool) -> np.ndarray:
+        return np.array(
+            [k for k in range(len(self.object_names)) if include_target or k != self._target_index], dtype=int
+        )
+
+    def obstacle_distances_batch(
+        self,
+        placements_batch: Mapping[str, np.ndarray],
+        include_target: bool = False,
+        return_exact: bool = False,
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """Body-obstacle distances for N configurations at once (the planner's path).
+
+        Args:
+            placements_batch: body name -> (N, 4, 4) world placements.
+            include_target: also return the target column (first), else obstacles only.
+            return_exact: also return the (N, n_bodies, n_cols) mask of exactly computed entries.
+
+        Returns:
+            (N, n_bodies, n_cols) distances (m) with the same semantics as :meth:`distances`. The scene's own
+            placements are left unchanged.
+        """
+        T = np.stack([np.asarray(placements_batch[n], dtype=float) for n in self.body_names], axis=1)
+        if T.ndim != 4 or T.shape[2:] != (4, 4):
+            raise ValueError(
+                f"placements_batch values must have shape (N, 4, 4), got {T.shape[:1] + T.shape[2:]}"
+            )
+        cols = self._columns(include_target)
+        lo, hi = self._body_aabbs(T)
+        dist = self._lower_bounds(T, lo, hi)[..., cols]
+        exact = dist < self.margin
+        idx = np.argwhere(exact)
+        if len(idx):
+            saved = (self._T.copy(), self._lo, self._hi)
+            try:
+                for n, i, kc in idx:
+                    k = cols[kc]
+                    self._T[i] = T[n, i]
+                    self._lo = lo[n]
+                    self._hi = hi[n]
+                    self._move(i)
+                    dist[n, i, kc] = self._exact(i, k)[0]
+            finally:
+                self._T[:], self._lo, self._hi = saved
+                for i in range(len(self.body_names)):
+                    self._move(i)
+        return (dist, exact) if return_exact else dist
+
+    def com_center_distances(self, points: np.ndarray, include_target: bool = False) -> np.ndarray:
+        """Paper's CoM-to-obstacle-centre distances: points (N, n_bodies, 3) -> (N, n_bodies, n_cols) (m)."""
+        p = np.asarray(points, dtype=float)
+        if p.ndim < 2 or p.shape[-1] != 3:
+            raise ValueError(f"points must have shape (N, n_bodies, 3), got {p.shape}")
+        centers = self._obj_centers[self._columns(include_target)]
+        return np.linalg.norm(p[..., :, None, :] - centers, axis=-1)
