@@ -1,0 +1,27 @@
+"""Gymnasium environments of cfsr-gym; ids are registered by ``import cfsr_gym``."""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+#: Episode limit (agent steps of 0.1 s): 60 s of simulated time.
+MAX_EPISODE_STEPS = 600
+
+ENV_IDS: dict[str, dict] = {
+    "CFSR/Reach-v0": {},
+    "CFSR/ReachObstacle-v0": {"paper_obstacle": True},
+    "CFSR/RandomReach-v0": {"randomize": True},
+    "CFSR/RandomReachObstacle-v0": {"randomize": True, "random_obstacles": 1},
+}
+
+
+def register_envs() -> None:
+    """Register every id of :data:`ENV_IDS` (idempotent)."""
+    for env_id, kwargs in ENV_IDS.items():
+        if env_id not in registry:
+            register(
+                id=env_id,
+                entry_point="cfsr_gym.envs.cfsr_env:make_cfsr_env",
+                max_episode_steps=MAX_EPISODE_STEPS,
+                kwargs=kwargs,
+            )

@@ -1,0 +1,575 @@
+"""Gymnasium environment of the controlled-floating space robot (CFSR) reaching a grasp point.
+
+## Description
+A 6-DoF actively controlled spacecraft base (0.5 m cube, 200 kg of which 80 kg fuel) carries a 6-joint
+arm and must bring its end-effector to a grasp point on a client spacecraft (Seddaoui & Saaj). The agent
+commands the 12 generalized velocities; an adaptive nonlinear H∞ controller tracks them, moving base and
+arm together through the full base–arm dynamic coupling (Pinocchio), burning fuel for every base
+force and torque. Collisions are checked on meshes (trimesh + python-fcl). Conventions:
+:mod:`cfsr_gym.conventions`.
+
+## Action space
+``Box(-1, 1, (12,), float32)``: the normalised velocity command; ``qdot_cmd = a * velocity_limits``.
+
+| index | meaning | unit (after scaling) | limit |
+|---|---|---|---|
+| 0–2 | base linear velocity r_T_dot (W) | m/s | 0.05 |
+| 3–5 | base Euler-angle rates phi_dot (Z-Y-X) | rad/s | 0.05 |
+| 6–11 | joint velocities theta_dot | rad/s | 0.15 |
+
+Out-of-range actions act as the bound; a wrong shape, NaN or inf raises ``ValueError``.
+
+## Observation space
+``Box(float32)`` of size 70 with finite bounds, laid out by
+:class:`~cfsr_gym.envs.observation.ObservationLayout` (q, qdot, r_e, r_e_dot, r_ef, r_d, d,
+manipulability, clearance per body, 3 obstacle slots (centre + radius), fuel, segment, last action).
+Values are clipped to the bounds. With ``goal_conditioned=True`` it is a ``Dict`` with
+``observation`` (the same vector), ``achieved_goal`` (r_e) and ``desired_goal`` (r_ef), for HER.
+
+## Rewards
+See :mod:`cfsr_gym.envs.task`: ``distance = -1.0 d``, ``progress = 10 (d_prev - d)``,
+``fuel = -100 Δm_fuel``, ``collision = -50``, ``limits = -1 × violations``, ``success = +50``;
+each term in ``info["reward_<term>"]``. With ``goal_conditioned`` the progress term is 0 and the success
+term depends on d only, so that ``compute_reward(achieved_goal, desired_goal, info)`` reproduces the
+reward for relabelled goals.
+
+## Starting state
+The paper's: r_T = [1.4, 0, 0.5] m, phi = 0, theta = 0, at rest, full tank; r_ef = [0.5, 0, 0.5] m.
+Random variants move the grasp point on the target's +X face (±0.15 m), shift the base with it and
+perturb the base (±5 cm, ±3°) and joints (±5°); obstacles are resampled until the start is
+collision-free and every body is at least ``d_sphere`` from them.
+
+## Episode end
+Terminates on success (``d < success_threshold`` (5 mm) and ``|r_e_dot| < success_speed`` (1 cm/s)),
+on a collision (any contact except the end-effector on the grasp point), or on a non-finite state.
+Truncated by ``TimeLimit`` (600 steps = 60 s).
+
+## Arguments
+``gym.make(id, tracking="DT", goal_conditioned=False, randomize=..., paper_obstacle=...,
+random_obstacles=..., obstacles=None, target_mesh=None, disturbance=None, mismatch=None,
+success_threshold=0.005, success_speed=0.01, reward_weights=None, scenario=None, robot_params=None,
+urdf_path=None, inner_dt=0.01, controller_kwargs=None, distance_mode="mesh", render_mode=None,
+render_size=(480, 480))``. ``obstacles`` is a list of obstacle specs (:mod:`cfsr_gym.collision`) or
+dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "center", "extents"}``
+/ ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB) replacing the 0.6 m cube
+(placed with its bounding-box centre at ``target_center``); ``disturbance`` a
+:class:`~cfsr_gym.disturbance.Disturbance` or dict(s) ``{"type": "constant"|"sinusoidal"|"random", ...}``;
+``mismatch`` a :class:`~cfsr_gym.disturbance.ModelMismatch` or a dict of its fields.
+
+## Version history
+* v0: initial release.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from cfsr_gym.collision import (
+    BoxObstacle,
+    CollisionScene,
+    MeshObstacle,
+    Obstacle,
+    SphereObstacle,
+    adjacent_body_pairs,
+    default_target,
+    load_mesh,
+)
+from cfsr_gym.disturbance import (
+    CompositeDisturbance,
+    ConstantDisturbance,
+    Disturbance,
+    ModelMismatch,
+    RandomDisturbance,
+    SinusoidalDisturbance,
+)
+from cfsr_gym.dynamics import RobotModel
+from cfsr_gym.envs import task as task_mod
+from cfsr_gym.envs.observation import ObservationLayout
+from cfsr_gym.params import RobotParams, ScenarioParams, replace_checked
+from cfsr_gym.simulation import TRACKING_MODES, ClosedLoop
+
+CLEARANCE_CAP = 2.0
+AGENT_DT = 0.1
+
+
+@dataclass
+class PlanningView:
+    """What a planner may know (SPEC §8): the nominal model and the scene, never the hidden truth."""
+
+    robot_params: RobotParams
+    scenario: ScenarioParams
+    nominal: RobotModel
+    scene: CollisionScene
+    obstacles: list
+    layout: ObservationLayout
+    agent_dt: float
+    tracking: str
+    velocity_limits: np.ndarray
+
+
+def _obstacle_from_spec(spec: Any, index: int) -> Obstacle:
+    if isinstance(spec, (SphereObstacle, BoxObstacle, MeshObstacle)):
+        return spec
+    if not isinstance(spec, dict) or "type" not in spec:
+        raise ValueError(
+            f"obstacle {index}: expected an obstacle object or a dict with a 'type' key "
+            f"('sphere', 'box' or 'mesh'), got {spec!r}"
+        )
+    spec = dict(spec)
+    kind = spec.pop("type")
+    spec.setdefault("name", f"obstacle{index}")
+    try:
+        if kind == "sphere":
+            return SphereObstacle(**spec)
+        if kind == "box":
+            return BoxObstacle(**spec)
+        if kind == "mesh":
+            return MeshObstacle(**spec)
+    except TypeError as exc:
+        raise ValueError(f"obstacle {index} ({kind}): {exc}") from exc
+    raise ValueError(f"obstacle {index}: unknown type {kind!r}; use 'sphere', 'box' or 'mesh'")
+
+
+_DISTURBANCES = {"constant": ConstantDisturbance, "sinusoidal": SinusoidalDisturbance, "random": RandomDisturbance}
+
+
+def _disturbance_from_spec(spec: Any) -> Disturbance | None:
+    if spec is None or isinstance(spec, Disturbance):
+        return spec
+    if isinstance(spec, (list, tuple)):
+        return CompositeDisturbance([_disturbance_from_spec(s) for s in spec])
+    if not isinstance(spec, dict) or spec.get("type") not in _DISTURBANCES:
+        raise ValueError(
+            f"disturbance must be a Disturbance, a list of them, or a dict with 'type' in "
+            f"{sorted(_DISTURBANCES)}; got {spec!r}"
+        )
+    spec = dict(spec)
+    cls = _DISTURBANCES[spec.pop("type")]
+    try:
+        return cls(**spec)
+    except TypeError as exc:
+        raise ValueError(f"disturbance {cls.__name__}: {exc}") from exc
+
+
+def _mismatch_from_spec(spec: Any) -> ModelMismatch | None:
+    if spec is None or isinstance(spec, ModelMismatch):
+        return spec
+    if not isinstance(spec, dict):
+        raise ValueError(f"mismatch must be a ModelMismatch or a dict of its fields, got {spec!r}")
+    valid = {f.name for f in fields(ModelMismatch)}
+    unknown = set(spec) - valid
+    if unknown:
+        raise ValueError(f"unknown mismatch field(s) {sorted(unknown)}; valid: {sorted(valid)}")
+    return ModelMismatch(**spec)
+
+
+class CFSREnv(gym.Env):
+    """Controlled-floating space robot reach task (see the module docstring for the full reference)."""
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+
+    def __init__(
+        self,
+        tracking: str = "DT",
+        goal_conditioned: bool = False,
+        randomize: bool = False,
+        paper_obstacle: bool = False,
+        random_obstacles: int = 0,
+        obstacles: list | None = None,
+        target_mesh: str | None = None,
+        disturbance: Any = None,
+        mismatch: Any = None,
+        success_threshold: float = 0.005,
+        success_speed: float = 0.01,
+        reward_weights: dict | task_mod.RewardWeights | None = None,
+        scenario: dict | ScenarioParams | None = None,
+        robot_params: dict | RobotParams | None = None,
+        urdf_path: str | None = None,
+        inner_dt: float = 0.01,
+        controller_kwargs: dict | None = None,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (480, 480),
+    ) -> None:
+        super().__init__()
+        if tracking not in TRACKING_MODES:
+            raise ValueError(f"tracking must be one of {TRACKING_MODES}, got {tracking!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
+        for name, val in (("success_threshold", success_threshold), ("success_speed", success_speed)):
+            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
+        self.tracking = tracking
+        self.goal_conditioned = bool(goal_conditioned)
+        self.render_mode = render_mode
+        self.render_size = tuple(int(x) for x in render_size)
+        self.robot_params = (
+            robot_params
+            if isinstance(robot_params, RobotParams)
+            else replace_checked(RobotParams(), **(robot_params or {}))
+        )
+        self.scenario0 = (
+            scenario if isinstance(scenario, ScenarioParams) else replace_checked(ScenarioParams(), **(scenario or {}))
+        )
+        self.scenario = self.scenario0
+        rw = reward_weights
+        self.reward_weights = (
+            rw if isinstance(rw, task_mod.RewardWeights) else task_mod.RewardWeights(**(rw or {}))
+        )
+        self.task_config = task_mod.TaskConfig(
+            randomize=randomize, paper_obstacle=paper_obstacle, random_obstacles=int(random_obstacles)
+        )
+        self.user_obstacles = [_obstacle_from_spec(s, i) for i, s in enumerate(obstacles or [])]
+        if len(self.user_obstacles) + self.task_config.random_obstacles + int(paper_obstacle) > 3:
+            raise ValueError("at most 3 obstacles in total (the observation has 3 obstacle slots)")
+        self.target_mesh_path = target_mesh
+        self._target_mesh = load_mesh(target_mesh) if target_mesh is not None else None
+        self.success_threshold = float(success_threshold)
+        self.success_speed = float(success_speed)
+        self.urdf_path = urdf_path
+        self.inner_dt = float(inner_dt)
+        self._disturbance_spec = disturbance
+        self._mismatch_spec = mismatch
+        self._controller_kwargs = controller_kwargs
+        self.sim = ClosedLoop(
+            tracking=tracking,
+            nominal=RobotModel(self.robot_params, urdf_path),
+            mismatch=_mismatch_from_spec(mismatch),
+            disturbance=_disturbance_from_spec(disturbance),
+            agent_dt=AGENT_DT,
+            inner_dt=self.inner_dt,
+            controller_kwargs=controller_kwargs,
+        )
+        self.plant = self.sim.plant
+        self.layout = ObservationLayout(max_obstacles=3)
+        self._adjacent = adjacent_body_pairs(self.plant)
+        self.velocity_limits = self.robot_params.velocity_limits
+        self.action_space = spaces.Box(-1.0, 1.0, (12,), dtype=np.float32)
+        low, high = self._observation_bounds()
+        flat = spaces.Box(low, high, dtype=np.float32)
+        if self.goal_conditioned:
+            gb = np.full(3, 10.0, dtype=np.float32)
+            self.observation_space = spaces.Dict(
+                {
+                    "observation": flat,
+                    "achieved_goal": spaces.Box(-gb, gb, dtype=np.float32),
+                    "desired_goal": spaces.Box(-gb, gb, dtype=np.float32),
+                }
+            )
+        else:
+            self.observation_space = flat
+        self._renderer = None
+        self.scene: CollisionScene | None = None
+        self.obstacles: list[Obstacle] = []
+        self._reset_state(self.scenario0.q0, np.array(self.scenario0.grasp_point), list(self.user_obstacles))
+
+    # ------------------------------------------------------------------------------------ spaces
+    @property
+    def dt(self) -> float:
+        """Agent step (s)."""
+        return self.sim.agent_dt
+
+    def _observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        sl = self.layout.slices
+        lo = np.full(self.layout.size, -10.0, dtype=np.float32)
+        hi = np.full(self.layout.size, 10.0, dtype=np.float32)
+        lo[sl["q"]][3:] = -2 * np.pi
+        hi[sl["q"]][3:] = 2 * np.pi
+        for name, a, b in (
+            ("qdot", -1.0, 1.0),
+            ("ee_vel", -1.0, 1.0),
+            ("distance", 0.0, 20.0),
+            ("manipulability", 0.0, 10.0),
+            ("clearance", 0.0, CLEARANCE_CAP),
+            ("fuel", 0.0, self.robot_params.fuel_mass),
+            ("segment", 0.0, 2.0),
+            ("last_action", -1.0, 1.0),
+        ):
+            lo[sl[name]], hi[sl[name]] = a, b
+        obs_lo = lo[sl["obstacles"]].reshape(-1, 4)
+        obs_hi = hi[sl["obstacles"]].reshape(-1, 4)
+        obs_lo[:, 3], obs_hi[:, 3] = 0.0, 1.0
+        lo[sl["obstacles"]], hi[sl["obstacles"]] = obs_lo.ravel(), obs_hi.ravel()
+        return lo, hi
+
+    # ------------------------------------------------------------------------------------ episode setup
+    def _make_scene(self, goal: np.ndarray, obstacles: list[Obstacle]) -> CollisionScene:
+        sc = self.scenario
+        if self._target_mesh is not None:
+            mesh = self._target_mesh.copy()
+            center = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
+            tf = np.eye(4)
+            tf[:3, 3] = np.asarray(sc.target_center) - center
+            target: Obstacle = MeshObstacle(mesh=mesh, transform=tf, name="target")
+        else:
+            target = default_target(sc)
+        return CollisionScene(
+            self.plant.body_shapes,
+            target,
+            obstacles,
+            excluded_pairs=self._adjacent,
+            grasp_point=tuple(goal),
+            margin=float(sc.d_sphere),
+        )
+
+    def _reset_state(self, q0: np.ndarray, goal: np.ndarray, obstacles: list[Obstacle]) -> None:
+        self.scenario = replace_checked(self.scenario0, grasp_point=tuple(float(x) for x in goal))
+        self.goal = np.asarray(goal, dtype=float)
+        self.obstacles = obstacles
+        self.scene = self._make_scene(self.goal, obstacles)
+        self.sim.reset(q0)
+        self.last_action = np.zeros(12)
+        self.steps = 0
+        self._update_geometry()
+        self.d_prev = self.d
+        self.history: list[dict] = []
+
+    def _start_ok(self) -> bool:
+        report = self.scene.check()
+        if report.is_collision:
+            return False
+        return not (self.obstacles and float(self.clearance_obstacles.min()) < self.scenario.d_sphere)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        cfg = self.task_config
+        for _attempt in range(200):
+            ep = task_mod.sample_episode(cfg, self.scenario0, self.robot_params, rng)
+            obstacles = list(self.user_obstacles) + ep.obstacles
+            if cfg.random_obstacles:
+                start_ee = self.plant.ee_position(ep.q0)
+                obstacles += [
+                    task_mod.sample_obstacle(cfg, start_ee, ep.grasp_point, rng, len(obstacles) + k)
+                    for k in range(cfg.random_obstacles)
+                ]
+            self._reset_state(ep.q0, ep.grasp_point, obstacles)
+            if self._start_ok() or not (cfg.randomize or cfg.random_obstacles):
+                break
+        else:  # pragma: no cover - would mean the sampling ranges are inconsistent
+            raise RuntimeError("could not sample a collision-free start in 200 tries")
+        self.sim.reset(ep.q0, seed=int(rng.integers(2**31)))
+        self._update_geometry()
+        self.d_prev = self.d
+        obs = self._get_obs()
+        info = self._get_info(collided=False, success=False)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    # ------------------------------------------------------------------------------------ geometry
+    def _update_geometry(self) -> None:
+        """FK, EE state, manipulability, collision and clearances at the current plant state."""
+        q, v = self.sim.q, self.sim.v
+        plant = self.plant
+        plant.forward(q)
+        self.ee = plant.data.oMf[plant.ee_frame].translation.copy()
+        jac = plant.ee_jacobian(q)
+        self.ee_vel = jac[:3] @ v
+        j_rot = jac[:, 3:]
+        self.manipulability = float(np.sqrt(max(np.linalg.det(j_rot @ j_rot.T), 0.0)))
+        self.scene.update(plant.body_placements())
+        self.collision = self.scene.check()
+        dist = self.scene.distances()
+        self.clearance_obstacles = dist.clearance_to_obstacles
+        target = dist.clearance_to_target.copy()
+        if dist.ee_row is not None:
+            target[dist.ee_row] = np.inf  # the EE approaches the target on purpose
+        self.clearance = np.minimum(self.clearance_obstacles, target)
+        self.min_clearance = float(self.clearance.min())
+        self.d = float(np.linalg.norm(self.goal - self.ee))
+        obstacle_clear = float(self.clearance_obstacles.min()) if self.obstacles else np.inf
+        self.segment = task_mod.segment_of(self.d, obstacle_clear, self.scenario)
+
+    def _obstacle_slots(self) -> np.ndarray:
+        slots = np.zeros((self.layout.max_obstacles, 4))
+        for k, ob in enumerate(self.obstacles[: self.layout.max_obstacles]):
+            idx = self.scene.object_names.index(ob.name)
+            slots[k, :3] = ob.center_point
+            slots[k, 3] = self.scene._obj_radius[idx]
+        return slots
+
+    def _get_obs(self):
+        flat = self.layout.encode(
+            q=self.sim.q,
+            qdot=self.sim.v,
+            ee_pos=self.ee,
+            ee_vel=self.ee_vel,
+            goal=self.goal,
+            goal_vec=self.goal - self.ee,
+            distance=self.d,
+            manipulability=self.manipulability,
+            clearance=np.minimum(self.clearance, CLEARANCE_CAP),
+            obstacles=self._obstacle_slots(),
+            fuel=self.sim.fuel_remaining,
+            segment=self.segment,
+            last_action=self.last_action,
+        )
+        space = self.observation_space["observation"] if self.goal_conditioned else self.observation_space
+        flat = np.clip(flat, space.low, space.high)
+        if self.goal_conditioned:
+            return {
+                "observation": flat,
+                "achieved_goal": self.ee.astype(np.float32),
+                "desired_goal": self.goal.astype(np.float32),
+            }
+        return flat
+
+    def _get_info(self, collided: bool, success: bool, result=None, terms=None) -> dict:
+        info = {
+            "is_success": bool(success),
+            "is_collision": bool(collided),
+            "d": self.d,
+            "fuel_used": self.sim.fuel_used,
+            "min_clearance": self.min_clearance,
+            "clearance": self.clearance.copy(),
+            "segment": int(self.segment),
+            "manipulability": self.manipulability,
+            "ee_speed": float(np.linalg.norm(self.ee_vel)),
+            "colliding_pairs": list(self.collision.pairs),
+        }
+        if result is not None:
+            info.update(
+                fuel_step=result.fuel_used_step,
+                tau=result.tau,
+                effort=result.effort,
+                effort_max=result.effort_max,
+                coupling_wrench=result.coupling_wrench,
+                coupling_velocity=result.coupling_velocity,
+                base_mass_estimate=result.base_mass_estimate,
+                tracking_error=result.tracking_error,
+                n_limit_violations=task_mod.limit_violations(self.sim.q, self.robot_params),
+            )
+        for name, value in (terms or {}).items():
+            info[f"reward_{name}"] = value
+        return info
+
+    # ------------------------------------------------------------------------------------ step
+    def _check_action(self, action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (12,):
+            if a.size == 12 and a.ndim == 2 and a.shape[0] == 1:
+                a = a[0]
+            else:
+                raise ValueError(f"action must have shape (12,), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or inf: {a}")
+        return np.clip(a, -1.0, 1.0)
+
+    def step(self, action):
+        a = self._check_action(action)
+        result = self.sim.step(a * self.velocity_limits)
+        self.last_action = a
+        self.steps += 1
+        finite = bool(np.all(np.isfinite(self.sim.q)) and np.all(np.isfinite(self.sim.v)))
+        if finite:
+            self._update_geometry()
+        collided = finite and self.collision.is_collision
+        speed = float(np.linalg.norm(self.ee_vel)) if finite else np.inf
+        success = finite and not collided and bool(
+            task_mod.success_mask(self.d, speed, self.success_threshold, self.success_speed)
+        )
+        n_lim = task_mod.limit_violations(self.sim.q, self.robot_params) if finite else 0
+        terms = task_mod.reward_terms(
+            self.reward_weights, self.d_prev, self.d, result.fuel_used_step, collided, n_lim, success
+        )
+        obs = self._get_obs()
+        if self.goal_conditioned:
+            # The goal terms exactly as compute_reward sees them (float32 goals), so that
+            # reward == compute_reward(achieved_goal, desired_goal, info) bit for bit.
+            d_goal = float(np.linalg.norm(obs["achieved_goal"].astype(float) - obs["desired_goal"]))
+            terms["distance"] = -self.reward_weights.distance * d_goal
+            terms["progress"] = 0.0
+            terms["success"] = self.reward_weights.success * float(d_goal < self.success_threshold)
+        self.d_prev = self.d
+        terminated = bool(success or collided or not finite)
+        info = self._get_info(collided, success, result, terms)
+        info["is_nonfinite"] = not finite
+        if self.goal_conditioned:
+            reward = float(self.goal_reward(obs["achieved_goal"], obs["desired_goal"], info))
+        else:
+            reward = float(sum(terms.values()))
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, False, info
+
+    def goal_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
+        """Vectorised reward for (relabelled) goals: the goal-dependent terms recomputed, the others
+        (fuel, collision, limits) taken from ``info`` (a dict or a sequence of dicts)."""
+        d = np.linalg.norm(np.asarray(achieved_goal, float) - np.asarray(desired_goal, float), axis=-1)
+        w = self.reward_weights
+        reward = -w.distance * d + w.success * (d < self.success_threshold)
+        if info is not None:
+            infos = [info] if isinstance(info, dict) else list(info)
+            other = np.array(
+                [sum(i.get(f"reward_{k}", 0.0) for k in ("fuel", "collision", "limits")) for i in infos]
+            )
+            reward = reward + (other[0] if isinstance(info, dict) else other.reshape(np.shape(d)))
+        return reward
+
+    # ------------------------------------------------------------------------------------ planning / render
+    def planning_view(self) -> PlanningView:
+        """A copy of what a planner may use: nominal model, scene, scenario (SPEC §8)."""
+        return PlanningView(
+            robot_params=self.robot_params,
+            scenario=self.scenario,
+            nominal=self.sim.nominal.copy(),
+            scene=copy.deepcopy(self.scene),
+            obstacles=list(self.obstacles),
+            layout=self.layout,
+            agent_dt=self.dt,
+            tracking=self.tracking,
+            velocity_limits=self.velocity_limits.copy(),
+        )
+
+    def snapshot(self) -> dict:
+        """Geometry of the current state for rendering and replay export."""
+        return {
+            "t": self.sim.t,
+            "q": self.sim.q.copy(),
+            "placements": self.plant.body_placements(),
+            "ee": self.ee.copy(),
+        }
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'.")
+            return None
+        from cfsr_gym.envs.render import SceneRenderer
+
+        if self._renderer is None:
+            self._renderer = SceneRenderer(self.render_size, human=self.render_mode == "human")
+        frame = self._renderer.draw(self)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+
+class CFSRGoalEnv(CFSREnv):
+    """Goal-conditioned variant (``Dict`` observation) with HER's vectorised ``compute_reward``.
+
+    A separate class because SB3 treats any env that defines ``compute_reward`` as a goal env.
+    """
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
+        return self.goal_reward(achieved_goal, desired_goal, info)
+
+
+def make_cfsr_env(goal_conditioned: bool = False, **kwargs) -> CFSREnv:
+    """Registry entry point: the flat env, or :class:`CFSRGoalEnv` with ``goal_conditioned=True``."""
+    cls = CFSRGoalEnv if goal_conditioned else CFSREnv
+    return cls(goal_conditioned=goal_conditioned, **kwargs)

@@ -1,0 +1,212 @@
+"""Headless rendering (matplotlib Agg, no display or GPU), GIF animation and a self-contained 3-D replay.
+
+* :class:`SceneRenderer` draws the base, the arm, the target, obstacles and the grasp point into an
+  RGB array (``render_mode="rgb_array"``) or a window (``"human"``).
+* :func:`save_gif` writes frames as an animated GIF (Pillow).
+* :func:`export_replay_html` writes one HTML file with the trajectory embedded as JSON and a small
+  canvas viewer (drag to rotate, slider / play button): it opens in any browser, offline.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+_BOX_EDGES = [(0, 1), (1, 3), (3, 2), (2, 0), (4, 5), (5, 7), (7, 6), (6, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
+
+
+def _box_corners(extents: np.ndarray, tf: np.ndarray) -> np.ndarray:
+    h = 0.5 * np.asarray(extents)
+    c = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+    return c @ tf[:3, :3].T + tf[:3, 3]
+
+
+def _cylinder_ends(length: float, tf: np.ndarray) -> np.ndarray:
+    axis = tf[:3, 2] * 0.5 * length
+    return np.array([tf[:3, 3] - axis, tf[:3, 3] + axis])
+
+
+def scene_segments(env) -> dict:
+    """Line-segment geometry of the current state (world, m): robot bodies, target, obstacles."""
+    shapes = env.plant.body_shapes
+    placements = env.plant.body_placements()
+    robot = []
+    for name, tf in placements.items():
+        shape = shapes[name]
+        if shape.kind == "box":
+            corners = _box_corners(shape.size, tf)
+            robot += [(corners[i], corners[j], "base") for i, j in _BOX_EDGES]
+        else:
+            ends = _cylinder_ends(shape.size[1], tf)
+            robot.append((ends[0], ends[1], "link"))
+    return {"robot": robot}
+
+
+def static_segments(env) -> list:
+    """Wireframe of the target and obstacles (their meshes' outline edges, decimated)."""
+    out = []
+    scene = env.scene
+    for name, mesh in zip(scene.object_names, scene.object_meshes):
+        kind = "target" if name == "target" else "obstacle"
+        try:
+            edges = mesh.face_adjacency_edges[mesh.face_adjacency_angles > np.radians(20)]
+        except Exception:  # pragma: no cover - degenerate meshes
+            edges = mesh.edges_unique
+        if len(edges) == 0 or len(edges) > 400:  # smooth meshes (spheres): draw 3 great circles
+            c = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
+            r = 0.5 * float(np.max(mesh.bounds[1] - mesh.bounds[0]))
+            t = np.linspace(0, 2 * np.pi, 25)
+            for a, b in ((0, 1), (1, 2), (0, 2)):
+                pts = np.tile(c, (25, 1))
+                pts[:, a] += r * np.cos(t)
+                pts[:, b] += r * np.sin(t)
+                out += [(pts[i], pts[i + 1], kind) for i in range(24)]
+        else:
+            v = mesh.vertices
+            out += [(v[i], v[j], kind) for i, j in edges]
+    return out
+
+
+_COLORS = {"base": "#d4a017", "link": "#1f4e9c", "target": "#777777", "obstacle": "#c0392b"}
+
+
+class SceneRenderer:
+    """Persistent matplotlib 3-D figure redrawn each call (about 20–40 ms per frame)."""
+
+    def __init__(self, size: tuple[int, int] = (480, 480), human: bool = False) -> None:
+        import matplotlib
+
+        if not human:
+            matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        self.plt = plt
+        self.human = human
+        dpi = 80
+        self.fig = plt.figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
+        self.ax = self.fig.add_subplot(111, projection="3d")
+        self.trail: list[np.ndarray] = []
+        self._static = None
+        if human:
+            plt.ion()
+            self.fig.show()
+
+    def draw(self, env) -> np.ndarray:
+        ax = self.ax
+        ax.cla()
+        if env.steps == 0:
+            self.trail = []
+        self.trail.append(env.ee.copy())
+        static = static_segments(env)
+        for p0, p1, kind in static + scene_segments(env)["robot"]:
+            lw = 4 if kind == "link" else 1.2
+            ax.plot(*np.array([p0, p1]).T, color=_COLORS[kind], lw=lw)
+        ax.scatter(*env.goal, color="#27ae60", s=40, marker="*", label="grasp point")
+        tr = np.array(self.trail)
+        ax.plot(*tr.T, color="#8e44ad", lw=1, label="EE path")
+        centre = 0.5 * (env.goal + env.sim.q[:3])
+        r = 0.75
+        ax.set_xlim(centre[0] - r, centre[0] + r)
+        ax.set_ylim(centre[1] - r, centre[1] + r)
+        ax.set_zlim(centre[2] - r, centre[2] + r)
+        ax.set_box_aspect((1, 1, 1))
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        ax.view_init(elev=20, azim=-60)
+        ax.set_title(f"t = {env.sim.t:5.1f} s   d = {env.d * 1000:6.1f} mm", fontsize=9)
+        self.fig.canvas.draw()
+        if self.human:
+            self.fig.canvas.flush_events()
+        buf = np.asarray(self.fig.canvas.buffer_rgba())
+        return buf[..., :3].copy()
+
+    def close(self) -> None:
+        self.plt.close(self.fig)
+
+
+def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> Path:
+    """Write RGB frames (H×W×3 uint8) as an animated GIF."""
+    from PIL import Image
+
+    if not frames:
+        raise ValueError("save_gif needs at least one frame")
+    path = Path(path)
+    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return path
+
+
+_HTML = """<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>cfsr-gym replay</title>
+<style>body{font-family:sans-serif;margin:10px}canvas{border:1px solid #ccc;cursor:grab}</style></head>
+<body><h3>cfsr-gym replay: __TITLE__</h3>
+<canvas id="c" width="720" height="540"></canvas><br>
+<button id="play">play</button> <input id="s" type="range" min="0" value="0" style="width:600px">
+<span id="lbl"></span><p>Drag to rotate, wheel to zoom. Gold: base, blue: arm, grey: target,
+red: obstacles, green star: grasp point, purple: end-effector path.</p>
+<script>
+const D = __DATA__;
+const cv = document.getElementById('c'), g = cv.getContext('2d');
+const col = {base:'#d4a017', link:'#1f4e9c', target:'#777', obstacle:'#c0392b'};
+let az = -0.9, el = 0.35, zoom = 330, k = 0, playing = false;
+const s = document.getElementById('s'); s.max = D.frames.length - 1;
+const ctr = D.center;
+function proj(p) {
+  const x = p[0]-ctr[0], y = p[1]-ctr[1], z = p[2]-ctr[2];
+  const xr = Math.cos(az)*x - Math.sin(az)*y, yr = Math.sin(az)*x + Math.cos(az)*y;
+  const yv = Math.cos(el)*z - Math.sin(el)*yr;
+  return [cv.width/2 + zoom*xr, cv.height/2 - zoom*yv];
+}
+function line(a, b, c, w) { const p = proj(a), q = proj(b); g.strokeStyle = c; g.lineWidth = w;
+  g.beginPath(); g.moveTo(p[0], p[1]); g.lineTo(q[0], q[1]); g.stroke(); }
+function draw() {
+  g.clearRect(0, 0, cv.width, cv.height);
+  for (const [a, b, kd] of D.static) line(a, b, col[kd], 1);
+  const f = D.frames[k];
+  for (const [a, b, kd] of f.seg) line(a, b, col[kd], kd === 'link' ? 5 : 1.5);
+  for (let i = 1; i <= k; i++) line(D.frames[i-1].ee, D.frames[i].ee, '#8e44ad', 1);
+  const gp = proj(D.goal); g.fillStyle = '#27ae60'; g.fillRect(gp[0]-4, gp[1]-4, 8, 8);
+  document.getElementById('lbl').textContent = 't = ' + f.t.toFixed(1) + ' s, d = ' + (f.d*1000).toFixed(1) + ' mm';
+}
+let drag = null;
+cv.onmousedown = e => drag = [e.clientX, e.clientY];
+window.onmouseup = () => drag = null;
+cv.onmousemove = e => { if (!drag) return; az += (e.clientX-drag[0])*0.01; el += (e.clientY-drag[1])*0.01;
+  drag = [e.clientX, e.clientY]; draw(); };
+cv.onwheel = e => { e.preventDefault(); zoom *= e.deltaY < 0 ? 1.1 : 0.9; draw(); };
+s.oninput = () => { k = +s.value; draw(); };
+document.getElementById('play').onclick = () => { playing = !playing; };
+setInterval(() => { if (playing) { k = (k + 1) % D.frames.length; s.value = k; draw(); } }, 100);
+draw();
+</script></body></html>
+"""
+
+
+def _r(a) -> list:
+    return np.round(np.asarray(a, dtype=float), 4).tolist()
+
+
+def record_frame(env) -> dict:
+    """Snapshot of the env's geometry for :func:`export_replay_html`."""
+    seg = [(_r(a), _r(b), k) for a, b, k in scene_segments(env)["robot"]]
+    return {"t": round(float(env.sim.t), 3), "d": float(env.d), "ee": _r(env.ee), "seg": seg}
+
+
+def export_replay_html(env, frames: Sequence[dict], path: str | Path, title: str = "") -> Path:
+    """Write a self-contained HTML replay of recorded frames (:func:`record_frame`) of ``env``'s episode."""
+    if not frames:
+        raise ValueError("export_replay_html needs at least one recorded frame")
+    data = {
+        "frames": list(frames),
+        "static": [(_r(a), _r(b), k) for a, b, k in static_segments(env)],
+        "goal": _r(env.goal),
+        "center": _r(0.5 * (env.goal + np.asarray(frames[0]["ee"]))),
+    }
+    html = _HTML.replace("__DATA__", json.dumps(data, separators=(",", ":"))).replace("__TITLE__", title)
+    path = Path(path)
+    path.write_text(html)
+    return path

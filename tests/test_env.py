@@ -1,0 +1,225 @@
+"""The Gymnasium environment: API checks, determinism, copies, reward bookkeeping, bad input, rendering."""
+
+from __future__ import annotations
+
+import copy
+import inspect
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import cfsr_gym
+from cfsr_gym.envs.cfsr_env import CFSREnv
+from cfsr_gym.envs.task import RewardWeights
+
+IDS = list(cfsr_gym.ENV_IDS)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_gymnasium_check_env_no_warnings(env_id: str) -> None:
+    env = gym.make(env_id)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=True)
+
+
+@pytest.mark.parametrize("env_id", ["CFSR/Reach-v0", "CFSR/RandomReachObstacle-v0"])
+def test_sb3_check_env_no_warnings(env_id: str) -> None:
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_check(gym.make(env_id).unwrapped, warn=True)
+
+
+def test_goal_conditioned_variant_and_compute_reward() -> None:
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    env = gym.make("CFSR/RandomReach-v0", goal_conditioned=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=True)
+        sb3_check(env.unwrapped, warn=True)
+    obs, _ = env.reset(seed=1)
+    for _ in range(3):
+        obs, reward, *_, info = env.step(env.action_space.sample())
+    r = env.unwrapped.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+    assert r == pytest.approx(reward, abs=1e-5)
+    batch = env.unwrapped.compute_reward(
+        np.tile(obs["achieved_goal"], (4, 1)), np.tile(obs["desired_goal"], (4, 1)), [info] * 4
+    )
+    np.testing.assert_allclose(batch, reward, atol=1e-5)
+    # Relabelling with the achieved goal as desired goal gives the success bonus and no distance cost.
+    hit = env.unwrapped.compute_reward(obs["achieved_goal"], obs["achieved_goal"], None)
+    assert hit == pytest.approx(RewardWeights().success)
+
+
+def _rollout(env, seed: int, n: int = 100) -> tuple[np.ndarray, list[float]]:
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    observations, rewards = [obs], []
+    for _ in range(n):
+        obs, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 12).astype(np.float32))
+        observations.append(obs)
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    return np.array(observations), rewards
+
+
+def test_same_seed_identical_rollouts() -> None:
+    o1, r1 = _rollout(gym.make("CFSR/RandomReachObstacle-v0"), 7)
+    o2, r2 = _rollout(gym.make("CFSR/RandomReachObstacle-v0"), 7)
+    np.testing.assert_array_equal(o1, o2)
+    assert r1 == r2
+    o3, _ = _rollout(gym.make("CFSR/RandomReachObstacle-v0"), 8, n=1)
+    assert not np.array_equal(o1[0], o3[0])
+
+
+def test_reset_restores_full_state() -> None:
+    env = gym.make("CFSR/RandomReach-v0")
+    first, _ = env.reset(seed=3)
+    for _ in range(20):
+        env.step(np.ones(12, dtype=np.float32))
+    again, info = env.reset(seed=3)
+    np.testing.assert_array_equal(first, again)
+    assert info["fuel_used"] == 0.0
+    assert env.unwrapped.sim.t == 0.0
+
+
+def test_pickle_and_deepcopy_step_identically() -> None:
+    env = gym.make("CFSR/ReachObstacle-v0").unwrapped
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(np.full(12, 0.3, dtype=np.float32))
+    clones = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+    action = np.linspace(-1, 1, 12).astype(np.float32)
+    ref = env.step(action)
+    for clone in clones:
+        out = clone.step(action)
+        np.testing.assert_array_equal(out[0], ref[0])
+        assert out[1] == ref[1]
+
+
+def test_reward_is_sum_of_terms() -> None:
+    env = gym.make("CFSR/RandomReachObstacle-v0")
+    env.reset(seed=2)
+    for _ in range(10):
+        _, reward, terminated, _, info = env.step(env.action_space.sample())
+        terms = {k: v for k, v in info.items() if k.startswith("reward_")}
+        assert set(terms) == {f"reward_{t}" for t in RewardWeights.__dataclass_fields__}
+        assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
+        if terminated:
+            break
+
+
+def test_documented_defaults_match_code() -> None:
+    sig = inspect.signature(CFSREnv.__init__)
+    doc = CFSREnv.__module__ and inspect.getmodule(CFSREnv).__doc__
+    for name in ("tracking", "success_threshold", "success_speed", "inner_dt", "distance_mode"):
+        if name in sig.parameters:
+            default = sig.parameters[name].default
+            assert f"{name}={default!r}" in doc.replace('"', "'"), name
+    w = RewardWeights()
+    for text in (f"-{w.distance} d", f"{w.progress:g} (d_prev - d)", f"-{w.fuel:g}", f"-{w.collision:g}"):
+        assert text in doc, text
+    assert gym.spec("CFSR/Reach-v0").max_episode_steps == 600
+    env = gym.make("CFSR/Reach-v0")
+    assert env.unwrapped.dt == pytest.approx(0.1)
+    assert env.observation_space.shape == (70,)
+    assert "size 70" in doc
+
+
+def test_bad_actions_raise_clear_errors() -> None:
+    env = gym.make("CFSR/Reach-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(12,\)"):
+        env.step(np.zeros(11))
+    bad = np.zeros(12)
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(bad)
+    bad[3] = np.inf
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(bad)
+    # The failed calls lost nothing: the env still steps from where it was.
+    assert env.unwrapped.steps == 0
+    env.step(np.zeros(12))
+
+
+def test_out_of_range_action_acts_as_bound() -> None:
+    a, b = gym.make("CFSR/Reach-v0"), gym.make("CFSR/Reach-v0")
+    a.reset(seed=0)
+    b.reset(seed=0)
+    big = np.array([5.0, -3.0] + [2.0] * 10)
+    for _ in range(3):
+        oa = a.step(big)[0]
+        ob = b.step(np.clip(big, -1, 1))[0]
+    np.testing.assert_array_equal(oa, ob)
+
+
+def test_bad_kwargs_raise_clear_errors() -> None:
+    with pytest.raises(ValueError, match="tracking"):
+        gym.make("CFSR/Reach-v0", tracking="XX")
+    with pytest.raises(ValueError, match="unknown ScenarioParams field"):
+        gym.make("CFSR/Reach-v0", scenario={"d_saef": 0.1})
+    with pytest.raises(ValueError, match="obstacle 0"):
+        gym.make("CFSR/Reach-v0", obstacles=[{"type": "cone"}])
+    with pytest.raises(FileNotFoundError, match="missing.stl"):
+        gym.make("CFSR/Reach-v0", target_mesh="missing.stl")
+
+
+def test_zero_action_holds_still() -> None:
+    env = gym.make("CFSR/Reach-v0")
+    env.reset(seed=0)
+    q0 = env.unwrapped.sim.q.copy()
+    for _ in range(50):
+        _, _, terminated, _, info = env.step(np.zeros(12))
+    assert not terminated
+    np.testing.assert_allclose(env.unwrapped.sim.q, q0, atol=1e-9)
+    assert info["fuel_used"] < 1e-9
+
+
+def test_pushing_into_target_collides_and_terminates() -> None:
+    env = gym.make("CFSR/Reach-v0")
+    env.reset(seed=0)
+    push = np.zeros(12, dtype=np.float32)
+    push[0] = -1.0  # base towards the target at 5 cm/s: the tip hits the +X face 25 cm above r_ef
+    for k in range(600):
+        _, reward, terminated, truncated, info = env.step(push)
+        if terminated or truncated:
+            break
+    assert terminated and info["is_collision"] and not info["is_success"]
+    assert info["reward_collision"] == -RewardWeights().collision
+    assert ("link5", "target") in [tuple(p) for p in info["colliding_pairs"]]
+    assert 30 <= k <= 45  # 0.158 m at 5 cm/s (plus the ramp-up) = about 3.5 s
+
+
+def test_random_resets_are_collision_free() -> None:
+    env = gym.make("CFSR/RandomReachObstacle-v0").unwrapped
+    sc = env.scenario0
+    goals = []
+    for seed in range(200):
+        env.reset(seed=seed)
+        assert not env.collision.is_collision
+        assert env.clearance_obstacles.min() >= sc.d_sphere
+        goals.append(env.goal)
+    goals = np.array(goals)
+    assert np.all(np.abs(goals[:, 0] - sc.grasp_point[0]) < 1e-12)  # always on the +X face
+    assert goals[:, 1].std() > 0.05 and goals[:, 2].std() > 0.05
+
+
+def test_rgb_array_render_not_blank() -> None:
+    env = gym.make("CFSR/ReachObstacle-v0", render_mode="rgb_array", render_size=(240, 200))
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.shape == (200, 240, 3)
+    colours = np.unique(frame.reshape(-1, 3), axis=0)
+    assert len(colours) > 20  # drawn geometry, not a blank canvas
+    # Robot blue is present.
+    assert np.any((frame[..., 2] > 120) & (frame[..., 0] < 80))
+    env.close()
