@@ -189,14 +189,14 @@ def test_pushing_into_target_collides_and_terminates() -> None:
     env.reset(seed=0)
     push = np.zeros(12, dtype=np.float32)
     push[0] = -1.0  # base towards the target at 5 cm/s: the tip hits the +X face 25 cm above r_ef
-    for k in range(600):
+    for _ in range(600):
         _, reward, terminated, truncated, info = env.step(push)
         if terminated or truncated:
             break
     assert terminated and info["is_collision"] and not info["is_success"]
     assert info["reward_collision"] == -RewardWeights().collision
     assert ("link5", "target") in [tuple(p) for p in info["colliding_pairs"]]
-    assert 30 <= k <= 45  # 0.158 m at 5 cm/s (plus the ramp-up) = about 3.5 s
+    assert 30 <= env.unwrapped.steps <= 45  # 0.158 m at 5 cm/s (plus the ramp-up) = about 3.5 s
 
 
 def test_random_resets_are_collision_free() -> None:

@@ -137,7 +137,11 @@ def _obstacle_from_spec(spec: Any, index: int) -> Obstacle:
     raise ValueError(f"obstacle {index}: unknown type {kind!r}; use 'sphere', 'box' or 'mesh'")
 
 
-_DISTURBANCES = {"constant": ConstantDisturbance, "sinusoidal": SinusoidalDisturbance, "random": RandomDisturbance}
+_DISTURBANCES = {
+    "constant": ConstantDisturbance,
+    "sinusoidal": SinusoidalDisturbance,
+    "random": RandomDisturbance,
+}
 
 
 def _disturbance_from_spec(spec: Any) -> Disturbance | None:
@@ -215,7 +219,9 @@ class CFSREnv(gym.Env):
             else replace_checked(RobotParams(), **(robot_params or {}))
         )
         self.scenario0 = (
-            scenario if isinstance(scenario, ScenarioParams) else replace_checked(ScenarioParams(), **(scenario or {}))
+            scenario
+            if isinstance(scenario, ScenarioParams)
+            else replace_checked(ScenarioParams(), **(scenario or {}))
         )
         self.scenario = self.scenario0
         rw = reward_weights
@@ -472,8 +478,10 @@ class CFSREnv(gym.Env):
             self._update_geometry()
         collided = finite and self.collision.is_collision
         speed = float(np.linalg.norm(self.ee_vel)) if finite else np.inf
-        success = finite and not collided and bool(
-            task_mod.success_mask(self.d, speed, self.success_threshold, self.success_speed)
+        success = (
+            finite
+            and not collided
+            and bool(task_mod.success_mask(self.d, speed, self.success_threshold, self.success_speed))
         )
         n_lim = task_mod.limit_violations(self.sim.q, self.robot_params) if finite else 0
         terms = task_mod.reward_terms(

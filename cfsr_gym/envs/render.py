@@ -170,7 +170,8 @@ function draw() {
   for (const [a, b, kd] of f.seg) line(a, b, col[kd], kd === 'link' ? 5 : 1.5);
   for (let i = 1; i <= k; i++) line(D.frames[i-1].ee, D.frames[i].ee, '#8e44ad', 1);
   const gp = proj(D.goal); g.fillStyle = '#27ae60'; g.fillRect(gp[0]-4, gp[1]-4, 8, 8);
-  document.getElementById('lbl').textContent = 't = ' + f.t.toFixed(1) + ' s, d = ' + (f.d*1000).toFixed(1) + ' mm';
+  const txt = 't = ' + f.t.toFixed(1) + ' s, d = ' + (f.d*1000).toFixed(1) + ' mm';
+  document.getElementById('lbl').textContent = txt;
 }
 let drag = null;
 cv.onmousedown = e => drag = [e.clientX, e.clientY];

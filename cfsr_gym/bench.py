@@ -1,0 +1,218 @@
+"""Benchmarks (``cfsr-bench`` / ``python -m cfsr_gym.bench``): per-call costs and env throughput.
+
+Prints a Markdown report; ``--output BENCHMARKS.md`` writes it with the command that made it. Speed is
+measured here, never asserted in tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from collections.abc import Callable
+from contextlib import contextmanager
+
+import numpy as np
+
+
+def _per_call(fn: Callable[[], object], min_time: float = 0.3, repeat: int = 3) -> float:
+    """Best-of-``repeat`` mean seconds per call of ``fn``."""
+    n = 1
+    while True:
+        t = time.perf_counter()
+        for _ in range(n):
+            fn()
+        el = time.perf_counter() - t
+        if el > min_time / 5 or n > 1e6:
+            break
+        n *= 4
+    best = el / n
+    for _ in range(repeat - 1):
+        t = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t) / n)
+    return best
+
+
+def _fmt_us(s: float) -> str:
+    return f"{s * 1e6:,.1f} µs"
+
+
+def bench_core(lines: list[str]) -> None:
+    import pinocchio as pin
+
+    from cfsr_gym.collision import CollisionScene, SphereObstacle
+    from cfsr_gym.dynamics import RobotModel
+    from cfsr_gym.kinematics import BatchKinematics
+    from cfsr_gym.params import ScenarioParams
+
+    robot = RobotModel()
+    q = ScenarioParams().q0 + np.r_[np.zeros(6), 0.1 * np.ones(6)]
+    v = np.full(12, 0.05)
+    tau = np.zeros(12)
+    m, d = robot.model, robot.data
+
+    def fk_jac():
+        pin.framesForwardKinematics(m, d, q)
+        pin.computeFrameJacobian(m, d, q, robot.ee_frame, pin.LOCAL_WORLD_ALIGNED)
+
+    bk = BatchKinematics(robot)
+    qs = np.tile(q, (1000, 1)) + np.random.default_rng(0).normal(0, 0.05, (1000, 12))
+
+    def batched():
+        fk = bk.forward(qs)
+        bk.ee_jacobian(qs, fk)
+
+    scene = CollisionScene.from_robot(robot, obstacles=[SphereObstacle((0.56, 0.13, 0.6), 0.02, "obstacle0")])
+    scene.update(robot.body_placements(q))
+    rows = [
+        ("Pinocchio FK + EE Jacobian (single)", _per_call(fk_jac)),
+        ("Batched FK + EE Jacobian, per configuration (N=1000)", _per_call(batched) / 1000),
+        ("ABA (`pin.aba`)", _per_call(lambda: pin.aba(m, d, q, v, tau))),
+        ("CRBA (`pin.crba`)", _per_call(lambda: pin.crba(m, d, q))),
+        ("One RK4 step (4 × ABA + Python)", _per_call(lambda: robot.rk4_step(q, v, tau, 0.01))),
+        ("Collision query (`scene.check`, 6 bodies × target + 1 obstacle)", _per_call(scene.check)),
+        (
+            "Distance query (`scene.distances`, broad phase + exact within d_sphere)",
+            _per_call(scene.distances),
+        ),
+        ("Scene update from placements", _per_call(lambda: scene.update(robot.body_placements(q)))),
+    ]
+    lines += ["## Core per-call cost", "", "| operation | time per call |", "|---|---|"]
+    lines += [f"| {name} | {_fmt_us(t)} |" for name, t in rows]
+    lines.append("")
+
+
+@contextmanager
+def _timed(obj, attr: str, acc: dict, key: str):
+    orig = getattr(obj, attr)
+
+    def wrapper(*a, **k):
+        t = time.perf_counter()
+        try:
+            return orig(*a, **k)
+        finally:
+            acc[key] = acc.get(key, 0.0) + time.perf_counter() - t
+
+    setattr(obj, attr, wrapper)
+    try:
+        yield
+    finally:
+        setattr(obj, attr, orig)
+
+
+def _run_env(env, n: int, seed: int = 0) -> float:
+    rng = np.random.default_rng(seed)
+    dim = env.action_space.shape[0]
+    actions = rng.uniform(-1, 1, (n, dim)).astype(np.float32) * 0.3
+    env.reset(seed=seed)
+    t = time.perf_counter()
+    for k in range(n):
+        _, _, term, trunc, _ = env.step(actions[k])
+        if term or trunc:
+            env.reset()
+    return time.perf_counter() - t
+
+
+def bench_env(lines: list[str], n_steps: int) -> None:
+    import gymnasium as gym
+
+    import cfsr_gym  # noqa: F401
+
+    lines += [
+        "## Environment throughput",
+        "",
+        f"Random actions (scaled by 0.3), {n_steps} steps, agent step 0.1 s, inner step 0.01 s.",
+        "",
+        "| env | steps/s | simulated s per wall s |",
+        "|---|---|---|",
+    ]
+    for env_id in ("CFSR/Reach-v0", "CFSR/ReachObstacle-v0"):
+        for wrapped in (False, True):
+            env = gym.make(env_id)
+            target = env if wrapped else env.unwrapped
+            el = _run_env(target, n_steps)
+            sps = n_steps / el
+            label = f"`{env_id}` ({'gym.make' if wrapped else 'unwrapped'}, {env.unwrapped.tracking})"
+            lines.append(f"| {label} | {sps:,.0f} | {sps * env.unwrapped.dt:,.0f} |")
+    # Per-step breakdown on the unwrapped paper env.
+    env = gym.make("CFSR/Reach-v0").unwrapped
+    acc: dict[str, float] = {}
+    sim = env.sim
+    with (
+        _timed(sim.controller, "compute", acc, "controller"),
+        _timed(sim.plant, "rk4_step", acc, "dynamics (plant RK4)"),
+        _timed(env.scene.__class__, "check", acc, "collision check"),
+        _timed(env.scene.__class__, "distances", acc, "distance query"),
+        _timed(env, "_get_obs", acc, "observation"),
+    ):
+        total = _run_env(env, n_steps)
+    lines += ["", "Per-step cost breakdown (`CFSR/Reach-v0`, unwrapped):", "", "| part | µs per env step |"]
+    lines.append("|---|---|")
+    for key, val in acc.items():
+        lines.append(f"| {key} | {val / n_steps * 1e6:,.0f} |")
+    other = total - sum(acc.values())
+    lines.append(f"| rest (reference, fuel, FK/Jacobian, bookkeeping) | {other / n_steps * 1e6:,.0f} |")
+    lines.append(f"| **total** | {total / n_steps * 1e6:,.0f} |")
+    # MuJoCo anchor.
+    try:
+        anchor = gym.make("Reacher-v5")
+        el = _run_env(anchor.unwrapped, n_steps * 4)
+        sps = n_steps * 4 / el
+        lines.append("")
+        lines.append(
+            f"Anchor: Gymnasium MuJoCo `Reacher-v5` unwrapped, same loop: **{sps:,.0f} steps/s** "
+            f"({sps * anchor.unwrapped.dt:,.0f} simulated s per wall s, dt = {anchor.unwrapped.dt} s)."
+        )
+    except Exception as exc:  # mujoco missing
+        lines.append(
+            f"\nAnchor `Reacher-v5` not run: {type(exc).__name__}: {exc} (pip install 'cfsr-gym[bench]')."
+        )
+    lines.append("")
+
+
+def bench_planner(lines: list[str], n_steps: int) -> None:
+    try:
+        from planners.bench import planner_benchmark_lines
+    except ImportError as exc:
+        lines += ["## Planner", "", f"not measured ({exc})", ""]
+        return
+    lines += planner_benchmark_lines(n_steps)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="cfsr-bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--env-steps", type=int, default=2000, help="env steps per throughput run")
+    parser.add_argument("--planner-steps", type=int, default=60, help="planner steps to time")
+    parser.add_argument("--skip-planner", action="store_true")
+    parser.add_argument("--output", "-o", help="write the report (Markdown) to this file")
+    args = parser.parse_args(argv)
+    if args.env_steps < 10 or args.planner_steps < 1:
+        parser.error("--env-steps must be >= 10 and --planner-steps >= 1")
+    import pinocchio
+
+    cmd = "cfsr-bench " + " ".join(argv if argv is not None else sys.argv[1:])
+    lines = [
+        "# Benchmarks",
+        "",
+        f"Command: `{cmd.strip()}`  ",
+        f"Machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}, "
+        f"Pinocchio {pinocchio.__version__}, numpy {np.__version__}; single process.",
+        "",
+    ]
+    bench_core(lines)
+    bench_env(lines, args.env_steps)
+    if not args.skip_planner:
+        bench_planner(lines, args.planner_steps)
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.output:
+        with open(args.output, "w") as fh:
+            fh.write(text)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
