@@ -125,6 +125,7 @@ class RobotModel:
         self.geom_data = self.geom_model.createData()
         self._base_joint = 1
         self._base_com = self.model.inertias[self._base_joint].lever.copy()
+        self._unit_cube_inertia = np.eye(3) * self.params.base_side**2 / 6.0
         self.fuel = float(self.params.fuel_mass if fuel is None else fuel)
         self.set_fuel(self.fuel)
 
@@ -134,17 +135,20 @@ class RobotModel:
         if not np.isfinite(fuel) or fuel < -1e-12 or fuel > self.params.fuel_mass + 1e-9:
             raise ValueError(f"fuel must lie in [0, {self.params.fuel_mass}] kg, got {fuel}")
         self.fuel = max(float(fuel), 0.0)
-        m = self.params.base_dry_mass + self.fuel
-        self.model.inertias[self._base_joint] = pin.Inertia(
-            m, self._base_com, self.params.base_inertia(self.fuel)
-        )
+        self._set_base_inertia(self.params.base_dry_mass + self.fuel)
 
     def set_base_mass(self, mass: float) -> None:
         """Set the total base mass (kg) directly (e.g. a controller's estimate); inertia scales with it."""
         if not np.isfinite(mass) or mass <= 0:
             raise ValueError(f"base mass must be finite and > 0, got {mass}")
-        inertia = np.eye(3) * mass * self.params.base_side**2 / 6.0
-        self.model.inertias[self._base_joint] = pin.Inertia(float(mass), self._base_com, inertia)
+        self._set_base_inertia(float(mass))
+
+    def _set_base_inertia(self, mass: float) -> None:
+        # Uniform cube about the CoM: I = m a^2 / 6 I3 (params.base_inertia), without validation since
+        # the closed loop calls it at the inner rate.
+        self.model.inertias[self._base_joint] = pin.Inertia(
+            mass, self._base_com, self._unit_cube_inertia * mass
+        )
 
     @property
     def base_mass(self) -> float:
@@ -172,16 +176,19 @@ class RobotModel:
         return new
 
     def __getstate__(self):
+        # Every body's inertia is saved, so edited models (mismatch, payload, fuel) survive pickling.
+        inertias = [(float(y.mass), np.array(y.lever), np.array(y.inertia)) for y in self.model.inertias]
         return {
             "params": self.params,
             "urdf_path": str(self.urdf_path),
             "fuel": self.fuel,
-            "inertia_mass": self.base_mass,
+            "inertias": inertias,
         }
 
     def __setstate__(self, state):
         self.__init__(state["params"], state["urdf_path"], state["fuel"])
-        self.set_base_mass(state["inertia_mass"])
+        for j, (m, c, inertia) in enumerate(state["inertias"]):
+            self.model.inertias[j] = pin.Inertia(m, c, inertia)
 
     # ------------------------------------------------------------------------------------ kinematics
     def forward(self, q: np.ndarray) -> None:
@@ -295,7 +302,11 @@ class RobotModel:
         ``integrate`` is plain addition for this root joint (conventions), so the state update is
         vector arithmetic.
         """
-        f = self.forward_dynamics
+        model, data, aba = self.model, self.data, pin.aba
+
+        def f(qq, vv, tt):
+            return aba(model, data, qq, vv, tt).copy()
+
         k1v = f(q, v, tau)
         k1q = v
         k2q = v + 0.5 * dt * k1v

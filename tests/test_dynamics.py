@@ -219,6 +219,13 @@ def test_model_copies_are_independent() -> None:
     assert r.base_mass == pytest.approx(200.0) and r2.base_mass == pytest.approx(200.0)
     assert r3.base_mass == pytest.approx(130.0)
     np.testing.assert_allclose(r2.ee_position(Q0), r.ee_position(Q0))
+    # Edited inertias (model mismatch, payload) survive pickling.
+    import pinocchio as pin
+
+    r3.model.inertias[7] = pin.Inertia(3.0, np.array([-0.05, 0, 0]), np.eye(3) * 1e-3)
+    r4 = pickle.loads(pickle.dumps(r3))
+    assert r4.total_mass == pytest.approx(r3.total_mass) == pytest.approx(130.0 + 19.0 + 2.0)
+    np.testing.assert_allclose(r4.mass_matrix(Q0), r3.mass_matrix(Q0), atol=1e-12)
 
 
 def test_bad_urdf_is_clear_error(tmp_path) -> None:

@@ -1,0 +1,474 @@
+r"""Adaptive nonlinear H-infinity tracking controller (Chen, Lee & Feng 1994 form), SPEC §6.
+
+Conventions (q, qdot, tau, the Euler-rate torque ``tau_phi``) are those of :mod:`cfsr_gym.conventions`.
+
+Design
+------
+Plant: ``D(q) qddot + C(q, qdot) qdot = tau + w`` (zero gravity). Tracking error ``e = q - q_d`` and the
+error state ``x = [e_dot, e, int e]`` per coordinate.
+
+1. **Riccati gains.** For every coordinate ``i`` the error system with the disturbance in the acceleration
+   channel is ``x_dot = A x + B (u + w_a)`` with ``A = [[0,0,0],[1,0,0],[0,1,0]]``, ``B = [1,0,0]^T``,
+   ``u = e_ddot - w_a``. With weights ``Q_i = diag(q1, q2, q3)`` (on ``e_dot, e, int e``), ``R_i`` and the
+   attenuation level ``gamma`` the H-infinity ARE
+
+   ``A^T P + P A + Q - P B (R^{-1} - gamma^{-2}) B^T P = 0``
+
+   is solved by ``scipy.linalg.solve_continuous_are`` with ``R_eff = (R^{-1} - gamma^{-2})^{-1}``; it needs
+   ``R < gamma^2``. The central H-infinity state feedback is ``u = -R^{-1} B^T P x = -(k_v e_dot + k_p e +
+   k_i int e)``; it guarantees, for zero initial error,
+   ``int (x^T Q x + u^T R u) dt <= gamma^2 int |w_a|^2 dt`` (``tests/test_controller.py`` measures it).
+
+2. **Passivity (sliding) form.** The closed-loop polynomial ``l^3 + k_v l^2 + k_p l + k_i`` is factored
+   as ``(l + k)(l^2 + L1 l + L2)`` (``k`` = its fastest real root). With
+   ``s = e_dot + L1 e + L2 int e`` (Chen-Lee-Feng ``s = T11 e_dot + T12 e + T13 int e`` with ``T11 = 1``),
+   ``qdot_r = qdot_d - L1 e - L2 int e`` (so ``s = qdot - qdot_r``), ``qddot_r = qddot_d - L1 e_dot - L2 e``:
+
+   ``tau = D_hat(q) qddot_r + C_hat(q, qdot) qdot_r - K_s s``,  ``K_s = k D_hat(q)``.
+
+   With an exact model ``D (s_dot + k s) + C s = w``, i.e. ``e_ddot = u + D^{-1} w - D^{-1} C s`` — the
+   linear design above up to the (passive, velocity-quadratic) Coriolis term, which is negligible at the
+   robot's speed limits. ``D_hat, C_hat`` come from the controller's OWN nominal
+   :class:`~cfsr_gym.dynamics.RobotModel` (a separate instance from the plant): ``D_hat`` from ``crba``,
+   ``C_hat qdot_r`` the Christoffel product (``D_dot - 2C`` skew-symmetric) from two RNEA calls,
+   ``C(v) b = (h(v + b) - h(v - b)) / 4`` with ``h(w) = nonLinearEffects(q, w)`` (exact, since the
+   Christoffel form satisfies ``C(x) y = C(y) x``).
+
+3. **Adaptation of the base mass.** The base and the fuel are uniform cubes at the base CoM, so the base
+   body's inertia is ``m_b c I3`` with ``c = a^2/6`` (isotropic) and D, C are affine in ``m_b``:
+   ``D = D(m_0) + (m_b - m_0) D_u``, ``D_u = blkdiag(I3, c E^T E, 0)``,
+   ``C_u(qdot) y = blkdiag(0, c E^T (E_dot(qdot) y + E_dot(y) qdot) / 2, 0)`` (``E = E(phi)`` of
+   :func:`~cfsr_gym.conventions.euler_zyx_rate_matrix`, ``E_dot(w)`` its derivative along the rates ``w``;
+   the Christoffel factorization, checked in the tests against
+   :meth:`~cfsr_gym.dynamics.RobotModel.coriolis_matrix`). The regressor is therefore
+   ``Y_b = D_u qddot_r + C_u qdot_r`` — no acceleration measurement. Update (Slotine-Li, with the
+   Lyapunov function ``V = 1/2 s^T D s + (m_hat - m_b)^2 / (2 Gamma)``):
+
+   ``m_hat_dot = -Gamma Y_b^T s``,  projected onto ``[m_min, m_max]``,
+
+   and ``D_hat = D(m_0) + (m_hat - m_0) D_u`` (same for ``C_hat``). The estimate is
+   :attr:`HInfController.base_mass_estimate`.
+
+4. **Saturation (SPEC §2.2).** The base force ``F_sc`` is clipped per axis at ``max_base_force`` (10 N);
+   the *physical* base torque ``n_sc = E(phi)^{-T} tau_phi`` is clipped per axis at ``max_base_torque``
+   (2 N m) and mapped back, ``tau_phi = E^T n_sc``; joint torques at ``max_joint_torque`` (20 N m).
+   Anti-windup (our choice): a coordinate whose command saturated does not integrate its error, and the
+   adaptation is frozen while any base channel saturates (the applied torque is then not the one the
+   Lyapunov argument assumes).
+
+Defaults: ``q_weights = (1, 25, 25)``, ``r_weight = 0.1``, ``gamma = 1`` give ``k_v = 7.93``,
+``k_p = 23.28``, ``k_i = 16.67`` (closed-loop poles ``-3.45 ± 2.07 j, -1.03``), ``k = 1.03``,
+``L1 = 6.90``, ``L2 = 16.17``; ``adaptation_gain = 2e5``; base-mass bounds ``[0.5, 1.5] m_0``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import scipy.linalg
+from scipy.linalg.lapack import dpotrf as _dpotrf
+from scipy.linalg.lapack import dpotrs as _dpotrs
+
+from cfsr_gym.conventions import NQ
+from cfsr_gym.dynamics import RobotModel
+
+_A = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+_B = np.array([[1.0], [0.0], [0.0]])
+_NO_SAT = np.zeros(12, dtype=bool)
+_NO_SAT.flags.writeable = False
+
+
+def hinf_gains(q_weights, r_weight: float, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Solve the per-coordinate H-infinity ARE; return ``(P, K)``, ``u = -K x``, ``x = [e_dot, e, int e]``.
+
+    Args:
+        q_weights: ``(q1, q2, q3)`` >= 0 on ``(e_dot, e, int e)`` (``q3 > 0`` for a stabilising solution).
+        r_weight: control weight R > 0.
+        gamma: attenuation level; must satisfy ``gamma > sqrt(R)``.
+
+    Raises:
+        ValueError: inadmissible weights or ``gamma <= sqrt(R)``.
+    """
+    qw = np.asarray(q_weights, dtype=float)
+    if qw.shape != (3,) or not np.all(np.isfinite(qw)) or np.any(qw < 0) or qw[2] <= 0:
+        raise ValueError(f"q_weights must be 3 finite weights >= 0 with q3 > 0, got {q_weights!r}")
+    if not (math.isfinite(r_weight) and r_weight > 0):
+        raise ValueError(f"r_weight must be finite and > 0, got {r_weight!r}")
+    if not (math.isfinite(gamma) and gamma > 0):
+        raise ValueError(f"gamma must be finite and > 0, got {gamma!r}")
+    if gamma**2 <= r_weight:
+        raise ValueError(
+            f"gamma must exceed sqrt(R) = {math.sqrt(r_weight):.6g} (got gamma={gamma}); the weights are "
+            "inadmissible: raise gamma or lower r_weight."
+        )
+    r_eff = 1.0 / (1.0 / r_weight - 1.0 / gamma**2)
+    try:
+        p = scipy.linalg.solve_continuous_are(_A, _B, np.diag(qw), np.array([[r_eff]]))
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ValueError(f"H-infinity Riccati equation has no stabilising solution: {exc}") from exc
+    k = (_B.T @ p / r_weight).ravel()
+    if not np.all(np.isfinite(p)) or np.any(np.linalg.eigvals(_A - _B @ k[None, :]).real >= 0):
+        raise ValueError("H-infinity Riccati solution is not stabilising; check the weights and gamma.")
+    return p, k
+
+
+def _factor(k: np.ndarray) -> tuple[float, float, float]:
+    """Factor ``l^3 + kv l^2 + kp l + ki = (l + ks)(l^2 + L1 l + L2)``; return ``(ks, L1, L2)``."""
+    roots = np.roots([1.0, k[0], k[1], k[2]])
+    real = roots[np.abs(roots.imag) < 1e-9 * max(1.0, np.abs(roots).max())].real
+    ks = float(-real.min())  # fastest real root
+    return ks, float(k[0] - ks), float(k[2] / ks)
+
+
+def _per_coordinate(x, shape: tuple[int, ...], name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    try:
+        return np.broadcast_to(a, shape).copy()
+    except ValueError:
+        raise ValueError(f"{name} must broadcast to shape {shape}, got shape {a.shape}") from None
+
+
+class HInfController:
+    """Adaptive nonlinear H-infinity tracking controller for base and arm together (module docstring).
+
+    Args:
+        model: the controller's nominal model (its own instance; never the plant). Its base mass at
+            :meth:`reset` is ``m_0`` and the initial estimate.
+        q_weights: Riccati state weights ``(q1, q2, q3)`` on ``(e_dot, e, int e)``; one triple or a (12, 3)
+            array (per coordinate). Default ``(1, 25, 25)``.
+        r_weight: control weight R, scalar or (12,). Default 0.1.
+        gamma: attenuation level (> sqrt(R)). Default 1.0.
+        adaptation_gain: Gamma of the base-mass update (kg s^3/m^2). Default 2e5; 0 disables adaptation.
+        base_mass_bounds: projection interval ``(m_min, m_max)`` (kg); default ``(0.5 m_0, 1.5 m_0)``.
+        anti_windup: freeze integration/adaptation of saturated channels. Default True.
+
+    Attributes:
+        base_mass_estimate: current ``m_hat`` (kg).
+        e, s, integral: last error, sliding variable and error integral (12,).
+        tau_unsat: last unsaturated generalized torque; ``saturated``: per-coordinate bool mask.
+        force, torque: last applied physical base force (N, W) and torque ``n_sc`` (N m, W), lists of 3.
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        q_weights=(1.0, 25.0, 25.0),
+        r_weight=0.1,
+        gamma: float = 1.0,
+        adaptation_gain: float = 2e5,
+        base_mass_bounds: tuple[float, float] | None = None,
+        anti_windup: bool = True,
+    ) -> None:
+        if not isinstance(model, RobotModel):
+            raise ValueError(f"model must be a cfsr_gym.dynamics.RobotModel, got {type(model).__name__}")
+        qw = _per_coordinate(q_weights, (NQ, 3), "q_weights")
+        rw = _per_coordinate(r_weight, (NQ,), "r_weight")
+        gamma = float(gamma)
+        self.gamma = gamma
+        self.q_weights, self.r_weight = qw, rw
+        self.gains = np.zeros((NQ, 3))  # k_v, k_p, k_i
+        self.riccati = np.zeros((NQ, 3, 3))
+        cache: dict[tuple, tuple] = {}
+        for i in range(NQ):
+            key = (*qw[i], rw[i])
+            if key not in cache:
+                cache[key] = hinf_gains(qw[i], rw[i], gamma)
+            self.riccati[i], self.gains[i] = cache[key]
+        fac = np.array([_factor(g) for g in self.gains])
+        self.k_s, self.lam1, self.lam2 = fac[:, 0].copy(), fac[:, 1].copy(), fac[:, 2].copy()
+        kv, kp, ki = self.gains.T
+        z = np.zeros((NQ, NQ))
+        dg = np.diag
+        self._W = np.block(
+            [
+                [dg(kv), dg(kp), dg(ki)],
+                [z, dg(self.lam1), dg(self.lam2)],
+                [dg(self.lam1), dg(self.lam2), z],
+            ]
+        )
+        if not (math.isfinite(adaptation_gain) and adaptation_gain >= 0):
+            raise ValueError(f"adaptation_gain must be finite and >= 0, got {adaptation_gain!r}")
+        self.adaptation_gain = float(adaptation_gain)
+        self._bounds_arg = base_mass_bounds
+        self.anti_windup = bool(anti_windup)
+        self.model = model
+        p = model.params
+        self._c = p.base_side**2 / 6.0
+        self._fmax, self._nmax, self._tmax = p.max_base_force, p.max_base_torque, p.max_joint_torque
+        self.reset()
+
+    # ------------------------------------------------------------------------------------ state
+    def reset(self, base_mass_estimate: float | None = None) -> None:
+        """Clear the integral and restart the estimate at ``base_mass_estimate`` (default: the nominal)."""
+        self.m0 = self.model.base_mass
+        lo, hi = self._bounds_arg if self._bounds_arg is not None else (0.5 * self.m0, 1.5 * self.m0)
+        if not (0 < lo <= hi and math.isfinite(hi)):
+            raise ValueError(f"base_mass_bounds must satisfy 0 < m_min <= m_max, got {(lo, hi)}")
+        self.base_mass_bounds = (float(lo), float(hi))
+        m = self.m0 if base_mass_estimate is None else float(base_mass_estimate)
+        if not math.isfinite(m):
+            raise ValueError(f"base_mass_estimate must be finite, got {base_mass_estimate!r}")
+        self.base_mass_estimate = min(max(m, lo), hi)
+        self.integral = np.zeros(NQ)
+        self.e = np.zeros(NQ)
+        self.s = np.zeros(NQ)
+        self.tau_unsat = np.zeros(NQ)
+        self.saturated = np.zeros(NQ, dtype=bool)
+        self.force = [0.0, 0.0, 0.0]
+        self.torque = [0.0, 0.0, 0.0]
+        self._q = None
+
+    # ------------------------------------------------------------------------------------ model
+    def prepare(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Evaluate the nominal model at the measured state: ``D(m_0)``, ``C(m_0)`` and ``E(phi)`` terms."""
+        mdl, dat = self.model.model, self.model.data
+        self._D0 = pin.crba(mdl, dat, q).copy()
+        sz, cz = math.sin(q[3]), math.cos(q[3])
+        sy, cy = math.sin(q[4]), math.cos(q[4])
+        self._trig = (sz, cz, sy, cy, float(v[3]), float(v[4]), float(v[5]))
+        self._q, self._v = q, v
+
+    def _coriolis_product(self, b: np.ndarray) -> np.ndarray:
+        """Christoffel ``C(q, qdot) b`` of the nominal model (m_0) at the prepared state, from two RNEA calls.
+
+        For the Christoffel factorization ``C(x) y = C(y) x``, so ``C(v) b = (h(v + b) - h(v - b)) / 4``
+        with ``h(w) = C(w) w`` (``nonLinearEffects``). ``pin.computeCoriolisMatrix`` is not used: it is
+        wrong for the composite root joint in Pinocchio 4.1 (see :meth:`RobotModel.coriolis_matrix`).
+        """
+        mdl, dat, q, v = self.model.model, self.model.data, self._q, self._v
+        hp = pin.nonLinearEffects(mdl, dat, q, v + b).copy()
+        return (hp - pin.nonLinearEffects(mdl, dat, q, v - b)) * 0.25
+
+    def _base_term(self, x, y) -> list[float]:
+        """``D_u x + C_u y`` (6 base entries, in the unit-base-mass model; module docstring)."""
+        sz, cz, sy, cy, wz, wy = self._trig[:6]
+        c = self._c
+        # E x_phi + (E_dot(v) y_phi + E_dot(y) v_phi) / 2 with phi = [z, y, x]
+        # (conventions.euler_zyx_rate_matrix); E_dot(w) is E's time derivative along the rates w.
+        xz, xy, xx = x[3], x[4], x[5]
+        yz, yy, yx = y[3], y[4], y[5]
+        vx = self._trig[6]
+        w0 = -sz * xy + cz * cy * xx
+        w1 = cz * xy + sz * cy * xx
+        w2 = xz - sy * xx
+        # E_dot(v) y
+        w0 += 0.5 * (-cz * wz * yy + (-sz * wz * cy - cz * sy * wy) * yx)
+        w1 += 0.5 * (-sz * wz * yy + (cz * wz * cy - sz * sy * wy) * yx)
+        w2 += 0.5 * (-cy * wy * yx)
+        # E_dot(y) v
+        w0 += 0.5 * (-cz * yz * wy + (-sz * yz * cy - cz * sy * yy) * vx)
+        w1 += 0.5 * (-sz * yz * wy + (cz * yz * cy - sz * sy * yy) * vx)
+        w2 += 0.5 * (-cy * yy * vx)
+        # E^T @ w
+        return [
+            x[0],
+            x[1],
+            x[2],
+            c * w2,
+            c * (-sz * w0 + cz * w1),
+            c * (cz * cy * w0 + sz * cy * w1 - sy * w2),
+        ]
+
+    @property
+    def mass_matrix(self) -> np.ndarray:
+        """``D_hat`` (12x12) at the prepared state, with the current base-mass estimate."""
+        d = self._D0.copy()
+        dm = self.base_mass_estimate - self.m0
+        if dm != 0.0:
+            sz, cz, sy, cy = self._trig[:4]
+            e = np.array([[0.0, -sz, cz * cy], [0.0, cz, sz * cy], [1.0, 0.0, -sy]])
+            d[0:3, 0:3] += dm * np.eye(3)
+            d[3:6, 3:6] += (dm * self._c) * (e.T @ e)
+        return d
+
+    def coupling_matrix(self) -> np.ndarray:
+        """``K = -D_sc^-1 D_scm`` of the nominal model (with the current mass estimate) at the prepared q."""
+        d = self.mass_matrix
+        return -np.linalg.solve(d[:6, :6], d[:6, 6:])
+
+    def coupling_reference(
+        self, theta_dot: np.ndarray, theta_ddot: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """DCT base-reference terms ``(K theta_dot, d/dt(K theta_dot))`` at the prepared state.
+
+        ``d/dt(K theta_dot) = K theta_ddot + K_dot theta_dot`` with
+        ``K_dot = -D_sc^-1 (D_sc_dot K + D_scm_dot)``; ``D_dot`` is a forward difference of CRBA along
+        ``qdot`` (step ``1e-7`` s) for the nominal part plus the analytic base-mass part, all with the
+        current base-mass estimate.
+        """
+        d0 = self._D0
+        d_sc = d0[:6, :6]
+        d_scm = d0[:6, 6:]
+        h = 1e-7
+        ddot = (pin.crba(self.model.model, self.model.data, self._q + h * self._v)[:6] - d0[:6]) * (1.0 / h)
+        dm = self.base_mass_estimate - self.m0
+        if dm != 0.0:
+            sz, cz, sy, cy, wz, wy = self._trig[:6]
+            e = np.array([[0.0, -sz, cz * cy], [0.0, cz, sz * cy], [1.0, 0.0, -sy]])
+            edot = np.array(
+                [
+                    [0.0, -cz * wz, -sz * wz * cy - cz * sy * wy],
+                    [0.0, -sz * wz, cz * wz * cy - sz * sy * wy],
+                    [0.0, 0.0, -cy * wy],
+                ]
+            )
+            d_sc = d_sc.copy()
+            d_sc[0, 0] += dm
+            d_sc[1, 1] += dm
+            d_sc[2, 2] += dm
+            d_sc[3:6, 3:6] += (dm * self._c) * (e.T @ e)
+            ete = (dm * self._c) * (e.T @ edot)
+            ddot[3:6, 3:6] += ete + ete.T
+        # D_sc is SPD: one Cholesky factorisation, two triangular solves (LAPACK, no numpy overhead)
+        chol, info = _dpotrf(d_sc, lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError("nominal base inertia D_sc is not positive definite")
+        vel = -_dpotrs(chol, d_scm @ theta_dot, lower=1)[0]
+        acc = -_dpotrs(chol, d_scm @ theta_ddot + ddot[:, :6] @ vel + ddot[:, 6:] @ theta_dot, lower=1)[0]
+        return vel, acc
+
+    # ------------------------------------------------------------------------------------ control
+    def compute(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        q_d: np.ndarray,
+        qd_d: np.ndarray,
+        qdd_d: np.ndarray,
+        dt: float,
+        prepared: bool = False,
+        validate: bool = True,
+        base_actuated: bool = True,
+    ) -> np.ndarray:
+        """Saturated generalized torque ``tau = [F_sc, tau_phi, tau_m]`` for the reference; advance by ``dt``.
+
+        Args:
+            q, v: measured state (12,) each.
+            q_d, qd_d, qdd_d: reference position, velocity, acceleration (12,) each.
+            dt: time until the next call (s): the integral and the estimate are advanced by it.
+            prepared: True if :meth:`prepare` was already called with this ``q, v``.
+            validate: check shapes and finiteness (the closed loop validates its command once instead).
+            base_actuated: False when the thrusters cannot act (empty tank): the base rows of tau are
+                zeroed by choosing the base acceleration a free base will have,
+                ``tau_m -= D_scm^T D_sc^-1 tau_base``, so the arm still tracks; base integral and
+                adaptation are frozen.
+
+        Raises:
+            ValueError: wrong shape or non-finite input.
+        """
+        if validate:
+            for name, x in (("q", q), ("v", v), ("q_d", q_d), ("qdot_d", qd_d), ("qddot_d", qdd_d)):
+                if getattr(x, "shape", None) != (NQ,):
+                    raise ValueError(f"{name} must be a numpy array of shape ({NQ},), got {np.shape(x)}")
+            if not math.isfinite(q_d.sum() + qd_d.sum() + qdd_d.sum() + q.sum() + v.sum()):
+                raise ValueError(
+                    "controller input contains NaN or inf: "
+                    f"q={q}, v={v}, q_d={q_d}, qdot_d={qd_d}, qddot_d={qdd_d}"
+                )
+            if not (dt > 0 and math.isfinite(dt)):
+                raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+        if not prepared or self._q is not q:
+            self.prepare(q, v)
+        e = q - q_d
+        edot = v - qd_d
+        # One matvec for the three feedback combinations (module docstring):
+        # r = [kv edot + kp e + ki int e ; L1 e + L2 int e ; L1 edot + L2 e]
+        r = self._W @ np.concatenate((edot, e, self.integral))
+        a = qdd_d - r[:NQ]
+        pe = r[NQ : 2 * NQ]
+        qd_r = qd_d - pe
+        s = edot + pe
+        tau = self._D0 @ a + self._coriolis_product(qd_r)
+        dm = self.base_mass_estimate - self.m0
+        if dm != 0.0:
+            tau[:6] += dm * np.array(self._base_term(a, qd_r))
+        if not base_actuated:
+            d = self.mass_matrix
+            tau[6:] -= d[:6, 6:].T @ np.linalg.solve(d[:6, :6], tau[:6])
+            tau[:6] = 0.0
+        self.tau_unsat = tau
+        out = tau.copy()
+
+        # --- saturation: base force per axis, physical base torque per axis, joints
+        tl = tau.tolist()
+        sat_base = False
+        sat_joint = False
+        fmax = self._fmax
+        f0, f1, f2 = tl[0], tl[1], tl[2]
+        if abs(f0) > fmax or abs(f1) > fmax or abs(f2) > fmax:
+            sat_base = True
+            f0, f1, f2 = (min(max(x, -fmax), fmax) for x in (f0, f1, f2))
+            out[0], out[1], out[2] = f0, f1, f2
+        sz, cz, sy, cy = self._trig[:4]
+        tz, ty, tx = tl[3], tl[4], tl[5]
+        # n = E^{-T} tau_phi (closed form for intrinsic Z-Y-X; singular only at cos(phi_y) = 0)
+        nx = (sy * cz * tz + cz * tx) / cy - sz * ty
+        ny = (sy * sz * tz + sz * tx) / cy + cz * ty
+        nz = tz
+        nmax = self._nmax
+        if abs(nx) > nmax or abs(ny) > nmax or abs(nz) > nmax:
+            sat_base = True
+            nx = min(max(nx, -nmax), nmax)
+            ny = min(max(ny, -nmax), nmax)
+            nz = min(max(nz, -nmax), nmax)
+            out[3] = nz
+            out[4] = -sz * nx + cz * ny
+            out[5] = cz * cy * nx + sz * cy * ny - sy * nz
+        tmax = self._tmax
+        tj = tl[6:]
+        if max(tj) > tmax or min(tj) < -tmax:
+            sat_joint = True
+            out[6:] = np.clip(out[6:], -tmax, tmax)
+        self.force = [f0, f1, f2]
+        self.torque = [nx, ny, nz]
+        if not base_actuated:
+            sat_base = True
+            self.force = [0.0, 0.0, 0.0]
+            self.torque = [0.0, 0.0, 0.0]
+        if sat_base or sat_joint:
+            sat = np.zeros(NQ, dtype=bool)
+            if sat_base:
+                sat[0:3] = (np.abs(tau[0:3]) > fmax) if base_actuated else True
+                sat[3:6] = True
+            if sat_joint:
+                sat[6:] = np.abs(tau[6:]) > tmax
+            self.saturated = sat
+        else:
+            self.saturated = _NO_SAT
+
+        # --- adaptation (projected gradient) and integral (conditional integration)
+        if self.adaptation_gain > 0 and not (self.anti_windup and sat_base):
+            qdd_r = qdd_d - r[2 * NQ :]
+            y = self._base_term(qdd_r, qd_r)
+            sl = s[:6].tolist()
+            ys = y[0] * sl[0] + y[1] * sl[1] + y[2] * sl[2] + y[3] * sl[3] + y[4] * sl[4] + y[5] * sl[5]
+            m = self.base_mass_estimate - self.adaptation_gain * ys * dt
+            lo, hi = self.base_mass_bounds
+            self.base_mass_estimate = min(max(m, lo), hi)
+        if self.anti_windup and (sat_base or sat_joint):
+            self.integral = self.integral + np.where(self.saturated, 0.0, e) * dt
+        else:
+            self.integral = self.integral + e * dt
+        self.e, self.s = e, s
+        self._q = None
+        return out
+
+    def effort(self, tau: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Physical efforts ``[F_sc, n_sc, tau_m]`` (12,) of a generalized torque at configuration ``q``."""
+        sz, cz = math.sin(q[3]), math.cos(q[3])
+        sy, cy = math.sin(q[4]), math.cos(q[4])
+        tz, ty, tx = tau[3], tau[4], tau[5]
+        out = np.array(tau, dtype=float)
+        out[3] = (sy * cz * tz + cz * tx) / cy - sz * ty
+        out[4] = (sy * sz * tz + sz * tx) / cy + cz * ty
+        out[5] = tz
+        return out
+
+    def closed_loop_matrices(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(A_cl, B, C_z)`` of the linear design of coordinate ``i``: ``z = [Q^1/2 x; R^1/2 u]``."""
+        k = self.gains[i][None, :]
+        a_cl = _A - _B @ k
+        cz = np.vstack([np.diag(np.sqrt(self.q_weights[i])), -math.sqrt(self.r_weight[i]) * k])
+        return a_cl, _B.copy(), cz
