@@ -107,8 +107,8 @@ class SceneRenderer:
         ax.scatter(*env.goal, color="#27ae60", s=40, marker="*", label="grasp point")
         tr = np.array(self.trail)
         ax.plot(*tr.T, color="#8e44ad", lw=1, label="EE path")
-        centre = 0.5 * (env.goal + env.sim.q[:3])
-        r = 0.75
+        centre = 0.5 * (np.asarray(env.scenario.target_center) + env.sim.q[:3])
+        r = 0.85
         ax.set_xlim(centre[0] - r, centre[0] + r)
         ax.set_ylim(centre[1] - r, centre[1] + r)
         ax.set_zlim(centre[2] - r, centre[2] + r)
@@ -211,3 +211,52 @@ def export_replay_html(env, frames: Sequence[dict], path: str | Path, title: str
     path = Path(path)
     path.write_text(html)
     return path
+
+
+def record_episode(
+    env_id: str, out_dir: str | Path, seed: int = 0, steps: int = 60, policy=None, stride: int = 2, **kwargs
+) -> dict[str, Path]:
+    """Run an episode (random actions unless ``policy(obs) -> action`` is given) and save a first
+    frame (PNG), an animation (GIF) and a 3-D replay (HTML) under ``out_dir``."""
+    import gymnasium as gym
+    from PIL import Image
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    env = gym.make(env_id, render_mode="rgb_array", **kwargs)
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    base = env.unwrapped
+    frames, replay = [env.render()], [record_frame(base)]
+    for k in range(steps):
+        action = policy(obs) if policy is not None else env.action_space.sample()
+        obs, _, terminated, truncated, _ = env.step(action)
+        replay.append(record_frame(base))
+        if k % stride == stride - 1:
+            frames.append(env.render())
+        if terminated or truncated:
+            break
+    stem = env_id.split("/")[-1]
+    paths = {
+        "frame": out / f"{stem}-frame.png",
+        "gif": out / f"{stem}-random.gif",
+        "html": out / f"{stem}-replay.html",
+    }
+    Image.fromarray(frames[0]).save(paths["frame"])
+    save_gif(frames, paths["gif"], fps=10 // stride)
+    export_replay_html(base, replay, paths["html"], title=f"{env_id}, seed {seed}")
+    env.close()
+    return paths
+
+
+if __name__ == "__main__":  # pragma: no cover - docs media: python -m cfsr_gym.envs.render
+    import argparse
+
+    ap = argparse.ArgumentParser(description="Save a frame, a GIF and an HTML replay of a random episode")
+    ap.add_argument("--env", default="CFSR/ReachObstacle-v0")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--steps", type=int, default=80)
+    ap.add_argument("--out", default="docs")
+    a = ap.parse_args()
+    for kind, p in record_episode(a.env, a.out, a.seed, a.steps).items():
+        print(f"{kind}: {p}")
