@@ -1,0 +1,12 @@
+"""The paper's NSGA-II trajectory generator (Seddaoui & Saaj, §2, Table 1) and its SB3-style agent.
+
+* :mod:`planners.problem` — one agent step as a vectorised pymoo ``Problem`` (objectives, constraints,
+  every interpretation of the paper).
+* :mod:`planners.nsga2` — :class:`~planners.nsga2.NSGA2Planner` (``predict`` like an SB3 policy).
+* :mod:`planners.rollout` — a stand-in planning view and an ideal-tracking rollout (no env).
+* :mod:`planners.run` — the ``cfsr-plan`` CLI; :mod:`planners.figures` — the paper's Figs. 6–20.
+"""
+
+from planners.nsga2 import NSGA2Planner, PlannerState, StepDiagnostics
+
+__all__ = ["NSGA2Planner", "PlannerState", "StepDiagnostics"]

@@ -27,10 +27,10 @@ from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFET
 from cfsr_gym.params import RobotParams, ScenarioParams
 
 #: The paper-scenario obstacle of ``CFSR/ReachObstacle-v0``: a 2 cm-radius sphere beside the straight
-#: end-effector path from r_e(0) = [0.658, 0, 0.75] to r_ef = [0.5, 0, 0.5]. The straight path passes
-#: 0.07 m from its surface (link 5's surface: inside the 0.1 m keep-out zone), while the start (0.16 m)
-#: and the goal pose (~0.12 m) are outside it.
-PAPER_OBSTACLE = SphereObstacle(center=(0.56, 0.13, 0.60), radius=0.02, name="obstacle0")
+#: end-effector path from r_e(0) = [0.658, 0, 0.75] to r_ef = [0.5, 0, 0.5]. The straight path brings
+#: link 5's surface to ~0.08 m of it (inside the 0.1 m keep-out zone), while the start (~0.155 m) and a
+#: straight-in goal pose (~0.13 m) are outside it.
+PAPER_OBSTACLE = SphereObstacle(center=(0.56, 0.14, 0.62), radius=0.02, name="obstacle0")
 
 
 @dataclass(frozen=True)
@@ -122,12 +122,16 @@ def sample_obstacle(
 
 
 def segment_of(d: float, obstacle_clearance: float, scenario: ScenarioParams) -> int:
-    """Paper Table 1: collision avoidance if any body is within d_sphere of an obstacle, else safety if
-    d < d_safe, else obstacle-free. (Avoidance first: near an obstacle, avoiding it has priority.)"""
-    if obstacle_clearance < scenario.d_sphere:
-        return SEGMENT_AVOID
+    """Paper Table 1 segment: safety if d < d_safe, else collision avoidance if any body is within
+    d_sphere of an obstacle, else obstacle-free.
+
+    Safety first (our choice, shared by the env and the planner): the safety rows are what make the
+    robot arrive slowly, and the planner keeps the keep-out rows active there while an obstacle is near.
+    """
     if d < scenario.d_safe:
         return SEGMENT_SAFETY
+    if obstacle_clearance < scenario.d_sphere:
+        return SEGMENT_AVOID
     return SEGMENT_FREE
 
 

@@ -1,0 +1,505 @@
+r"""The paper's NSGA-II trajectory generator as an SB3-style agent (:class:`NSGA2Planner`).
+
+Per agent step (paper Table 1, SPEC §8) the planner reads the observation (q, goal; layout
+:class:`~cfsr_gym.envs.observation.ObservationLayout`), builds a :class:`~planners.problem.StepProblem` for
+the current segment and runs pymoo's NSGA-II on ``qdot(t+1)``. The problem, its objectives, constraints,
+segment rules and every interpretation of the paper are documented in :mod:`planners.problem`. This
+module adds:
+
+Choice (paper §3 "weighted objectives")
+    One solution from the final non-dominated feasible set: objectives are normalised to [0, 1] over that
+    set (ideal and nadir of the set; a constant objective counts 0) and the paper's weights
+    (0.3, 0.2, 0.1, 0.1, 0.1, 0.2) pick the smallest weighted sum (``selection="weighted_sum"``, default) or
+    the smallest ASF value (``selection="asf"``, pymoo's ``ASF`` with ``1/w``). Without f6 the first five
+    weights are renormalised to sum to 1. With no feasible candidate pymoo's optimum is the least-infeasible
+    one (smallest summed, tolerance-scaled violation); it is used and ``feasible=False`` / ``cv`` are
+    recorded. In the collision-avoidance segment, where Table 1 drops the d-decrease constraint, the
+    choice is made among the feasible candidates of the final population that do decrease d, when there
+    are any (our choice: without it the f1/f6 compromise drifted away from a grasp point that itself lies
+    in the warning zone, ReachObstacle-v0: d 0.30 -> 0.39 m in 60 s).
+
+Smoothing (paper §2.4, exponential smoothing)
+    ``qdot_cmd(t+1) = alpha qdot_sel + (1 - alpha) qdot_cmd(t)``, ``alpha = smoothing`` (default 0.3; 1
+    disables it), then clipped to the step's search box. alpha = 0.3 was chosen on Reach-v0 /
+    ReachObstacle-v0 (DT and DCT): it halves the fuel of alpha = 0.7 (the choice among the Pareto set
+    jitters from step to step, and every base-velocity jitter costs thrust) at ~15 % more steps. The
+    convex combination keeps the rate constraints; if it is *more* infeasible than the selected solution
+    (e.g. it loses the d-decrease), the selected
+    solution is sent instead (``smoothed=False`` in the diagnostics).
+
+Safety-segment rate bound (our addition, ``safety_rate="auto"``)
+    Table 1 drops the rate rows (8) in the safety segment; then the chosen base velocity jumps by up to
+    ~0.009 m/s per step, and with the env's cosine reference blend that asks 219 kg for ~30 N, three
+    times the 10 N thrust limit (measured: saturated thrust spikes, ~40 % of the episode's fuel). A step of
+    ``10 N / 219 kg * 0.1 s / (pi/2) = 0.0029 m/s`` is what the thrusters can follow, so the safety
+    segment keeps ``|r_T_dot(t+1) - r_T_dot(t)| <= eps1`` and ``<= eps2`` for the attitude and joint
+    rates (eps2 lets the ceiling fall fast enough). Measured on Reach-v0 DT (seed 0): peak thrust
+    10 N (saturated) -> 2.2 N; fuel 0.021 -> 0.029 kg and 141 -> 151 steps, i.e. it buys a reference the
+    thrusters can follow with a little fuel. ``safety_rate=None`` restores Table 1.
+
+Warm start (our improvement)
+    The initial population of step t+1 is the previous step's final non-dominated set, mapped to the same
+    relative place in the new search box (the box moves with the command every step; clipping the old
+    points into it piles them up on its faces and made the warm start *worse* than a uniform start), the
+    previous command, Gaussian jitter around it (sigma = a quarter of the box width) and at least
+    ``random_fraction`` uniform samples. ``warm_start=False`` gives a uniform initialisation. Measured on
+    the Reach-v0 DT episode (151 steps, the same per-step problems solved both ways for 20 generations):
+    the best feasible f1 after 1 warm generation is 45 µm above the best found, vs 192 µm cold (84 µm
+    after 10 cold generations); reaching within 10 µm of it takes 7.5 generations warm vs > 20 cold.
+    The run stops after ``n_gen`` generations or earlier, once at least ``min_gen`` have run, a feasible
+    candidate exists and the best feasible f1 improved by less than ``f1_tol`` over the last ``patience``
+    generations.
+
+Determinism
+    Each step's pymoo seed and initial-population draws come from ``SeedSequence((seed, episode, step))``,
+    so the same seed on the same observations gives identical actions, independent of wall time.
+
+The planner only uses the env's planning view (``env.unwrapped.planning_view()``: nominal model, scene,
+parameters), never the plant truth.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pymoo.algorithms.moo.nsga2 import NSGA2
+from pymoo.core.termination import NoTermination
+from pymoo.decomposition.asf import ASF
+from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+
+from cfsr_gym.conventions import NQ
+from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_SAFETY, ObservationLayout
+from cfsr_gym.envs.task import segment_of
+from cfsr_gym.kinematics import BatchKinematics
+from planners.problem import (
+    DISTANCE_MODES,
+    TRACKING_MODES,
+    StepContext,
+    StepEvaluator,
+    StepProblem,
+    com_distances,
+    primitive_distances,
+)
+
+SELECTIONS = ("weighted_sum", "asf")
+
+
+@dataclass
+class PlannerState:
+    """Mutable per-episode state of the planner (returned by :meth:`NSGA2Planner.predict`)."""
+
+    qdot_cmd: np.ndarray
+    """Last command qdot (12,) (= action times velocity limits)."""
+    base_total: np.ndarray
+    """Last total base velocity (6,): the command, plus the coupling velocity in DCT."""
+    qdot_entry: np.ndarray | None = None
+    """|command| on entering the safety segment; None outside it."""
+    pareto_x: np.ndarray | None = None
+    """Previous step's final non-dominated set (M, 12) in box coordinates ([-1, 1] over its search box),
+    for the warm start."""
+    step: int = 0
+    episode: int = 0
+
+
+@dataclass
+class StepDiagnostics:
+    """What one planning step did (also appended to :attr:`NSGA2Planner.history`)."""
+
+    step: int
+    segment: int
+    d: float
+    d_pred: float
+    feasible: bool
+    cv: float
+    objectives: np.ndarray
+    """Chosen f1..f6 (6,), NaN for an inactive f6."""
+    n_gen: int
+    n_evals: int
+    time_s: float
+    qdot_cmd: np.ndarray
+    action: np.ndarray
+    smoothed: bool
+    violated: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        out = {}
+        for k, v in self.__dict__.items():
+            out[k] = v.tolist() if isinstance(v, np.ndarray) else v
+        return out
+
+
+def _planning_view(source: Any) -> Any:
+    """The planning view of an env, a wrapped env, an SB3 VecEnv or a view itself."""
+    if hasattr(source, "robot_params") and hasattr(source, "nominal"):
+        return source
+    for env in (source, getattr(source, "unwrapped", None)):
+        if env is not None and hasattr(env, "planning_view"):
+            return env.planning_view()
+    if hasattr(source, "envs"):  # SB3 DummyVecEnv
+        return source.envs[0].unwrapped.planning_view()
+    if hasattr(source, "env_method"):  # SB3 SubprocVecEnv
+        return source.env_method("planning_view", indices=[0])[0]
+    raise TypeError(f"cannot get a planning view from {type(source).__name__}: it has no planning_view()")
+
+
+class NSGA2Planner:
+    """NSGA-II trajectory generator of Seddaoui & Saaj as an SB3-compatible policy.
+
+    Args:
+        env: the env (or wrapper, SB3 VecEnv, or a planning view) whose ``planning_view()`` it reads on
+            every episode start.
+        pop_size: NSGA-II population.
+        n_gen: most generations per agent step.
+        weights: objective weights f1..f6; default the scenario's (paper: 0.3, 0.2, 0.1, 0.1, 0.1, 0.2).
+        seed: base seed (same seed + same observations -> same actions).
+        distance_mode: ``"mesh"`` (FCL scene, default), ``"com"`` (paper's CoM-to-centre) or ``"capsule"``.
+        tracking: ``"DT"`` / ``"DCT"``; default the view's.
+        smoothing: exponential-smoothing factor alpha in (0, 1].
+        selection: ``"weighted_sum"`` or ``"asf"``.
+        warm_start: seed each step from the previous Pareto set.
+        min_gen, patience, f1_tol: early stop (see module docstring); ``patience=0`` disables it.
+        random_fraction: share of uniform samples in a warm-started population.
+        ceiling_floor: safety-ceiling floor as a fraction of the velocity limits (0 = SPEC §8's ceiling).
+        safety_rate: per-step rate bound kept in the safety segment: ``"auto"`` (eps1 for r_T_dot, eps2
+            for the rest), None (none, as Table 1), a number or 12 numbers (m/s, rad/s per step).
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        pop_size: int = 40,
+        n_gen: int = 10,
+        weights: tuple[float, ...] | None = None,
+        seed: int = 0,
+        distance_mode: str = "mesh",
+        tracking: str | None = None,
+        smoothing: float = 0.3,
+        selection: str = "weighted_sum",
+        warm_start: bool = True,
+        min_gen: int = 2,
+        patience: int = 2,
+        f1_tol: float = 1e-6,
+        random_fraction: float = 0.25,
+        ceiling_floor: float = 0.0,
+        safety_rate: str | float | np.ndarray | None = "auto",
+    ) -> None:
+        if distance_mode not in DISTANCE_MODES:
+            raise ValueError(f"distance_mode must be one of {DISTANCE_MODES}, got {distance_mode!r}")
+        if tracking is not None and tracking not in TRACKING_MODES:
+            raise ValueError(f"tracking must be one of {TRACKING_MODES}, got {tracking!r}")
+        if selection not in SELECTIONS:
+            raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
+        if not 0 < smoothing <= 1:
+            raise ValueError(f"smoothing (alpha) must lie in (0, 1], got {smoothing}")
+        if pop_size < 4 or n_gen < 1:
+            raise ValueError(f"need pop_size >= 4 and n_gen >= 1, got {pop_size}, {n_gen}")
+        if weights is not None and len(weights) != 6:
+            raise ValueError(f"weights must have 6 entries (f1..f6), got {len(weights)}")
+        self.env = env
+        self.pop_size = int(pop_size)
+        self.n_gen = int(n_gen)
+        self.weights_arg = None if weights is None else np.asarray(weights, dtype=float)
+        self.seed = int(seed)
+        self.distance_mode = distance_mode
+        self.tracking_arg = tracking
+        self.smoothing = float(smoothing)
+        self.selection = selection
+        self.warm_start = bool(warm_start)
+        self.min_gen = int(min_gen)
+        self.patience = int(patience)
+        self.f1_tol = float(f1_tol)
+        self.random_fraction = float(random_fraction)
+        self.ceiling_floor = float(ceiling_floor)
+        self.safety_rate = safety_rate
+        self.history: list[StepDiagnostics] = []
+        self.last_info: StepDiagnostics | None = None
+        self._state: PlannerState | None = None
+        self._episode = -1
+        self.view = None
+
+    # ------------------------------------------------------------------------------ setup per episode
+    def reset(
+        self,
+        view: Any | None = None,
+        qdot0: np.ndarray | None = None,
+        obstacle_slots: np.ndarray | None = None,
+    ) -> PlannerState:
+        """Start an episode: re-read the planning view and clear the state.
+
+        Args:
+            view: a planning view; default ``env``'s.
+            qdot0: the velocity the robot has now (the first step's "previous command").
+            obstacle_slots: the observation's obstacle field (K×4: centre, bounding radius) used by the
+                ``"com"`` and ``"capsule"`` distances; default the view's obstacle objects.
+        """
+        self.view = view if view is not None else _planning_view(self.env)
+        v = self.view
+        self.scenario = v.scenario
+        self.robot_params = v.robot_params
+        self.vmax = np.asarray(getattr(v, "velocity_limits", v.robot_params.velocity_limits), dtype=float)
+        self.dt = float(v.agent_dt)
+        self.tracking = self.tracking_arg or getattr(v, "tracking", "DT")
+        self.layout: ObservationLayout = getattr(v, "layout", None) or ObservationLayout()
+        self.nominal = v.nominal
+        self.kin = BatchKinematics(self.nominal)
+        self.weights = (
+            self.weights_arg if self.weights_arg is not None else np.asarray(self.scenario.weights, float)
+        )
+        if obstacle_slots is not None:
+            slots = np.asarray(obstacle_slots, dtype=float).reshape(-1, 4)
+            slots = slots[np.any(slots != 0.0, axis=1)]
+            self._centers, self._radii = slots[:, :3].copy(), slots[:, 3].copy()
+        else:
+            obstacles = list(getattr(v, "obstacles", None) or [])
+            self._centers = np.array([_center(o) for o in obstacles]).reshape(-1, 3)
+            self._radii = np.array([float(getattr(o, "radius", 0.0)) for o in obstacles])
+        self._distance_fn, self._n_obstacles = self._make_distance_fn(getattr(v, "scene", None))
+        scene = getattr(v, "scene", None)
+        self.evaluator = StepEvaluator(
+            self.kin,
+            self.robot_params,
+            self.scenario,
+            self.dt,
+            self._distance_fn,
+            grasp_radius=float(getattr(scene, "grasp_radius", 0.05)),
+            ceiling_floor=self.ceiling_floor,
+            safety_rate=self._safety_rate(),
+            velocity_limits=self.vmax,
+        )
+        self._episode += 1
+        q0 = np.zeros(NQ) if qdot0 is None else np.asarray(qdot0, dtype=float)
+        self._state = PlannerState(qdot_cmd=q0.copy(), base_total=q0[:6].copy(), episode=self._episode)
+        return self._state
+
+    def _safety_rate(self) -> np.ndarray | None:
+        if isinstance(self.safety_rate, str):
+            if self.safety_rate != "auto":
+                raise ValueError(
+                    f"safety_rate must be 'auto', None, a number or 12 numbers, got {self.safety_rate!r}"
+                )
+            sc = self.scenario
+            return np.array([sc.eps1] * 3 + [sc.eps2] * 9)
+        return (
+            None if self.safety_rate is None else np.broadcast_to(np.asarray(self.safety_rate, float), (NQ,))
+        )
+
+    def _make_distance_fn(self, scene):
+        mode = self.distance_mode
+        if mode == "mesh":
+            if scene is None:
+                raise ValueError(
+                    "distance_mode='mesh' needs the view's collision scene; use 'capsule' or 'com'"
+                )
+            n_obs = len(scene.obstacle_names)
+            return (lambda fk: scene.obstacle_distances_batch(fk.body_placements)), n_obs
+        n_obs = len(self._centers)
+        if n_obs == 0:
+            return None, 0
+        if mode == "com":
+            return (lambda fk: com_distances(fk, self._centers, self._radii)), n_obs
+        shapes, names = self.nominal.body_shapes, self.nominal.body_names
+        return (lambda fk: primitive_distances(fk, shapes, self._centers, self._radii, names)), n_obs
+
+    # ------------------------------------------------------------------------------ one step
+    def context(self, q: np.ndarray, goal: np.ndarray, state: PlannerState) -> StepContext:
+        """The step context at configuration ``q`` (segment from d and obstacle distances at t)."""
+        sc = self.scenario
+        fk = self.kin.forward(q[None])
+        d = float(np.linalg.norm(goal - fk.ee_pos[0]))
+        near = False
+        if self._distance_fn is not None and self._n_obstacles > 0:
+            near = bool(np.min(self._distance_fn(fk)) < sc.d_sphere)
+        # One rule for env and planner (cfsr_gym.envs.task.segment_of): safety first.
+        segment = segment_of(d, 0.0 if near else np.inf, sc)
+        if segment == SEGMENT_SAFETY:
+            if state.qdot_entry is None:
+                state.qdot_entry = np.abs(np.concatenate([state.base_total, state.qdot_cmd[6:]]))
+        else:
+            state.qdot_entry = None
+        coupling = self.nominal.coupling_matrix(q) if self.tracking == "DCT" else None
+        return StepContext.make(
+            q=q,
+            qdot_prev=state.qdot_cmd,
+            base_total_prev=state.base_total,
+            goal=goal,
+            d=d,
+            segment=segment,
+            obstacles_near=near,
+            n_obstacles=self._n_obstacles,
+            coupling=coupling,
+            qdot_entry=state.qdot_entry,
+            tracking=self.tracking,
+        )
+
+    def initial_population(self, problem: StepProblem, state: PlannerState, rng: np.random.Generator):
+        xl, xu = problem.xl, problem.xu
+        n = self.pop_size
+        if not self.warm_start:
+            return xl + rng.random((n, NQ)) * (xu - xl)
+        seeds = [np.clip(state.qdot_cmd, xl, xu)[None]]
+        if state.pareto_x is not None and len(state.pareto_x):
+            k = min(len(state.pareto_x), n // 2)
+            # Same place relative to the box: the box moves with the command every step, and clipping
+            # the old points into it would pile them up on its faces.
+            seeds.append(0.5 * (xl + xu) + state.pareto_x[:k] * 0.5 * (xu - xl))
+        x = np.concatenate(seeds)
+        n_rand = max(int(round(self.random_fraction * n)), n - len(x) - (n // 4))
+        n_jit = max(n - len(x) - n_rand, 0)
+        jit = np.clip(state.qdot_cmd + rng.normal(size=(n_jit, NQ)) * 0.25 * (xu - xl), xl, xu)
+        rand = xl + rng.random((n - len(x) - n_jit, NQ)) * (xu - xl)
+        return np.concatenate([x, jit, rand])[:n]
+
+    def _choose(self, F: np.ndarray) -> int:
+        w = self.weights[: F.shape[1]]
+        w = w / w.sum()
+        lo, hi = F.min(axis=0), F.max(axis=0)
+        span = hi - lo
+        nf = np.where(span > 1e-15, (F - lo) / np.where(span > 1e-15, span, 1.0), 0.0)
+        if self.selection == "asf":
+            return int(ASF().do(nf, 1.0 / w).argmin())
+        return int(np.argmin(nf @ w))
+
+    def _prefer_progress(self, pop, ctx: StepContext, X: np.ndarray, F: np.ndarray):
+        """Collision-avoidance segment: choose among the feasible candidates that decrease d, if any.
+
+        Table 1 drops the d-decrease constraint here so that the arm can step back to get round an
+        obstacle; we keep it as a preference (our choice), so d still falls whenever that is possible
+        without breaking the keep-out rows. Returns the non-dominated subset used for the choice.
+        """
+        feas = pop.get("CV")[:, 0] <= 0
+        Xp, Fp = pop.get("X")[feas], pop.get("F")[feas]
+        closer = Fp[:, 0] < ctx.d
+        if not closer.any():
+            return X, F
+        Xc, Fc = Xp[closer], Fp[closer]
+        front = NonDominatedSorting().do(Fc, only_non_dominated_front=True)
+        return Xc[front], Fc[front]
+
+    def plan(
+        self, q: np.ndarray, goal: np.ndarray, state: PlannerState
+    ) -> tuple[np.ndarray, StepDiagnostics]:
+        """One NSGA-II step from configuration ``q`` towards ``goal``; updates ``state`` in place.
+
+        Returns:
+            The normalised action (12,) float32 and the step's diagnostics.
+        """
+        t0 = time.perf_counter()
+        ctx = self.context(np.asarray(q, float), np.asarray(goal, float), state)
+        problem = StepProblem(self.evaluator, ctx)
+        ss = np.random.SeedSequence((self.seed, state.episode, state.step))
+        pymoo_seed, pop_seed = (int(s) for s in ss.generate_state(2))
+        x0 = self.initial_population(problem, state, np.random.default_rng(pop_seed))
+        algo = NSGA2(pop_size=self.pop_size, sampling=x0, eliminate_duplicates=False, output=None)
+        algo.setup(problem, termination=NoTermination(), seed=pymoo_seed, verbose=False)
+        best_hist: list[float] = []
+        n_gen = 0
+        while n_gen < self.n_gen:
+            algo.next()
+            n_gen += 1
+            opt = algo.opt
+            feas = opt.get("CV")[:, 0] <= 0
+            best_hist.append(float(np.min(opt.get("F")[feas, 0])) if feas.any() else np.inf)
+            if (
+                self.patience > 0
+                and n_gen >= max(self.min_gen, self.patience + 1)
+                and np.isfinite(best_hist[-1])
+                and best_hist[-1 - self.patience] - best_hist[-1] < self.f1_tol
+            ):
+                break
+        opt = algo.opt
+        X, F, CV = opt.get("X"), opt.get("F"), opt.get("CV")[:, 0]
+        feasible = bool((CV <= 0).any())
+        state.pareto_x = np.clip(
+            (X - 0.5 * (problem.xl + problem.xu)) / (0.5 * (problem.xu - problem.xl)), -1, 1
+        )
+        if feasible and ctx.segment == SEGMENT_AVOID:
+            X, F = self._prefer_progress(algo.pop, ctx, X, F)
+        i = self._choose(F) if feasible else int(np.argmin(CV))
+        x_sel = X[i]
+
+        # Exponential smoothing, kept only if it is not more infeasible than the selection.
+        x_smooth = np.clip(
+            self.smoothing * x_sel + (1 - self.smoothing) * state.qdot_cmd, problem.xl, problem.xu
+        )
+        ev = self.evaluator.evaluate(ctx, np.stack([x_sel, x_smooth]))
+        cv = np.maximum(ev.G, 0.0).sum(axis=1)
+        smoothed = bool(cv[1] <= cv[0] + 1e-12)
+        x_cmd = x_smooth if smoothed else x_sel
+        action = np.clip(x_cmd / self.vmax, -1.0, 1.0).astype(np.float32)
+        x_cmd = action.astype(np.float64) * self.vmax
+        ev_cmd = self.evaluator.evaluate(ctx, x_cmd[None])
+
+        state.qdot_cmd = x_cmd
+        state.base_total = self.evaluator.base_total(ctx, x_cmd[None])[0]
+        state.step += 1
+        f = np.full(6, np.nan)
+        f[: ev_cmd.F.shape[1]] = ev_cmd.F[0]
+        g = ev_cmd.G[0]
+        diag = StepDiagnostics(
+            step=state.step - 1,
+            segment=ctx.segment,
+            d=ctx.d,
+            d_pred=float(ev_cmd.d_next[0]),
+            feasible=bool(np.all(g <= 0)),
+            cv=float(np.maximum(g, 0).sum()),
+            objectives=f,
+            n_gen=n_gen,
+            n_evals=problem.n_evals,
+            time_s=time.perf_counter() - t0,
+            qdot_cmd=x_cmd.copy(),
+            action=action.copy(),
+            smoothed=smoothed,
+            violated=[n for n, v in zip(ev_cmd.g_names, g, strict=True) if v > 0],
+        )
+        self.last_info = diag
+        self.history.append(diag)
+        return action, diag
+
+    # ------------------------------------------------------------------------------ SB3 policy API
+    def predict(
+        self,
+        observation: np.ndarray | dict,
+        state: PlannerState | None = None,
+        episode_start: np.ndarray | bool | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, PlannerState]:
+        """SB3 ``PolicyPredictor`` interface: one observation (or a batch of one) -> (action, state).
+
+        ``deterministic`` is accepted for compatibility; the planner is deterministic given its seed.
+        """
+        if isinstance(observation, dict):
+            observation = observation["observation"]
+        obs = np.asarray(observation, dtype=np.float64)
+        batched = obs.ndim == 2
+        if batched and obs.shape[0] != 1:
+            raise ValueError(f"NSGA2Planner plans one env at a time; got a batch of {obs.shape[0]}")
+        flat = obs[0] if batched else obs
+        if flat.ndim != 1 or not np.all(np.isfinite(flat)):
+            raise ValueError(
+                f"observation must be a finite 1-D vector (or batch of 1), got shape {obs.shape}"
+            )
+        start = episode_start is not None and bool(np.any(episode_start))
+        if start or (state is None and self._state is None) or self.view is None:
+            view = _planning_view(self.env)
+            fields = (getattr(view, "layout", None) or ObservationLayout()).decode(flat)
+            state = self.reset(view=view, obstacle_slots=fields["obstacles"])
+            qdot = np.clip(fields["qdot"], -self.vmax, self.vmax)
+            state.qdot_cmd, state.base_total = qdot.copy(), qdot[:6].copy()
+        elif state is None:
+            state = self._state
+        fields = self.layout.decode(flat)
+        goal = fields["goal"] if np.any(fields["goal"]) else np.asarray(self.scenario.grasp_point, float)
+        action, _ = self.plan(fields["q"], goal, state)
+        self._state = state
+        return (action[None] if batched else action), state
+
+
+def _center(o: Any) -> np.ndarray:
+    c = getattr(o, "center_point", None)
+    return np.asarray(c if c is not None else o.center, dtype=float)
+
+
+__all__ = ["NSGA2Planner", "PlannerState", "StepDiagnostics"]

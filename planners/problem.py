@@ -1,0 +1,479 @@
+r"""One agent step of the paper's trajectory generator as a vectorised pymoo ``Problem`` (paper §2, Table 1).
+
+Conventions (q, qdot, frames, units) are those of :mod:`cfsr_gym.conventions`. The decision variable is
+the commanded ``qdot(t+1)`` in R^12 (= the env's action times the velocity limits). Everything that is
+fixed during one agent step (current configuration, previous command, segment, coupling matrix, obstacle
+geometry) lives in a frozen :class:`StepContext`; :class:`StepProblem` evaluates a whole population at once
+with :class:`~cfsr_gym.kinematics.BatchKinematics` (no Python loop over candidates).
+
+Prediction
+    ``q(t+1) = q(t) + qdot_base_total dt`` with ``dt`` the agent step, as in the paper's step (a) of §2.1.1
+    (FK then gives ``r_e(t+1)`` exactly instead of the Jacobian step (c)-(d), which is its first-order
+    approximation). In DCT the base also moves by the coupling velocity the env adds to the base reference,
+    so ``qdot_base_total = qdot_base + X_dot_coup`` with ``X_dot_coup = K theta_dot`` and
+    ``K = -D_sc^-1 D_scm`` computed once per step at ``q(t)`` on the *nominal* model (our choice: K changes
+    little over one step and this keeps the batch cheap).
+
+Objectives (all minimised)
+    ========  ====================================================================================
+    f1        ``||r_ef - r_e(t+1)||`` (m), eq. (2).
+    f2        ``1 / (1 + M(t+1))``, ``M = sqrt(det(J_rot J_rot^T))``, J_rot the 6×9 EE Jacobian over
+              ``[phi, theta]``, eq. (3).
+    f3        ``1 / (1 + ||m||)``, eq. (4) reinterpreted (**our choice**): the paper's literal
+              ``q_m = |q(t+1)| - q_max`` is negative inside the limits, so ``||q_m||`` is largest far from
+              them but *grows again* past a limit, and r_T has no limit at all. We use the normalised,
+              clipped margin ``m_i = clip(1 - |q_i(t+1)| / q_max_i, 0, 1)`` over the 9 coordinates that have
+              limits (phi: ±30°, theta: ±170°), so f3 falls monotonically as every coordinate moves away
+              from its limit (0.25 at the zero pose, 1 with all at their limits).
+    f4        ``||[phi_dot, theta_dot]||`` of the command, eq. (5).
+    f5        ``||r_T_dot||`` of the command, eq. (6).
+    f6        ``1 / ||[d_ob]||`` over every (body, obstacle) distance at t+1, eq. (7); only in the
+              collision-avoidance segment (distances floored at 1e-6 m).
+    ========  ====================================================================================
+
+Constraints (``G <= 0`` is feasible; each row is divided by its tolerance so that the constraint
+violation that pymoo sums and that picks the least-infeasible solution compares like with like):
+
+* **obstacle-free** (segment 0): rate (8a)/(8b), 6 rows ``(|X_dot_tot(t+1) - X_dot_tot(t)| - eps1)/eps1``
+  with ``X_dot_tot = X_dot`` (DT) or ``X_dot + X_dot_coup`` (DCT); (8c), 6 rows for theta_dot;
+  ``||r_T(t+1) - target_center|| > d_impact`` (SPEC §2.2: the paper's frame is at the target CoM);
+  ``d(t+1) - d(t) < 0`` (SPEC §8: Table 1's sign contradicts its own text); the approach angle (9) as
+  ``cos(sigma) ||r_d|| - r_d . e_p <= tol`` (angle between r_d = r_ef - r_e(t+1) and e_p at most sigma,
+  SPEC §8; smooth and free of the cross-product's sign ambiguity; ``tol = angle_tolerance`` = 1 mm because
+  the angle is undefined as r_d -> 0); joint and attitude limits ``|q_i(t+1)| <= q_max_i``, 9 rows
+  (**our addition**: the paper relies on f3 alone).
+* **collision avoidance** (segment 1, any body within ``d_sphere`` of an obstacle at t): as segment 0
+  without the d-decrease row, plus (10) ``d_ob - d_critical > 0`` for every (body, obstacle) pair.
+* **safety** (segment 2, ``d(t) < d_safe``; for the planner it takes precedence over collision
+  avoidance, whereas the env's ``segment_of`` reports avoidance first; the planner's own segment is in
+  its diagnostics): SPEC §8's reading of (12) relaxed by
+  (14): a velocity ceiling ``|qdot_i(t+1)| <= |qdot_i,entry| f(s) + eps2`` (12 rows, base part total in
+  DCT) with ``f(s) = 1/(1 + nu s^2)``, ``s = (d_safe - d(t+1))/d_safe`` and ``qdot_entry`` the command on
+  entering the segment; (13) relaxed by (14) with ``d_step = eps2``: ``|(d(t) - d(t+1)) - eps2| <= eps2``,
+  i.e. per-step progress in ``[0, 2 eps2]``; the rate rows (8) are dropped, as in Table 1 (the ceiling
+  must be able to fall faster than eps1 per step), unless ``safety_rate`` is given; impact, approach angle
+  and limits as above; and, **our addition**, the keep-out rows (10) whenever an obstacle is within
+  ``d_sphere`` (the paper's safety segment ignores obstacles), the optional ``safety_rate`` rows
+  ``|qdot(t+1) - qdot(t)| <= safety_rate``
+  (the planner's default keeps them, see :mod:`planners.nsga2`), and a *tool-clearance* row: the lowest
+  rim point of the EE link's tip disc stays above the target face plane (no contact),
+  ``(r_e - r_ef) . n - r_link sin(beta) >= -tool_tolerance`` (1 mm; ``n = -e_p``, beta the tilt of the
+  EE link from n), **or** every point where the tilted EE cylinder would meet the face lies within the
+  env's grasp radius (less 2 mm) of r_ef, so the contact is a grasp: ``lateral + r cos(beta) + s sin(beta)
+  <= grasp_radius - 2 mm`` with ``s = max(r sin(beta) - d_n, 0) / cos(beta)`` the length of the side line
+  below the plane (G = the smaller of the two). Without it the 4 cm-radius EE cylinder, arriving tilted
+  and off the normal, touches the face with its rim or side more than the grasp radius from r_ef (a
+  collision) while its tip, the EE point, is still 1–2 cm away (seen on ReachObstacle-v0 and
+  RandomReach-v0 seed 0).
+
+Bounds (**our choice**): the rate rows (8a)/(8c) and the safety ceiling are box constraints on the
+decision variable, so the problem's ``xl, xu`` are the velocity limits intersected with that box (for DCT
+the base box is widened by ``|K| eps1`` to cover every theta_dot in its box; the exact DCT rows remain in G).
+No evaluation is spent outside the box, and the G rows stay for reporting and tests.
+
+Distances (``distance_mode``): ``"mesh"`` (default) uses the env's FCL scene
+(:meth:`cfsr_gym.collision.CollisionScene.obstacle_distances_batch`: exact surface distances within the
+scene's margin, a lower bound beyond it); ``"com"`` is the paper's point model, body CoM (base + 5 links)
+to obstacle centre, *minus the obstacle's bounding radius* (our choice: the paper's obstacle is a point;
+ours have size; radius 0 gives the paper's formula); ``"capsule"`` is an analytic, FCL-free surface
+distance (base as its box, links as capsules around their cylinders, obstacles as bounding spheres).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymoo.core.problem import Problem
+
+from cfsr_gym.conventions import NQ
+from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
+from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch
+from cfsr_gym.params import RobotParams, ScenarioParams
+
+SEGMENT_NAMES = {
+    SEGMENT_FREE: "obstacle-free",
+    SEGMENT_AVOID: "collision-avoidance",
+    SEGMENT_SAFETY: "safety",
+}
+DISTANCE_MODES = ("mesh", "com", "capsule")
+TRACKING_MODES = ("DT", "DCT")
+
+#: Scale of length-type constraint rows (m): a violation of 1 mm counts 1.
+LENGTH_SCALE = 1e-3
+#: Scale of angle-type constraint rows (rad).
+ANGLE_SCALE = 1e-2
+#: Smallest distance used in f6 (m), avoiding 1/0 on contact.
+MIN_DISTANCE = 1e-6
+#: Strict-inequality margin of the d-decrease row (m).
+STRICT_MARGIN = 1e-9
+
+#: Batch distance function: FK of N candidates -> (N, n_bodies, n_obstacles) distances (m).
+DistanceFn = Callable[[KinematicsBatch], np.ndarray]
+
+
+# ------------------------------------------------------------------------------------------ distances
+def com_distances(fk: KinematicsBatch, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Paper's point model: CoM of base and links to each obstacle centre, minus its bounding radius.
+
+    Returns (N, 6, K) distances (m); K = 0 gives an empty last axis.
+    """
+    c = np.asarray(centers, dtype=float).reshape(-1, 3)
+    d = np.linalg.norm(fk.com_pos[:, :, None, :] - c[None, None], axis=-1)
+    return d - np.asarray(radii, dtype=float).reshape(-1)[None, None, :]
+
+
+def primitive_distances(
+    fk: KinematicsBatch, shapes: dict, centers: np.ndarray, radii: np.ndarray, body_names: Sequence[str]
+) -> np.ndarray:
+    """Analytic surface distances: base box / link capsules to obstacle bounding spheres, (N, B, K) (m).
+
+    A cylinder link is treated as the capsule around it (segment along its geometry z, the cylinder's
+    radius), which is exact on its side and conservative at its flat ends.
+    """
+    c = np.asarray(centers, dtype=float).reshape(-1, 3)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    n = fk.q.shape[0]
+    out = np.empty((n, len(body_names), len(c)))
+    for b, name in enumerate(body_names):
+        t = fk.body_placements[name]
+        rot, pos = t[:, :3, :3], t[:, :3, 3]
+        rel = c[None, :, :] - pos[:, None, :]  # (N, K, 3)
+        shape = shapes[name]
+        if shape.kind == "box":
+            local = np.einsum("nji,nkj->nki", rot, rel)  # R^T rel
+            half = np.asarray(shape.size, dtype=float) / 2.0
+            excess = np.maximum(np.abs(local) - half, 0.0)
+            inside = np.minimum(np.max(np.abs(local) - half, axis=-1), 0.0)
+            out[:, b] = np.linalg.norm(excess, axis=-1) + inside - r[None, :]
+        else:
+            radius, length = shape.size
+            axis = rot[:, :, 2]  # (N, 3)
+            along = np.clip(np.einsum("nkj,nj->nk", rel, axis), -length / 2, length / 2)
+            closest = pos[:, None, :] + along[..., None] * axis[:, None, :]
+            out[:, b] = np.linalg.norm(c[None] - closest, axis=-1) - radius - r[None, :]
+    return out
+
+
+# ------------------------------------------------------------------------------------------ context
+@dataclass(frozen=True)
+class StepContext:
+    """Everything fixed during one agent step (arrays are copied in :meth:`make`)."""
+
+    q: np.ndarray
+    """Current configuration q(t), (12,)."""
+    qdot_prev: np.ndarray
+    """Previous command qdot(t) (the planner's own reference, not the measurement), (12,)."""
+    base_total_prev: np.ndarray
+    """Previous total base velocity X_dot(t): the command in DT, command + coupling in DCT, (6,)."""
+    goal: np.ndarray
+    """Grasp point r_ef (m), (3,)."""
+    d: float
+    """d(t) = ||r_ef - r_e(t)|| on the nominal model (m)."""
+    segment: int
+    """0 obstacle-free, 1 collision avoidance, 2 safety."""
+    obstacles_near: bool
+    """Some body is within d_sphere of an obstacle at t (activates the keep-out rows in every segment)."""
+    n_obstacles: int
+    """Number of obstacles K (columns of the distance function)."""
+    coupling: np.ndarray | None
+    """K = -D_sc^-1 D_scm at q(t) (6×6), DCT only."""
+    qdot_entry: np.ndarray | None
+    """|command| on entering the safety segment, (12,); safety only."""
+    tracking: str = "DT"
+    """"DT" or "DCT" (paper eq. 8a/8b, 12a/12b)."""
+
+    @staticmethod
+    def make(**kw) -> StepContext:
+        for k in ("q", "qdot_prev", "base_total_prev", "goal", "coupling", "qdot_entry"):
+            if kw.get(k) is not None:
+                kw[k] = np.array(kw[k], dtype=float)
+        return StepContext(**kw)
+
+
+@dataclass
+class Evaluation:
+    """Objectives, constraints and intermediate quantities of N candidates."""
+
+    F: np.ndarray
+    G: np.ndarray
+    q_next: np.ndarray
+    ee_next: np.ndarray
+    d_next: np.ndarray
+    manipulability: np.ndarray
+    obstacle_distances: np.ndarray
+    g_names: list[str] = field(default_factory=list)
+
+
+class StepEvaluator:
+    """Objectives f1..f6 and the segment's constraints for a population of commands (vectorised).
+
+    Args:
+        kin: batch kinematics of the nominal model.
+        robot_params: limits (velocity, joint, attitude).
+        scenario: thresholds (eps1, eps2, d_safe, nu, d_impact, sigma, d_critical, target centre, e_p).
+        dt: agent step (s).
+        distance_fn: batch obstacle distances; ``None`` = no obstacles.
+        angle_tolerance: slack (m) of the approach-angle row.
+        tool_tolerance: slack (m) of the safety segment's tool-clearance row.
+        grasp_radius: radius (m) around r_ef in which the env accepts EE-target contact (the scene's).
+        ceiling_floor: the safety ceiling uses ``max(|qdot_entry|, ceiling_floor * v_max)`` (0 = SPEC §8).
+        safety_rate: per-step rate bound (m/s or rad/s) kept in the safety segment (None = none, Table 1).
+        velocity_limits: per-coordinate |qdot| limits (12,); default from ``robot_params``.
+    """
+
+    def __init__(
+        self,
+        kin: BatchKinematics,
+        robot_params: RobotParams,
+        scenario: ScenarioParams,
+        dt: float,
+        distance_fn: DistanceFn | None = None,
+        angle_tolerance: float = 1e-3,
+        tool_tolerance: float = 1e-3,
+        grasp_radius: float = 0.05,
+        ceiling_floor: float = 0.0,
+        safety_rate: float | np.ndarray | None = None,
+        velocity_limits: np.ndarray | None = None,
+    ) -> None:
+        self.kin = kin
+        self.robot_params = robot_params
+        self.scenario = scenario
+        self.dt = float(dt)
+        self.distance_fn = distance_fn
+        self.angle_tolerance = float(angle_tolerance)
+        self.vmax = (
+            robot_params.velocity_limits if velocity_limits is None else np.asarray(velocity_limits, float)
+        )
+        self.qmax = np.concatenate(
+            [np.full(3, robot_params.base_attitude_limit), np.full(6, robot_params.joint_limit)]
+        )
+        self.target_center = np.asarray(scenario.target_center, dtype=float)
+        self.e_p = np.asarray(scenario.approach_direction, dtype=float)
+        self.ee_body = kin.robot.body_names[-1]
+        shape = kin.robot.body_shapes[self.ee_body]
+        self.ee_radius = float(shape.size[0]) if shape.kind == "cylinder" else 0.5 * float(max(shape.size))
+        self.tool_tolerance = float(tool_tolerance)
+        self.ceiling_floor = float(ceiling_floor)
+        self.safety_rate = (
+            None if safety_rate is None else np.broadcast_to(np.asarray(safety_rate, float), (NQ,)).copy()
+        )
+        self.grasp_radius = float(grasp_radius)
+        self.grasp_margin = 2e-3
+
+    # ------------------------------------------------------------------------------ pieces
+    def base_total(self, ctx: StepContext, x: np.ndarray) -> np.ndarray:
+        """Total base velocity (N, 6): the command, plus K theta_dot in DCT."""
+        if ctx.tracking == "DCT" and ctx.coupling is not None:
+            return x[:, :6] + x[:, 6:] @ ctx.coupling.T
+        return x[:, :6]
+
+    def bounds(self, ctx: StepContext) -> tuple[np.ndarray, np.ndarray]:
+        """Search box ``(xl, xu)``: velocity limits ∩ the rate box (segments 0/1) or ceiling (segment 2)."""
+        sc, v = self.scenario, self.vmax
+        k_abs = np.abs(ctx.coupling) if (ctx.tracking == "DCT" and ctx.coupling is not None) else None
+        if ctx.segment == SEGMENT_SAFETY:
+            ceil = self.ceiling(ctx, ctx.d)
+            prev = np.concatenate([ctx.base_total_prev, ctx.qdot_prev[6:]])
+            if self.safety_rate is not None:
+                # Rate box ∩ ceiling box; where they miss each other, the ceiling point nearest prev.
+                lo = np.maximum(prev - self.safety_rate, -ceil)
+                hi = np.minimum(prev + self.safety_rate, ceil)
+                miss = lo > hi
+                lo[miss] = hi[miss] = np.clip(prev, -ceil, ceil)[miss]
+            else:
+                lo, hi = -ceil.copy(), ceil.copy()
+            if k_abs is not None:
+                # Bounds are on the command = total - K theta_dot, theta_dot anywhere in its box.
+                k = ctx.coupling
+                centre = 0.5 * (lo[6:] + hi[6:])
+                half = 0.5 * (hi[6:] - lo[6:])
+                lo[:6] = lo[:6] - k @ centre - k_abs @ half
+                hi[:6] = hi[:6] - k @ centre + k_abs @ half
+        else:
+            lo = ctx.qdot_prev - sc.eps1
+            hi = ctx.qdot_prev + sc.eps1
+            if k_abs is not None:
+                centre = ctx.base_total_prev - ctx.coupling @ ctx.qdot_prev[6:]
+                half = sc.eps1 * (1.0 + k_abs.sum(axis=1))
+                lo[:6], hi[:6] = centre - half, centre + half
+        xl, xu = np.clip(lo, -v, v), np.clip(hi, -v, v)
+        # A box that left the velocity limits collapses onto the nearest limit; keep it non-degenerate.
+        xu = np.maximum(xu, xl + 1e-12)
+        over = xu > v
+        xl[over], xu[over] = v[over] - 1e-12, v[over]
+        return xl, xu
+
+    def ceiling(self, ctx: StepContext, d_next: np.ndarray | float) -> np.ndarray:
+        """Safety-segment velocity ceiling ``|qdot_entry| f(s) + eps2`` for d(t+1), (..., 12)."""
+        sc = self.scenario
+        s = (sc.d_safe - np.asarray(d_next, dtype=float)) / sc.d_safe
+        f = 1.0 / (1.0 + sc.nu * s**2)
+        entry = np.zeros(NQ) if ctx.qdot_entry is None else np.abs(ctx.qdot_entry)
+        entry = np.maximum(entry, self.ceiling_floor * self.vmax)
+        return np.asarray(f)[..., None] * entry + sc.eps2
+
+    def tool_clearance(self, fk: KinematicsBatch, goal: np.ndarray) -> np.ndarray:
+        """Height (m) of the lowest rim point of the EE link's tip disc above the target face plane, (N,).
+
+        The face plane passes through r_ef with outward normal ``-e_p``; the tip disc (radius of the EE
+        link) tilted by beta from that normal reaches ``r sin(beta)`` lower than its centre, the EE point.
+        """
+        normal = -self.e_p
+        axis = fk.body_placements[self.ee_body][:, :3, 2]
+        sin_beta = np.linalg.norm(np.cross(axis, normal), axis=1)
+        return (fk.ee_pos - goal[None, :]) @ normal - self.ee_radius * sin_beta
+
+    def constraint_names(self, ctx: StepContext) -> list[str]:
+        """Row names of G for this context, in order."""
+        names: list[str] = []
+        if ctx.segment == SEGMENT_SAFETY:
+            names += [f"ceiling[{i}]" for i in range(NQ)]
+            if self.safety_rate is not None:
+                names += [f"safety_rate[{i}]" for i in range(NQ)]
+        else:
+            names += [f"rate_base[{i}]" for i in range(6)] + [f"rate_arm[{i}]" for i in range(6)]
+        names.append("impact")
+        if ctx.segment == SEGMENT_FREE:
+            names.append("d_decrease")
+        if ctx.segment == SEGMENT_SAFETY:
+            names.append("progress")
+        names.append("approach_angle")
+        names += [f"limit[{i}]" for i in range(3, NQ)]
+        if self._keepout_active(ctx):
+            names += [f"keepout[{b},{k}]" for b in range(self._n_bodies()) for k in range(ctx.n_obstacles)]
+        if ctx.segment == SEGMENT_SAFETY:
+            names.append("tool_clearance")
+        return names
+
+    def _n_bodies(self) -> int:
+        return len(self.kin.robot.body_names)
+
+    def _keepout_active(self, ctx: StepContext) -> bool:
+        return (
+            self.distance_fn is not None
+            and ctx.n_obstacles > 0
+            and (ctx.segment == SEGMENT_AVOID or ctx.obstacles_near)
+        )
+
+    def f6_active(self, ctx: StepContext) -> bool:
+        """f6 is an objective only in the collision-avoidance segment (Table 1)."""
+        return ctx.segment == SEGMENT_AVOID and self.distance_fn is not None and ctx.n_obstacles > 0
+
+    # ------------------------------------------------------------------------------ evaluation
+    def evaluate(self, ctx: StepContext, x: np.ndarray) -> Evaluation:
+        """Objectives ``F`` (N, 5 or 6) and constraints ``G`` (N, n_g) of commands ``x`` (N, 12)."""
+        sc = self.scenario
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        n = x.shape[0]
+        base_tot = self.base_total(ctx, x)
+        v_tot = np.concatenate([base_tot, x[:, 6:]], axis=1)
+        q1 = ctx.q[None, :] + v_tot * self.dt
+        fk = self.kin.forward(q1)
+        r_d = ctx.goal[None, :] - fk.ee_pos
+        d1 = np.linalg.norm(r_d, axis=1)
+        manip = self.kin.manipulability(q1, fk)
+        margin = np.clip(1.0 - np.abs(q1[:, 3:]) / self.qmax, 0.0, 1.0)
+        f = [
+            d1,
+            1.0 / (1.0 + manip),
+            1.0 / (1.0 + np.linalg.norm(margin, axis=1)),
+            np.linalg.norm(x[:, 3:], axis=1),
+            np.linalg.norm(x[:, :3], axis=1),
+        ]
+        need_dist = (
+            self.distance_fn is not None
+            and ctx.n_obstacles > 0
+            and (self.f6_active(ctx) or self._keepout_active(ctx))
+        )
+        dist = self.distance_fn(fk) if need_dist else np.zeros((n, self._n_bodies(), 0))
+        dist = dist.reshape(n, -1)
+        if self.f6_active(ctx):
+            f.append(1.0 / np.linalg.norm(np.maximum(dist, MIN_DISTANCE), axis=1))
+
+        g = []
+        if ctx.segment == SEGMENT_SAFETY:
+            ceil = self.ceiling(ctx, d1)  # (N, 12)
+            g.append((np.abs(v_tot) - ceil) / sc.eps2)
+            if self.safety_rate is not None:
+                prev = np.concatenate([ctx.base_total_prev, ctx.qdot_prev[6:]])
+                g.append((np.abs(v_tot - prev[None, :]) - self.safety_rate) / self.safety_rate)
+        else:
+            g.append((np.abs(base_tot - ctx.base_total_prev[None, :]) - sc.eps1) / sc.eps1)
+            g.append((np.abs(x[:, 6:] - ctx.qdot_prev[None, 6:]) - sc.eps1) / sc.eps1)
+        r_tc = np.linalg.norm(q1[:, :3] - self.target_center[None, :], axis=1)
+        g.append(((sc.d_impact - r_tc) / LENGTH_SCALE)[:, None])
+        if ctx.segment == SEGMENT_FREE:
+            g.append(((d1 - ctx.d + STRICT_MARGIN) / LENGTH_SCALE)[:, None])
+        if ctx.segment == SEGMENT_SAFETY:
+            progress = ctx.d - d1
+            g.append(((np.abs(progress - sc.eps2) - sc.eps2) / LENGTH_SCALE)[:, None])
+        cos_term = np.cos(sc.approach_angle) * d1 - r_d @ self.e_p
+        g.append(((cos_term - self.angle_tolerance) / LENGTH_SCALE)[:, None])
+        g.append((np.abs(q1[:, 3:]) - self.qmax[None, :]) / ANGLE_SCALE)
+        if self._keepout_active(ctx):
+            g.append((sc.d_critical - dist) / LENGTH_SCALE)
+        if ctx.segment == SEGMENT_SAFETY:
+            tc = self.tool_clearance(fk, ctx.goal)
+            normal = -self.e_p
+            axis = fk.body_placements[self.ee_body][:, :3, 2]
+            cos_b = np.clip(np.abs(axis @ normal), 1e-3, 1.0)
+            sin_b = np.sqrt(1.0 - cos_b**2)
+            d_n = (fk.ee_pos - ctx.goal[None, :]) @ normal
+            lateral = np.linalg.norm(r_d - np.outer(r_d @ normal, normal), axis=1)
+            # Farthest contact from r_ef if the tilted EE cylinder dips into the face plane: the rim
+            # (r cos(beta) from the tip centre) plus where its lowest side line meets the plane.
+            dip = np.maximum(self.ee_radius * sin_b - d_n, 0.0) / cos_b
+            spread = lateral + self.ee_radius * cos_b + dip * sin_b
+            grasp = spread - (self.grasp_radius - self.grasp_margin)
+            no_contact = -tc - self.tool_tolerance
+            g.append((np.minimum(no_contact, grasp) / LENGTH_SCALE)[:, None])
+        G = np.concatenate(g, axis=1)
+        return Evaluation(
+            F=np.stack(f, axis=1),
+            G=G,
+            q_next=q1,
+            ee_next=fk.ee_pos,
+            d_next=d1,
+            manipulability=manip,
+            obstacle_distances=dist,
+            g_names=self.constraint_names(ctx),
+        )
+
+
+class StepProblem(Problem):
+    """pymoo ``Problem`` of one agent step: ``_evaluate`` fills ``out["F"]``, ``out["G"]`` for the population.
+
+    Args:
+        evaluator: the vectorised objective/constraint evaluator.
+        ctx: this step's context.
+    """
+
+    def __init__(self, evaluator: StepEvaluator, ctx: StepContext) -> None:
+        self.evaluator = evaluator
+        self.ctx = ctx
+        xl, xu = evaluator.bounds(ctx)
+        n_obj = 6 if evaluator.f6_active(ctx) else 5
+        n_g = len(evaluator.constraint_names(ctx))
+        self.n_evals = 0
+        super().__init__(n_var=NQ, n_obj=n_obj, n_ieq_constr=n_g, xl=xl, xu=xu, elementwise=False)
+
+    def _evaluate(self, X, out, *args, **kwargs):
+        ev = self.evaluator.evaluate(self.ctx, X)
+        self.n_evals += X.shape[0]
+        out["F"] = ev.F
+        out["G"] = ev.G
+
+
+__all__ = [
+    "DISTANCE_MODES",
+    "SEGMENT_NAMES",
+    "TRACKING_MODES",
+    "Evaluation",
+    "StepContext",
+    "StepEvaluator",
+    "StepProblem",
+    "com_distances",
+    "primitive_distances",
+]

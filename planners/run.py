@@ -1,0 +1,221 @@
+"""``cfsr-plan``: run the NSGA-II planner on a cfsr-gym env, write the episode log (JSON) and the figures.
+
+Example::
+
+    cfsr-plan --env CFSR/Reach-v0 --tracking DT --seed 0 -o out/
+
+writes ``out/<env>_<tracking>_seed<seed>.json`` and ``out/figures/figNN_*.png`` (paper Figs. 6–20;
+``--compare-tracking`` adds the other tracking mode for Fig. 17, ``--compare-f2`` a run with w2 = 0 for
+Fig. 20). The log holds per step ``t, q, qdot, ee_pos, d, manipulability, fuel_used, segment`` (the env's),
+``planner_segment, clearance, min_clearance, action, tau, effort, coupling_wrench, coupling_velocity,
+tracking_error`` (when the env's info has them), the planner's ``plan_time_s, n_gen, n_evals, feasible,
+objectives``, plus ``summary`` and the run's ``config``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from planners.nsga2 import NSGA2Planner
+
+log = logging.getLogger("cfsr-plan")
+
+#: info keys copied into the log when present (per step).
+INFO_KEYS = (
+    "d",
+    "manipulability",
+    "fuel_used",
+    "segment",
+    "clearance",
+    "min_clearance",
+    "ee_speed",
+    "tau",
+    "effort",
+    "coupling_wrench",
+    "coupling_velocity",
+    "tracking_error",
+)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def run_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None = None) -> dict[str, Any]:
+    """Run one episode of ``planner`` on ``env`` (reset with ``seed``) and return its log (see module doc)."""
+    obs, info = env.reset(seed=seed)
+    base = env.unwrapped
+    layout = base.planning_view().layout
+    dt = float(base.dt)
+    steps: dict[str, list] = {k: [] for k in ("t", "q", "qdot", "ee_pos", "action")}
+    steps.update({k: [] for k in INFO_KEYS})
+    steps.update(
+        {k: [] for k in ("planner_segment", "plan_time_s", "n_gen", "n_evals", "feasible", "objectives")}
+    )
+    planner.history.clear()
+    state, start, k = None, True, 0
+    terminated = truncated = False
+    limit = max_steps if max_steps is not None else math.inf
+    while not (terminated or truncated) and k < limit:
+        action, state = planner.predict(obs, state=state, episode_start=start)
+        start = False
+        obs, _, terminated, truncated, info = env.step(action)
+        k += 1
+        flat = obs["observation"] if isinstance(obs, dict) else obs
+        f = layout.decode(flat)
+        steps["t"].append(k * dt)
+        steps["q"].append(f["q"])
+        steps["qdot"].append(f["qdot"])
+        steps["ee_pos"].append(f["ee_pos"])
+        steps["action"].append(action)
+        for key in INFO_KEYS:
+            if key in info:
+                steps[key].append(info[key])
+        diag = planner.last_info
+        steps["planner_segment"].append(diag.segment)
+        steps["plan_time_s"].append(diag.time_s)
+        steps["n_gen"].append(diag.n_gen)
+        steps["n_evals"].append(diag.n_evals)
+        steps["feasible"].append(diag.feasible)
+        steps["objectives"].append(diag.objectives)
+    times = np.asarray(steps["plan_time_s"])
+    view = planner.view
+    scenario = view.scenario
+    data: dict[str, Any] = {k: v for k, v in steps.items() if len(v) == len(steps["t"])}
+    data.update(
+        tracking=planner.tracking,
+        goal=np.asarray(scenario.grasp_point, float),
+        thresholds={
+            "d_sphere": scenario.d_sphere,
+            "d_critical": scenario.d_critical,
+            "d_safe": scenario.d_safe,
+        },
+        obstacle_centers=planner._centers,
+        obstacle_radii=planner._radii,
+        summary={
+            "success": bool(info.get("is_success", False)),
+            "collision": bool(info.get("is_collision", False)),
+            "steps": k,
+            "final_d": float(info.get("d", np.nan)),
+            "fuel_used": float(info.get("fuel_used", np.nan)),
+            "plan_time_mean_ms": float(1e3 * times.mean()) if len(times) else None,
+            "plan_time_p95_ms": float(1e3 * np.percentile(times, 95)) if len(times) else None,
+            "evals_per_s": float(np.sum(steps["n_evals"]) / times.sum()) if len(times) else None,
+            "infeasible_steps": int(len(times) - np.sum(steps["feasible"])),
+        },
+    )
+    return data
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cfsr-plan", description=__doc__.split("\n\n")[0])
+    p.add_argument("--env", default="CFSR/Reach-v0", help="environment id (default: %(default)s)")
+    p.add_argument("--tracking", choices=("DT", "DCT"), default="DT", help="tracking mode (default: DT)")
+    p.add_argument("--seed", type=int, default=0, help="env reset seed and planner seed")
+    p.add_argument("-o", "--output-dir", default="out", help="output folder (default: %(default)s)")
+    p.add_argument(
+        "--env-kwargs", default=None, help='extra gym.make kwargs as YAML, e.g. "{inner_dt: 0.005}"'
+    )
+    p.add_argument("--pop-size", type=int, default=40)
+    p.add_argument("--n-gen", type=int, default=10, help="most generations per step")
+    p.add_argument("--distance-mode", choices=("mesh", "com", "capsule"), default="mesh")
+    p.add_argument(
+        "--smoothing", type=float, default=0.3, help="exponential smoothing alpha (default: %(default)s)"
+    )
+    p.add_argument("--selection", choices=("weighted_sum", "asf"), default="weighted_sum")
+    p.add_argument("--cold-start", action="store_true", help="disable the warm start")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--compare-tracking", action="store_true", help="also run the other tracking (Fig. 17)")
+    p.add_argument("--compare-f2", action="store_true", help="also run with w2 = 0 (Fig. 20)")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def _run(args, tracking: str, weights=None) -> dict[str, Any]:
+    import gymnasium as gym
+
+    import cfsr_gym  # noqa: F401  (registers the ids)
+
+    env_kwargs = yaml.safe_load(args.env_kwargs) if args.env_kwargs else {}
+    if not isinstance(env_kwargs, dict):
+        raise SystemExit(f"--env-kwargs must be a YAML mapping, got {args.env_kwargs!r}")
+    env = gym.make(args.env, tracking=tracking, **env_kwargs)
+    config = dict(
+        pop_size=args.pop_size,
+        n_gen=args.n_gen,
+        seed=args.seed,
+        distance_mode=args.distance_mode,
+        smoothing=args.smoothing,
+        selection=args.selection,
+        warm_start=not args.cold_start,
+        weights=weights,
+    )
+    planner = NSGA2Planner(env, **config)
+    t0 = time.perf_counter()
+    data = run_episode(env, planner, seed=args.seed, max_steps=args.max_steps)
+    env.close()
+    data["config"] = {"env": args.env, "tracking": tracking, "env_kwargs": env_kwargs, **config}
+    data["summary"]["wall_s"] = time.perf_counter() - t0
+    return data
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``cfsr-plan``."""
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
+    out = Path(args.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    slug = args.env.replace("/", "_")
+    data = _run(args, args.tracking)
+    path = out / f"{slug}_{args.tracking}_seed{args.seed}.json"
+    path.write_text(json.dumps(_jsonable(data)))
+    s = data["summary"]
+    print(
+        f"{args.env} {args.tracking} seed {args.seed}: success={s['success']} collision={s['collision']} "
+        f"steps={s['steps']} final_d={s['final_d']:.4g} m fuel={s['fuel_used']:.4g} kg "
+        f"plan {s['plan_time_mean_ms']:.1f} ms mean / {s['plan_time_p95_ms']:.1f} ms p95 -> {path}"
+    )
+    other = no_f2 = None
+    if args.compare_tracking:
+        other_mode = "DCT" if args.tracking == "DT" else "DT"
+        other = _run(args, other_mode)
+        (out / f"{slug}_{other_mode}_seed{args.seed}.json").write_text(json.dumps(_jsonable(other)))
+    if args.compare_f2:
+        from cfsr_gym.params import ScenarioParams
+
+        w = list(ScenarioParams().weights)
+        w[1] = 0.0
+        no_f2 = _run(args, args.tracking, weights=tuple(w))
+        (out / f"{slug}_{args.tracking}_seed{args.seed}_no_f2.json").write_text(json.dumps(_jsonable(no_f2)))
+    if not args.no_figures:
+        from planners.figures import make_all
+
+        paths = make_all(data, out / "figures", other_tracking=other, without_f2=no_f2)
+        print(f"{len(paths)} figures in {out / 'figures'}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
