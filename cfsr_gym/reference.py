@@ -31,6 +31,7 @@ import math
 import numpy as np
 
 from cfsr_gym.conventions import NQ
+from cfsr_gym.dynamics import check_vector
 
 BLENDS = ("cosine", "quintic", "linear")
 
@@ -87,8 +88,8 @@ class ReferenceGenerator:
 
     def reset(self, q0: np.ndarray, qdot0: np.ndarray | None = None) -> None:
         """Start at ``q_d = q0`` with previous command ``qdot0`` (default zero); no step in progress."""
-        self._q0 = _check("q0", q0).copy()
-        self._v1 = np.zeros(NQ) if qdot0 is None else _check("qdot0", qdot0).copy()
+        self._q0 = check_vector("q0", q0, NQ).copy()
+        self._v1 = np.zeros(NQ) if qdot0 is None else check_vector("qdot0", qdot0, NQ).copy()
         self._v0 = self._v1.copy()
         self._dv = np.zeros(NQ)
         self._offset = np.zeros(6)
@@ -98,7 +99,7 @@ class ReferenceGenerator:
 
     def set_command(self, qdot_cmd: np.ndarray) -> None:
         """Begin a new agent step towards the velocity command ``qdot_cmd`` (12,)."""
-        cmd = _check("qdot_cmd", qdot_cmd)
+        cmd = check_vector("qdot_cmd", qdot_cmd, NQ)
         if self._k != self.n_inner:
             raise RuntimeError(
                 f"set_command called after {self._k} of {self.n_inner} inner steps; "
@@ -137,12 +138,3 @@ class ReferenceGenerator:
         if base_velocity_offset is not None:
             self._offset += self.inner_dt * base_velocity_offset
         self._k += 1
-
-
-def _check(name: str, x) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
-    if a.shape != (NQ,):
-        raise ValueError(f"{name} must have shape ({NQ},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or inf: {a}")
-    return a

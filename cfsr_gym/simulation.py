@@ -35,7 +35,7 @@ import pinocchio as pin
 from cfsr_gym.controller import HInfController
 from cfsr_gym.conventions import ARM, NQ
 from cfsr_gym.disturbance import Disturbance, ModelMismatch, make_plant
-from cfsr_gym.dynamics import RobotModel
+from cfsr_gym.dynamics import RobotModel, check_vector
 from cfsr_gym.fuel import FuelTank
 from cfsr_gym.params import RobotParams, ScenarioParams
 from cfsr_gym.reference import ReferenceGenerator
@@ -158,8 +158,8 @@ class ClosedLoop:
         if q0 is None:
             sc = ScenarioParams()
             q0 = np.concatenate([sc.base_position, sc.base_attitude, sc.joint_angles])
-        self.q = _check("q0", q0).copy()
-        self.v = np.zeros(NQ) if v0 is None else _check("v0", v0).copy()
+        self.q = check_vector("q0", q0, NQ).copy()
+        self.v = np.zeros(NQ) if v0 is None else check_vector("v0", v0, NQ).copy()
         self.tank.reset(fuel)
         self.plant.set_fuel(self.tank.remaining)
         self.nominal.set_fuel(self.tank.remaining)
@@ -340,12 +340,3 @@ def simulate(closed_loop: ClosedLoop, commands: np.ndarray, log: bool = False) -
     if log:
         out["inner"] = {k: np.concatenate([r.log[k] for r in results]) for k in results[0].log}
     return out
-
-
-def _check(name: str, x) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
-    if a.shape != (NQ,):
-        raise ValueError(f"{name} must have shape ({NQ},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or inf: {a}")
-    return a
