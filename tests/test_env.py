@@ -169,6 +169,10 @@ def test_bad_kwargs_raise_clear_errors() -> None:
         gym.make("CFSR/Reach-v0", scenario={"d_saef": 0.1})
     with pytest.raises(ValueError, match="obstacle 0"):
         gym.make("CFSR/Reach-v0", obstacles=[{"type": "cone"}])
+    with pytest.raises(ValueError, match="start configuration is in collision"):
+        gym.make("CFSR/Reach-v0", obstacles=[{"type": "sphere", "center": [1.4, 0, 0.5], "radius": 0.1}])
+    with pytest.raises(ValueError, match="NaN|finite"):
+        gym.make("CFSR/Reach-v0", obstacles=[{"type": "sphere", "center": [1, 0, np.nan], "radius": 0.1}])
     with pytest.raises(FileNotFoundError, match="missing.stl"):
         gym.make("CFSR/Reach-v0", target_mesh="missing.stl")
 

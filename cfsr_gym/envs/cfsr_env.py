@@ -274,6 +274,11 @@ class CFSREnv(gym.Env):
         self.scene: CollisionScene | None = None
         self.obstacles: list[Obstacle] = []
         self._reset_state(self.scenario0.q0, np.array(self.scenario0.grasp_point), list(self.user_obstacles))
+        if self.collision.is_collision and not randomize:
+            raise ValueError(
+                f"the start configuration is in collision ({self.collision.pairs}); move the obstacles or "
+                "the target away from the robot"
+            )
 
     # ------------------------------------------------------------------------------------ spaces
     @property
@@ -356,7 +361,14 @@ class CFSREnv(gym.Env):
                     for k in range(cfg.random_obstacles)
                 ]
             self._reset_state(ep.q0, ep.grasp_point, obstacles)
-            if self._start_ok() or not (cfg.randomize or cfg.random_obstacles):
+            if not (cfg.randomize or cfg.random_obstacles):
+                if self.collision.is_collision:
+                    raise ValueError(
+                        f"the start configuration is in collision ({self.collision.pairs}); move the "
+                        "obstacles or the target away from the robot"
+                    )
+                break
+            if self._start_ok():
                 break
         else:  # pragma: no cover - would mean the sampling ranges are inconsistent
             raise RuntimeError("could not sample a collision-free start in 200 tries")
