@@ -246,21 +246,33 @@ def dt_vs_dct(data_dt: dict, data_dct: dict, path) -> Path | None:
     return _save(fig, path)
 
 
-def obstacle_distances(data: dict, path) -> Path | None:
-    """Figs. 18/19: clearance of every body to the obstacles, with the warning and keep-out radii."""
-    got = _get(data, "obstacle_distances", "t", "clearance")
+def _clearance_axes(ax, data: dict, title: str) -> bool:
+    key = "obstacle_clearance" if len(data.get("obstacle_clearance", ())) else "clearance"
+    got = _get(data, "obstacle_distances", "t", key)
     if got is None:
-        return None
+        return False
     t, c = got
-    fig, ax = plt.subplots(figsize=(6, 3.5))
     _lines(ax, t, c, ("base", "link1", "link2", "link3", "link4", "link5")[: c.shape[1]], "clearance (m)")
     th = data.get("thresholds", {})
     for name, style in (("d_sphere", "--"), ("d_critical", ":")):
         if name in th:
             ax.axhline(th[name], color="k", ls=style, lw=0.8, label=name)
-    ax.set_ylim(0, min(1.0, float(np.nanmax(c)) * 1.05 + 1e-3))
+    ax.set_ylim(0, min(1.0, float(np.nanmax(c[np.isfinite(c)])) * 1.05 + 1e-3))
     ax.legend(fontsize=7, ncol=3)
-    ax.set_title("Body clearances (Figs. 18/19)")
+    ax.set_title(title + ("" if key == "obstacle_clearance" else " (to obstacles and target)"), fontsize=9)
+    return True
+
+
+def obstacle_distances(data: dict, path, data_without_avoidance: dict | None = None) -> Path | None:
+    """Figs. 18/19: clearance of every body to the obstacles, with the warning and keep-out radii; with
+    ``data_without_avoidance`` a second panel shows the same task with the obstacle constraint disabled."""
+    n = 1 if data_without_avoidance is None else 2
+    fig, axes = plt.subplots(1, n, figsize=(6 * n, 3.5), squeeze=False, sharey=True)
+    if not _clearance_axes(axes[0, 0], data, "(Fig. 18) with collision avoidance"):
+        plt.close(fig)
+        return None
+    if data_without_avoidance is not None:
+        _clearance_axes(axes[0, 1], data_without_avoidance, "(Fig. 19) obstacle constraint disabled")
     return _save(fig, path)
 
 
@@ -306,6 +318,7 @@ def make_all(
     other_tracking: dict | None = None,
     without_f2: dict | None = None,
     skip: Sequence[str] = (),
+    without_avoidance: dict | None = None,
 ) -> list[Path]:
     """Every figure the log allows, as ``out_dir/figNN_name.png``; returns the written paths.
 
@@ -315,6 +328,7 @@ def make_all(
         other_tracking: a log of the same task with the other tracking mode (for Fig. 17).
         without_f2: a log of the same task with w2 = 0 (for Fig. 20).
         skip: figure names to leave out.
+        without_avoidance: a log of the same task with the obstacle constraint disabled (Fig. 19 panel).
     """
     out = Path(out_dir)
     paths = []
@@ -324,7 +338,10 @@ def make_all(
         if name == "fig18_obstacle_distances" and len(data.get("obstacle_centers", ())) == 0:
             log.info("figure %s skipped: the episode has no obstacles", name)
             continue
-        p = fn(data, out / f"{name}.png")
+        if name == "fig18_obstacle_distances":
+            p = fn(data, out / f"{name}.png", without_avoidance)
+        else:
+            p = fn(data, out / f"{name}.png")
         if p is not None:
             paths.append(p)
     p = manipulability(data, out / "fig20_manipulability.png", without_f2)

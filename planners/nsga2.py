@@ -8,15 +8,51 @@ module adds:
 
 Choice (paper §3 "weighted objectives")
     One solution from the final non-dominated feasible set: objectives are normalised to [0, 1] over that
-    set (ideal and nadir of the set; a constant objective counts 0) and the paper's weights
-    (0.3, 0.2, 0.1, 0.1, 0.1, 0.2) pick the smallest weighted sum (``selection="weighted_sum"``, default) or
-    the smallest ASF value (``selection="asf"``, pymoo's ``ASF`` with ``1/w``). Without f6 the first five
-    weights are renormalised to sum to 1. With no feasible candidate pymoo's optimum is the least-infeasible
-    one (smallest summed, tolerance-scaled violation); it is used and ``feasible=False`` / ``cv`` are
-    recorded. In the collision-avoidance segment, where Table 1 drops the d-decrease constraint, the
-    choice is made among the feasible candidates of the final population that do decrease d, when there
-    are any (our choice: without it the f1/f6 compromise drifted away from a grasp point that itself lies
-    in the warning zone, ReachObstacle-v0: d 0.30 -> 0.39 m in 60 s).
+    set (ideal and nadir of the set; a constant objective counts 0) and the paper's weights (0.3, 0.2,
+    0.1, 0.1, 0.1, 0.2) pick the smallest weighted sum (``selection="weighted_sum"``, default) or the
+    smallest ASF value (``selection="asf"``, pymoo's ``ASF`` with ``1/w``). The weights of the active
+    objectives (f6 only in collision avoidance; f7 with ``fuel_weight``) are renormalised to sum to 1.
+    With no feasible candidate pymoo's optimum is the least-infeasible one (smallest summed,
+    tolerance-scaled violation); it is used and ``feasible=False`` / ``cv`` are recorded. In the
+    collision-avoidance segment, where Table 1 drops the d-decrease constraint, the choice is made among
+    the feasible candidates of the final population that do decrease d, when there are any (our choice:
+    without it the f1/f6 compromise drifted away from a grasp point that itself lies in the warning zone,
+    ReachObstacle-v0: d 0.30 -> 0.39 m in 60 s).
+
+Fuel-aware choice (our addition, ``fuel_weight``, default 0.1)
+    Every change of the commanded base velocity costs thrust: the thrusters supply ``m_b |dv| + I_b |dw| /
+    l`` of impulse for it (:mod:`cfsr_gym.fuel`), and the choice among the Pareto set otherwise lands
+    anywhere in the ±eps1 box from step to step. The planner therefore adds a seventh objective ``f7 =
+    (m_b ||dv_cmd||_1 + I_b ||dw_cmd||_1 / l) / (I_sp g0)``, the fuel (kg) of the command change
+    ``qdot_cmd(t+1) - qdot_cmd(t)`` over the base channels (m_b = dry + full tank, uniform-cube I_b), and
+    weights it with ``fuel_weight`` in the choice (the other weights keep their ratios). It is the
+    *commanded* part in both tracking modes (``fuel_modes``): in DCT that is all the thrusters supply (the
+    coupling velocity is free); in DT the thrusters also cancel the reaction, which the planner does not
+    model, so DT still pays for the coupling. ``fuel_weight=0`` restores the paper's six objectives.
+    Measured on Reach-v0 (seed 0, all other defaults as they are): DT 0.0238 -> 0.0152 kg and 218 -> 264
+    steps, DCT 0.0227 -> 0.0111 kg and 218 -> 360 steps (docs/planner_results.md). Why DCT stays near DT
+    here: with a zero base command the arm's reaction costs DT only ~1e-3 kg over an episode's arm motion
+    (DCT ~1e-5 kg), so both modes are dominated by the commanded base motion, which the same planner
+    produces in both. Tried and rejected (DCT, seed 0): a separate smoothing of the base channels (alpha
+    0.05-0.1: fuel 0.008-0.010 kg but 380-540 steps); a per-step rate box on the base command of 2e-4 m/s
+    (fuel 5e-4 kg, but the base barely moves and the arm alone, held by the safety ceiling, stalls at ~35
+    mm in 600 steps); moving the base's share of the EE motion onto the arm (pseudo-inverse of the
+    generalised Jacobian) while 90 % of the progress is kept (obstacle-free segment nearly free, 1.7e-4
+    kg, but the safety ceiling on the arm blocks it where the base does the final approach).
+
+Approach funnel (our addition, ``align_funnel``)
+    Two constraint rows in every segment (:meth:`planners.problem.StepEvaluator.funnel_excess`): the
+    tilt of the EE link from e_p stays below 15°, and the angle of r_d from e_p below a bound that shrinks
+    linearly with d from sigma = 60° at ``d >= 0.3 m`` to 30° at the grasp point (at 30° and a 15° tilt
+    the 4 cm-radius tip disc clears the face down to ~1.2 cm and then lands within the grasp radius).
+    Once more than 0.02 rad (1.1°) outside a bound, the excess may not grow (the tolerance because the
+    start of Reach-v0 lies on the cone bound while the rate rows ramp the velocity up; an allowed growth
+    of 1 mrad per step instead leaked: the tilt crept from 25° to 49° on RandomReachObstacle-v0 seed 4).
+    Without the funnel a start outside the 60° cone (RandomReach-v0 seed 0) arrived along the cone's edge
+    with the EE link tilted ~74°, and the link hit the face 1–5 cm from r_ef. A tilt bound that shrinks
+    with d (30° -> 10°) was tried first: the tilt overshoots it early and the bound then paces the whole
+    safety segment (Reach-v0 DT 360 steps vs 268, ReachObstacle-v0 DT 459 vs 347). ``align_funnel=None``
+    disables it; ``(d_funnel, tilt_near, tilt_far, cone_near)`` sets the bounds.
 
 Smoothing (paper §2.4, exponential smoothing)
     ``qdot_cmd(t+1) = alpha qdot_sel + (1 - alpha) qdot_cmd(t)``, ``alpha = smoothing`` (default 0.3; 1
@@ -24,8 +60,12 @@ Smoothing (paper §2.4, exponential smoothing)
     ReachObstacle-v0 (DT and DCT): it halves the fuel of alpha = 0.7 (the choice among the Pareto set
     jitters from step to step, and every base-velocity jitter costs thrust) at ~15 % more steps. The
     convex combination keeps the rate constraints; if it is *more* infeasible than the selected solution
-    (e.g. it loses the d-decrease), the selected
-    solution is sent instead (``smoothed=False`` in the diagnostics).
+    (e.g. it loses the d-decrease), the first of the blends ``x_smooth + lam (x_sel - x_smooth)``,
+    ``lam = 0.1, 0.2, ..., 1``, that is not is sent (``smoothed=False`` in the diagnostics). Sending
+    ``x_sel`` itself, as before, was a full jump back to the selection: on Reach-v0 DCT those 18 % of the
+    safety-segment steps burnt 65 % of its fuel. (The safety box now uses the ceiling at the nearest
+    d(t+1) the progress row allows, so the ceiling rows no longer break the smoothing; see
+    :mod:`planners.problem`.)
 
 Safety-segment rate bound (our addition, ``safety_rate="auto"``)
     Table 1 drops the rate rows (8) in the safety segment; then the chosen base velocity jumps by up to
@@ -85,6 +125,8 @@ from planners.problem import (
 )
 
 SELECTIONS = ("weighted_sum", "asf")
+#: Blend factors from the smoothed command (0) to the selected one (1) tried when smoothing breaks a row.
+BLEND_GRID = np.linspace(0.0, 1.0, 11)
 
 
 @dataclass
@@ -115,7 +157,7 @@ class StepDiagnostics:
     feasible: bool
     cv: float
     objectives: np.ndarray
-    """Chosen f1..f6 (6,), NaN for an inactive f6."""
+    """Chosen f1..f7 (7,), NaN for an inactive f6 or f7."""
     n_gen: int
     n_evals: int
     time_s: float
@@ -165,6 +207,12 @@ class NSGA2Planner:
         ceiling_floor: safety-ceiling floor as a fraction of the velocity limits (0 = SPEC §8's ceiling).
         safety_rate: per-step rate bound kept in the safety segment: ``"auto"`` (eps1 for r_T_dot, eps2
             for the rest), None (none, as Table 1), a number or 12 numbers (m/s, rad/s per step).
+        fuel_weight: weight of f7 (fuel of the base-command change) in the choice; 0 disables f7.
+        fuel_modes: tracking modes in which f7 is used.
+        avoid_obstacles: False ignores obstacles (no f6, no keep-out rows, never collision-avoidance):
+            the ablation of paper Figs. 18-19.
+        align_funnel: ``(d_funnel, tilt_near, tilt_far, cone_near)`` (m, rad) of the approach funnel, or
+            None.
     """
 
     def __init__(
@@ -185,6 +233,15 @@ class NSGA2Planner:
         random_fraction: float = 0.25,
         ceiling_floor: float = 0.0,
         safety_rate: str | float | np.ndarray | None = "auto",
+        fuel_weight: float = 0.1,
+        fuel_modes: tuple[str, ...] = ("DT", "DCT"),
+        avoid_obstacles: bool = True,
+        align_funnel: tuple[float, float, float, float] | None = (
+            0.3,
+            np.radians(15.0),
+            np.radians(15.0),
+            np.radians(30.0),
+        ),
     ) -> None:
         if distance_mode not in DISTANCE_MODES:
             raise ValueError(f"distance_mode must be one of {DISTANCE_MODES}, got {distance_mode!r}")
@@ -214,6 +271,10 @@ class NSGA2Planner:
         self.random_fraction = float(random_fraction)
         self.ceiling_floor = float(ceiling_floor)
         self.safety_rate = safety_rate
+        self.fuel_weight = float(fuel_weight)
+        self.fuel_modes = tuple(fuel_modes)
+        self.avoid_obstacles = bool(avoid_obstacles)
+        self.align_funnel = align_funnel
         self.history: list[StepDiagnostics] = []
         self.last_info: StepDiagnostics | None = None
         self._state: PlannerState | None = None
@@ -257,6 +318,8 @@ class NSGA2Planner:
             self._centers = np.array([_center(o) for o in obstacles]).reshape(-1, 3)
             self._radii = np.array([float(getattr(o, "radius", 0.0)) for o in obstacles])
         self._distance_fn, self._n_obstacles = self._make_distance_fn(getattr(v, "scene", None))
+        if not self.avoid_obstacles:  # ablation (paper Figs. 18-19): the planner ignores obstacles
+            self._distance_fn, self._n_obstacles = None, 0
         scene = getattr(v, "scene", None)
         self.evaluator = StepEvaluator(
             self.kin,
@@ -268,6 +331,8 @@ class NSGA2Planner:
             ceiling_floor=self.ceiling_floor,
             safety_rate=self._safety_rate(),
             velocity_limits=self.vmax,
+            thrust_objective=self.fuel_weight > 0 and self.tracking in self.fuel_modes,
+            align_funnel=self.align_funnel,
         )
         self._episode += 1
         q0 = np.zeros(NQ) if qdot0 is None else np.asarray(qdot0, dtype=float)
@@ -320,6 +385,7 @@ class NSGA2Planner:
         else:
             state.qdot_entry = None
         coupling = self.nominal.coupling_matrix(q) if self.tracking == "DCT" else None
+        excess = tuple(self.evaluator.funnel_excess(fk, goal)[0]) if self.align_funnel else (0.0, 0.0)
         return StepContext.make(
             q=q,
             qdot_prev=state.qdot_cmd,
@@ -332,6 +398,7 @@ class NSGA2Planner:
             coupling=coupling,
             qdot_entry=state.qdot_entry,
             tracking=self.tracking,
+            funnel_excess=excess,
         )
 
     def initial_population(self, problem: StepProblem, state: PlannerState, rng: np.random.Generator):
@@ -354,6 +421,8 @@ class NSGA2Planner:
 
     def _choose(self, F: np.ndarray) -> int:
         w = self.weights[: F.shape[1]]
+        if self.evaluator.thrust_objective:
+            w = np.r_[self.weights[: F.shape[1] - 1], self.fuel_weight]
         w = w / w.sum()
         lo, hi = F.min(axis=0), F.max(axis=0)
         span = hi - lo
@@ -420,14 +489,18 @@ class NSGA2Planner:
         i = self._choose(F) if feasible else int(np.argmin(CV))
         x_sel = X[i]
 
-        # Exponential smoothing, kept only if it is not more infeasible than the selection.
-        x_smooth = np.clip(
-            self.smoothing * x_sel + (1 - self.smoothing) * state.qdot_cmd, problem.xl, problem.xu
-        )
-        ev = self.evaluator.evaluate(ctx, np.stack([x_sel, x_smooth]))
+        # Exponential smoothing; where the smoothed command is more infeasible than the selection, the
+        # nearest point towards the selection that is not (a full jump back to x_sel costs thrust).
+        alpha = self.smoothing
+        x_smooth = np.clip(alpha * x_sel + (1 - alpha) * state.qdot_cmd, problem.xl, problem.xu)
+        lam = BLEND_GRID[:, None]
+        blend = np.clip(x_smooth[None] + lam * (x_sel - x_smooth)[None], problem.xl, problem.xu)
+        blend[-1] = x_sel
+        ev = self.evaluator.evaluate(ctx, blend)
         cv = np.maximum(ev.G, 0.0).sum(axis=1)
-        smoothed = bool(cv[1] <= cv[0] + 1e-12)
-        x_cmd = x_smooth if smoothed else x_sel
+        k = int(np.flatnonzero(cv <= cv[-1] + 1e-12)[0])
+        smoothed = k == 0
+        x_cmd = blend[k]
         action = np.clip(x_cmd / self.vmax, -1.0, 1.0).astype(np.float32)
         x_cmd = action.astype(np.float64) * self.vmax
         ev_cmd = self.evaluator.evaluate(ctx, x_cmd[None])
@@ -435,8 +508,12 @@ class NSGA2Planner:
         state.qdot_cmd = x_cmd
         state.base_total = self.evaluator.base_total(ctx, x_cmd[None])[0]
         state.step += 1
-        f = np.full(6, np.nan)
-        f[: ev_cmd.F.shape[1]] = ev_cmd.F[0]
+        f = np.full(7, np.nan)
+        f[:5] = ev_cmd.F[0, :5]
+        if self.evaluator.f6_active(ctx):
+            f[5] = ev_cmd.F[0, 5]
+        if self.evaluator.thrust_objective:
+            f[6] = ev_cmd.F[0, -1]
         g = ev_cmd.G[0]
         diag = StepDiagnostics(
             step=state.step - 1,

@@ -29,6 +29,9 @@ Objectives (all minimised)
     f5        ``||r_T_dot||`` of the command, eq. (6).
     f6        ``1 / ||[d_ob]||`` over every (body, obstacle) distance at t+1, eq. (7); only in the
               collision-avoidance segment (distances floored at 1e-6 m).
+    f7        **our addition** (``thrust_objective``): fuel (kg) of the base-command change,
+              ``sum_i c_i |qdot_cmd,i(t+1) - qdot_cmd,i(t)|`` over the 6 base channels with
+              ``c = [m_b, m_b, m_b, I_b/l, I_b/l, I_b/l] / (I_sp g0)`` (see :mod:`planners.nsga2`).
     ========  ====================================================================================
 
 Constraints (``G <= 0`` is feasible; each row is divided by its tolerance so that the constraint
@@ -44,9 +47,8 @@ violation that pymoo sums and that picks the least-infeasible solution compares 
   (**our addition**: the paper relies on f3 alone).
 * **collision avoidance** (segment 1, any body within ``d_sphere`` of an obstacle at t): as segment 0
   without the d-decrease row, plus (10) ``d_ob - d_critical > 0`` for every (body, obstacle) pair.
-* **safety** (segment 2, ``d(t) < d_safe``; for the planner it takes precedence over collision
-  avoidance, whereas the env's ``segment_of`` reports avoidance first; the planner's own segment is in
-  its diagnostics): SPEC §8's reading of (12) relaxed by
+* **safety** (segment 2, ``d(t) < d_safe``; it takes precedence over collision avoidance, as in
+  :func:`cfsr_gym.envs.task.segment_of`, which env and planner share): SPEC §8's reading of (12) relaxed by
   (14): a velocity ceiling ``|qdot_i(t+1)| <= |qdot_i,entry| f(s) + eps2`` (12 rows, base part total in
   DCT) with ``f(s) = 1/(1 + nu s^2)``, ``s = (d_safe - d(t+1))/d_safe`` and ``qdot_entry`` the command on
   entering the segment; (13) relaxed by (14) with ``d_step = eps2``: ``|(d(t) - d(t+1)) - eps2| <= eps2``,
@@ -66,9 +68,16 @@ violation that pymoo sums and that picks the least-infeasible solution compares 
   collision) while its tip, the EE point, is still 1–2 cm away (seen on ReachObstacle-v0 and
   RandomReach-v0 seed 0).
 
+Approach funnel (**our addition**, ``align_funnel``, every segment): two rows
+``(e_j(t+1) - max(e_j(t), 0.02 rad)) / 0.01 rad <= 0`` with ``e = funnel_excess`` (the EE link's tilt
+from e_p and the angle of r_d from e_p, each minus a bound linear in d); see
+:meth:`StepEvaluator.funnel_excess`.
+
 Bounds (**our choice**): the rate rows (8a)/(8c) and the safety ceiling are box constraints on the
-decision variable, so the problem's ``xl, xu`` are the velocity limits intersected with that box (for DCT
-the base box is widened by ``|K| eps1`` to cover every theta_dot in its box; the exact DCT rows remain in G).
+decision variable, so the problem's ``xl, xu`` are the velocity limits intersected with that box (the
+safety box uses the ceiling at ``d(t) - 2 eps2``, the nearest d(t+1) the progress row allows, so that
+every point of the box meets the ceiling rows, which are evaluated at the candidate's own d(t+1)); for DCT
+the base box is widened by ``|K| eps1`` to cover every theta_dot in its box (the exact DCT rows remain in G).
 No evaluation is spent outside the box, and the G rows stay for reporting and tests.
 
 Distances (``distance_mode``): ``"mesh"`` (default) uses the env's FCL scene
@@ -104,6 +113,9 @@ TRACKING_MODES = ("DT", "DCT")
 LENGTH_SCALE = 1e-3
 #: Scale of angle-type constraint rows (rad).
 ANGLE_SCALE = 1e-2
+#: Tolerance (rad) of the approach-funnel bounds: an excess below it may grow, one above it may not (the
+#: start of Reach-v0 lies on the cone's bound while the rate rows ramp the velocity up).
+FUNNEL_SLACK = 2e-2
 #: Smallest distance used in f6 (m), avoiding 1/0 on contact.
 MIN_DISTANCE = 1e-6
 #: Strict-inequality margin of the d-decrease row (m).
@@ -183,6 +195,8 @@ class StepContext:
     """|command| on entering the safety segment, (12,); safety only."""
     tracking: str = "DT"
     """"DT" or "DCT" (paper eq. 8a/8b, 12a/12b)."""
+    funnel_excess: tuple[float, float] = (0.0, 0.0)
+    """Approach-funnel excesses at q(t) (rad; :meth:`StepEvaluator.funnel_excess`)."""
 
     @staticmethod
     def make(**kw) -> StepContext:
@@ -221,6 +235,8 @@ class StepEvaluator:
         ceiling_floor: the safety ceiling uses ``max(|qdot_entry|, ceiling_floor * v_max)`` (0 = SPEC §8).
         safety_rate: per-step rate bound (m/s or rad/s) kept in the safety segment (None = none, Table 1).
         velocity_limits: per-coordinate |qdot| limits (12,); default from ``robot_params``.
+        thrust_objective: add f7 (fuel of the base-command change).
+        align_funnel: ``(d_funnel, tilt_near, tilt_far, cone_near)`` (m, rad) or None (no funnel rows).
     """
 
     def __init__(
@@ -236,8 +252,18 @@ class StepEvaluator:
         ceiling_floor: float = 0.0,
         safety_rate: float | np.ndarray | None = None,
         velocity_limits: np.ndarray | None = None,
+        thrust_objective: bool = False,
+        align_funnel: tuple[float, float, float, float] | None = None,
     ) -> None:
         self.kin = kin
+        self.thrust_objective = bool(thrust_objective)
+        self.align_funnel = align_funnel
+        m_b = robot_params.base_dry_mass + robot_params.fuel_mass
+        g_isp = robot_params.isp * 9.80665
+        # Fuel (kg) per unit change of the commanded base velocity: force impulse m_b |dv| and torque
+        # impulse I_b |dw| / lever arm (cfsr_gym.fuel), uniform-cube inertia I_b = m_b a^2 / 6.
+        i_b = m_b * robot_params.base_side**2 / 6.0
+        self.thrust_per_dv = np.r_[np.full(3, m_b), np.full(3, i_b / robot_params.thruster_lever_arm)] / g_isp
         self.robot_params = robot_params
         self.scenario = scenario
         self.dt = float(dt)
@@ -274,7 +300,9 @@ class StepEvaluator:
         sc, v = self.scenario, self.vmax
         k_abs = np.abs(ctx.coupling) if (ctx.tracking == "DCT" and ctx.coupling is not None) else None
         if ctx.segment == SEGMENT_SAFETY:
-            ceil = self.ceiling(ctx, ctx.d)
+            # The ceiling at the nearest d(t+1) the progress row allows (it shrinks as d falls), so that
+            # every point of the box, and every blend of two of them, meets the ceiling rows.
+            ceil = self.ceiling(ctx, max(ctx.d - 2.0 * self.scenario.eps2, 0.0))
             prev = np.concatenate([ctx.base_total_prev, ctx.qdot_prev[6:]])
             if self.safety_rate is not None:
                 # Rate box ∩ ceiling box; where they miss each other, the ceiling point nearest prev.
@@ -314,6 +342,30 @@ class StepEvaluator:
         entry = np.maximum(entry, self.ceiling_floor * self.vmax)
         return np.asarray(f)[..., None] * entry + sc.eps2
 
+    def funnel_excess(self, fk: KinematicsBatch, goal: np.ndarray) -> np.ndarray:
+        """Approach-funnel excesses (rad), (N, 2): ``[beta - bound(d), gamma - bound_gamma(d)]``.
+
+        ``beta`` is the angle between the EE link's axis and e_p (tilt), ``gamma`` the angle between
+        ``r_d = r_ef - r_e`` and e_p (where the EE is in the approach cone). Each bound is linear in d,
+        from its near value at d = 0 to its far value at ``d >= d_funnel``; gamma's far value is the
+        paper's sigma.
+        """
+        d_funnel, beta_near, beta_far, gamma_near = self.align_funnel
+        axis = fk.body_placements[self.ee_body][:, :3, 2]
+        beta = np.arccos(np.clip(axis @ self.e_p, -1.0, 1.0))
+        r_d = goal[None, :] - fk.ee_pos
+        d = np.linalg.norm(r_d, axis=1)
+        gamma = np.arccos(np.clip((r_d @ self.e_p) / np.maximum(d, 1e-9), -1.0, 1.0))
+        s = np.clip(d / d_funnel, 0.0, 1.0)
+        sigma = self.scenario.approach_angle
+        return np.stack(
+            [
+                beta - (beta_near + (beta_far - beta_near) * s),
+                gamma - (gamma_near + (sigma - gamma_near) * s),
+            ],
+            axis=1,
+        )
+
     def tool_clearance(self, fk: KinematicsBatch, goal: np.ndarray) -> np.ndarray:
         """Height (m) of the lowest rim point of the EE link's tip disc above the target face plane, (N,).
 
@@ -341,6 +393,8 @@ class StepEvaluator:
             names.append("progress")
         names.append("approach_angle")
         names += [f"limit[{i}]" for i in range(3, NQ)]
+        if self.align_funnel is not None:
+            names += ["funnel_tilt", "funnel_cone"]
         if self._keepout_active(ctx):
             names += [f"keepout[{b},{k}]" for b in range(self._n_bodies()) for k in range(ctx.n_obstacles)]
         if ctx.segment == SEGMENT_SAFETY:
@@ -391,6 +445,8 @@ class StepEvaluator:
         dist = dist.reshape(n, -1)
         if self.f6_active(ctx):
             f.append(1.0 / np.linalg.norm(np.maximum(dist, MIN_DISTANCE), axis=1))
+        if self.thrust_objective:
+            f.append(np.abs(x[:, :6] - ctx.qdot_prev[None, :6]) @ self.thrust_per_dv)
 
         g = []
         if ctx.segment == SEGMENT_SAFETY:
@@ -412,6 +468,11 @@ class StepEvaluator:
         cos_term = np.cos(sc.approach_angle) * d1 - r_d @ self.e_p
         g.append(((cos_term - self.angle_tolerance) / LENGTH_SCALE)[:, None])
         g.append((np.abs(q1[:, 3:]) - self.qmax[None, :]) / ANGLE_SCALE)
+        if self.align_funnel is not None:
+            phi = self.funnel_excess(fk, ctx.goal)
+            g.append(
+                (phi - np.maximum(np.asarray(ctx.funnel_excess, float), FUNNEL_SLACK)[None, :]) / ANGLE_SCALE
+            )
         if self._keepout_active(ctx):
             g.append((sc.d_critical - dist) / LENGTH_SCALE)
         if ctx.segment == SEGMENT_SAFETY:
@@ -454,7 +515,7 @@ class StepProblem(Problem):
         self.evaluator = evaluator
         self.ctx = ctx
         xl, xu = evaluator.bounds(ctx)
-        n_obj = 6 if evaluator.f6_active(ctx) else 5
+        n_obj = (6 if evaluator.f6_active(ctx) else 5) + int(evaluator.thrust_objective)
         n_g = len(evaluator.constraint_names(ctx))
         self.n_evals = 0
         super().__init__(n_var=NQ, n_obj=n_obj, n_ieq_constr=n_g, xl=xl, xu=xu, elementwise=False)

@@ -6,10 +6,12 @@ Example::
 
 writes ``out/<env>_<tracking>_seed<seed>.json`` and ``out/figures/figNN_*.png`` (paper Figs. 6–20;
 ``--compare-tracking`` adds the other tracking mode for Fig. 17, ``--compare-f2`` a run with w2 = 0 for
-Fig. 20). The log holds per step ``t, q, qdot, ee_pos, d, manipulability, fuel_used, segment`` (the env's),
-``planner_segment, clearance, min_clearance, action, tau, effort, coupling_wrench, coupling_velocity,
-tracking_error`` (when the env's info has them), the planner's ``plan_time_s, n_gen, n_evals, feasible,
-objectives``, plus ``summary`` and the run's ``config``.
+Fig. 20, ``--compare-avoidance`` a run with the obstacle constraint disabled for Fig. 19;
+``--no-obstacle-constraint`` disables it in the main run). The log holds per step ``t, q, qdot, ee_pos,
+d, manipulability, fuel_used, segment`` (the env's), ``planner_segment, clearance, min_clearance,
+obstacle_clearance, action, tau, effort, coupling_wrench, coupling_velocity, tracking_error`` (when the
+env's info has them), the planner's ``plan_time_s, n_gen, n_evals, feasible, objectives``, plus
+``summary`` and the run's ``config``.
 """
 
 from __future__ import annotations
@@ -73,6 +75,7 @@ def run_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None
     steps.update(
         {k: [] for k in ("planner_segment", "plan_time_s", "n_gen", "n_evals", "feasible", "objectives")}
     )
+    steps["obstacle_clearance"] = []
     planner.history.clear()
     state, start, k = None, True, 0
     terminated = truncated = False
@@ -92,6 +95,8 @@ def run_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None
         for key in INFO_KEYS:
             if key in info:
                 steps[key].append(info[key])
+        if getattr(base, "clearance_obstacles", None) is not None:
+            steps["obstacle_clearance"].append(np.array(base.clearance_obstacles, dtype=float))
         diag = planner.last_info
         steps["planner_segment"].append(diag.segment)
         steps["plan_time_s"].append(diag.time_s)
@@ -123,6 +128,9 @@ def run_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None
             "plan_time_p95_ms": float(1e3 * np.percentile(times, 95)) if len(times) else None,
             "evals_per_s": float(np.sum(steps["n_evals"]) / times.sum()) if len(times) else None,
             "infeasible_steps": int(len(times) - np.sum(steps["feasible"])),
+            "min_obstacle_clearance": (
+                float(np.min(steps["obstacle_clearance"])) if len(steps["obstacle_clearance"]) else None
+            ),
         },
     )
     return data
@@ -145,15 +153,25 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--selection", choices=("weighted_sum", "asf"), default="weighted_sum")
     p.add_argument("--cold-start", action="store_true", help="disable the warm start")
+    p.add_argument(
+        "--no-obstacle-constraint",
+        action="store_true",
+        help="the planner ignores obstacles (ablation of paper Figs. 18-19)",
+    )
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many steps")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--compare-tracking", action="store_true", help="also run the other tracking (Fig. 17)")
     p.add_argument("--compare-f2", action="store_true", help="also run with w2 = 0 (Fig. 20)")
+    p.add_argument(
+        "--compare-avoidance",
+        action="store_true",
+        help="also run with the obstacle constraint disabled (Fig. 19)",
+    )
     p.add_argument("-v", "--verbose", action="store_true")
     return p
 
 
-def _run(args, tracking: str, weights=None) -> dict[str, Any]:
+def _run(args, tracking: str, weights=None, avoid: bool | None = None) -> dict[str, Any]:
     import gymnasium as gym
 
     import cfsr_gym  # noqa: F401  (registers the ids)
@@ -171,6 +189,7 @@ def _run(args, tracking: str, weights=None) -> dict[str, Any]:
         selection=args.selection,
         warm_start=not args.cold_start,
         weights=weights,
+        avoid_obstacles=(not args.no_obstacle_constraint) if avoid is None else avoid,
     )
     planner = NSGA2Planner(env, **config)
     t0 = time.perf_counter()
@@ -197,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
         f"steps={s['steps']} final_d={s['final_d']:.4g} m fuel={s['fuel_used']:.4g} kg "
         f"plan {s['plan_time_mean_ms']:.1f} ms mean / {s['plan_time_p95_ms']:.1f} ms p95 -> {path}"
     )
-    other = no_f2 = None
+    other = no_f2 = no_avoid = None
     if args.compare_tracking:
         other_mode = "DCT" if args.tracking == "DT" else "DT"
         other = _run(args, other_mode)
@@ -209,10 +228,21 @@ def main(argv: list[str] | None = None) -> int:
         w[1] = 0.0
         no_f2 = _run(args, args.tracking, weights=tuple(w))
         (out / f"{slug}_{args.tracking}_seed{args.seed}_no_f2.json").write_text(json.dumps(_jsonable(no_f2)))
+    if args.compare_avoidance:
+        no_avoid = _run(args, args.tracking, avoid=False)
+        path = out / f"{slug}_{args.tracking}_seed{args.seed}_no_avoidance.json"
+        path.write_text(json.dumps(_jsonable(no_avoid)))
+        s = no_avoid["summary"]
+        print(
+            f"  without the obstacle constraint: success={s['success']} collision={s['collision']} "
+            f"min obstacle clearance={s['min_obstacle_clearance']} m"
+        )
     if not args.no_figures:
         from planners.figures import make_all
 
-        paths = make_all(data, out / "figures", other_tracking=other, without_f2=no_f2)
+        paths = make_all(
+            data, out / "figures", other_tracking=other, without_f2=no_f2, without_avoidance=no_avoid
+        )
         print(f"{len(paths)} figures in {out / 'figures'}")
     return 0
 

@@ -210,7 +210,10 @@ def test_random_resets_are_collision_free() -> None:
     for seed in range(200):
         env.reset(seed=seed)
         assert not env.collision.is_collision
-        assert env.clearance_obstacles.min() >= sc.d_sphere
+        assert env.clearance_obstacles.min() >= sc.d_critical + 0.03
+        ob = env.obstacles[0]
+        assert ob.center[0] - ob.radius > sc.grasp_point[0]  # in front of the grasp face, not in the target
+        assert np.linalg.norm(np.array(ob.center) - env.goal) - ob.radius >= sc.d_critical + 0.05
         goals.append(env.goal)
     goals = np.array(goals)
     assert np.all(np.abs(goals[:, 0] - sc.grasp_point[0]) < 1e-12)  # always on the +X face

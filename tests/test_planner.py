@@ -223,12 +223,14 @@ def test_constraints_safety_segment(kin):
     assert _row(ev, "progress")[0] == pytest.approx(0.0, abs=1e-12)
     assert _row(ev, "progress")[1] > 0 and _row(ev, "progress")[2] < 0
     assert ev.G[2].max() <= 0
-    # With the optional rate bound, the search box is the rate box ∩ ceiling box.
+    # With the optional rate bound, the search box is the rate box ∩ ceiling box, the ceiling taken at
+    # the nearest d(t+1) the progress row allows (d - 2 eps2).
     ev_rate = StepEvaluator(kin, RP, sc, 0.1, safety_rate=0.002)
     prob = StepProblem(ev_rate, _ctx(SEGMENT_SAFETY, q=q, entry=entry, prev=np.full(12, 0.01)))
-    s0 = (sc.d_safe - d) / sc.d_safe
+    s0 = (sc.d_safe - (d - 2 * sc.eps2)) / sc.d_safe
     c0 = 0.01 / (1 + sc.nu * s0**2) + sc.eps2
-    np.testing.assert_allclose(prob.xl, 0.008)
+    # (here c0 < 0.008: the two boxes miss, and the box collapses onto the ceiling point nearest prev)
+    np.testing.assert_allclose(prob.xl, min(0.008, c0))
     np.testing.assert_allclose(prob.xu, min(0.012, c0))
 
 
@@ -252,7 +254,8 @@ def test_same_seed_same_actions_and_api():
     assert not np.array_equal(a1, a3)
     assert a1.dtype == np.float32 and np.all(np.abs(a1) <= 1.0)
     diag = p1.last_info
-    assert diag.feasible and 1 <= diag.n_gen <= 6 and diag.n_evals >= 40 and diag.time_s > 0
+    assert diag.feasible or set(diag.violated) <= {"funnel_tilt", "funnel_cone"}  # see the Reach-v0 test
+    assert 1 <= diag.n_gen <= 6 and diag.n_evals >= 40 and diag.time_s > 0
     # Batch of one in, batch of one out; a batch of two is refused.
     env = gym.make("CFSR/Reach-v0")
     obs, _ = env.reset(seed=0)
@@ -271,7 +274,8 @@ def test_warm_start_finds_better_steps_for_the_same_generations():
     from pymoo.core.termination import NoTermination
 
     view = make_view(with_scene=False)
-    planner = NSGA2Planner(view, seed=0, distance_mode="capsule")
+    # The paper's problem (no funnel rows, no f7): the warm start is compared on f1 alone.
+    planner = NSGA2Planner(view, seed=0, distance_mode="capsule", align_funnel=None, fuel_weight=0.0)
     plan = planner.plan
     excess = {True: [], False: []}
 
@@ -329,7 +333,10 @@ def test_reach_v0_decreases_d_in_the_obstacle_free_segment_and_succeeds():
     assert info["is_success"] and not info["is_collision"]
     assert info["d"] < 0.005 and len(segs) < 300
     times = np.array([h.time_s for h in planner.history])
-    assert np.all([h.feasible for h in planner.history[: len(free)]])
+    # Table 1's rows hold in the obstacle-free segment; only our approach funnel may be exceeded (the
+    # paper start lies on its cone bound and the rate rows ramp the velocity up slowly).
+    for h in planner.history[: len(free)]:
+        assert set(h.violated) <= {"funnel_tilt", "funnel_cone"}, h.violated
     assert times.mean() < 0.1
 
 
@@ -346,3 +353,59 @@ def test_cli_writes_log_and_figures(tmp_path):
     figs = sorted(p.name for p in (tmp_path / "figures").glob("*.png"))
     assert "fig06_distance.png" in figs and "fig13_ee_path.png" in figs and "fig08_joint_torques.png" in figs
     assert "fig18_obstacle_distances.png" not in figs  # no obstacles: skipped, not drawn empty
+
+
+# ------------------------------------------------------------------------------------------ our additions
+def test_fuel_objective_is_the_thrust_of_the_base_command_change(kin):
+    ev = StepEvaluator(kin, RP, SC, 0.1, thrust_objective=True)
+    prev = np.zeros(12)
+    prev[0] = 0.01
+    x = prev.copy()
+    x[0], x[4] = 0.012, -0.003  # dv_x = 2 mm/s, dw_y = 3 mrad/s
+    F = ev.evaluate(_ctx(prev=prev), np.stack([prev, x])).F
+    assert F.shape == (2, 6)  # f1..f5 + f7 (no obstacles)
+    m_b = RP.base_dry_mass + RP.fuel_mass
+    i_b = m_b * RP.base_side**2 / 6
+    expected = (m_b * 0.002 + i_b * 0.003 / RP.thruster_lever_arm) / (RP.isp * 9.80665)
+    assert F[0, 5] == 0.0  # holding the command costs nothing
+    assert F[1, 5] == pytest.approx(expected, rel=1e-12)
+
+
+def test_approach_funnel_rows(kin):
+    funnel = (0.3, np.radians(10.0), np.radians(30.0), np.radians(20.0))
+    ev = StepEvaluator(kin, RP, SC, 0.1, align_funnel=funnel)
+    fk = kin.forward(SC.q0[None])
+    e = ev.funnel_excess(fk, GOAL)[0]
+    # q0: EE link along e_p (tilt 0); r_d at acos(0.158 / 0.296) = 57.7 deg from e_p.
+    s = D0 / 0.3
+    assert e[0] == pytest.approx(-np.radians(10 + 20 * s), abs=1e-6)
+    cone = np.degrees(np.arccos(0.158 / D0))
+    assert e[1] == pytest.approx(np.radians(cone - (20 + 40 * s)), abs=1e-4)
+    ctx = _ctx()
+    res = ev.evaluate(ctx, np.zeros((1, 12)))
+    assert _row(res, "funnel_tilt")[0] < 0 and _row(res, "funnel_cone")[0] < 0
+    # Tilting the last joint by 40 deg breaks the tilt bound.
+    q = SC.q0.copy()
+    q[10] = np.radians(40.0)
+    res = ev.evaluate(_ctx(q=q), np.zeros((1, 12)))
+    assert _row(res, "funnel_tilt")[0] > 0
+
+
+def test_planner_can_ignore_obstacles():
+    env = gym.make("CFSR/ReachObstacle-v0")
+    obs, _ = env.reset(seed=0)
+    on, off = NSGA2Planner(env, seed=0), NSGA2Planner(env, seed=0, avoid_obstacles=False)
+    on.predict(obs, episode_start=True)
+    off.predict(obs, episode_start=True)
+    assert on._n_obstacles == 1 and off._n_obstacles == 0
+
+
+def test_planner_benchmark_lines():
+    from planners.bench import planner_benchmark_lines
+
+    lines = planner_benchmark_lines(2)
+    assert lines[0] == "## Planner"
+    rows = [line for line in lines if line.startswith("| `CFSR/")]
+    assert len(rows) == 4 and {"warm", "cold"} == {r.split("|")[2].strip() for r in rows}
+    with pytest.raises(ValueError, match="n_steps"):
+        planner_benchmark_lines(0)

@@ -37,7 +37,8 @@ reward for relabelled goals.
 The paper's: r_T = [1.4, 0, 0.5] m, phi = 0, theta = 0, at rest, full tank; r_ef = [0.5, 0, 0.5] m.
 Random variants move the grasp point on the target's +X face (±0.15 m), shift the base with it and
 perturb the base (±5 cm, ±3°) and joints (±5°); obstacles are resampled until the start is
-collision-free and every body is at least ``d_sphere`` from them.
+collision-free and every body is at least ``d_critical + 3 cm`` from them; sampled obstacles lie in
+front of the grasp face with their surface at least ``d_critical + 5 cm`` from the grasp point.
 
 ## Episode end
 Terminates on success (``d < success_threshold`` (5 mm) and ``|r_e_dot| < success_speed`` (1 cm/s)),
@@ -96,6 +97,8 @@ from cfsr_gym.params import RobotParams, ScenarioParams, replace_checked
 from cfsr_gym.simulation import TRACKING_MODES, ClosedLoop
 
 CLEARANCE_CAP = 2.0
+#: Random starts keep every body at least d_critical + this from every obstacle (m).
+START_MARGIN = 0.03
 AGENT_DT = 0.1
 
 
@@ -345,7 +348,9 @@ class CFSREnv(gym.Env):
         report = self.scene.check()
         if report.is_collision:
             return False
-        return not (self.obstacles and float(self.clearance_obstacles.min()) < self.scenario.d_sphere)
+        # Every body starts outside the keep-out zone with a 3 cm margin (the warning zone is allowed).
+        limit = self.scenario.d_critical + START_MARGIN
+        return not (self.obstacles and float(self.clearance_obstacles.min()) < limit)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -357,7 +362,9 @@ class CFSREnv(gym.Env):
             if cfg.random_obstacles:
                 start_ee = self.plant.ee_position(ep.q0)
                 obstacles += [
-                    task_mod.sample_obstacle(cfg, start_ee, ep.grasp_point, rng, len(obstacles) + k)
+                    task_mod.sample_obstacle(
+                        cfg, start_ee, ep.grasp_point, rng, len(obstacles) + k, self.scenario0
+                    )
                     for k in range(cfg.random_obstacles)
                 ]
             self._reset_state(ep.q0, ep.grasp_point, obstacles)

@@ -106,18 +106,36 @@ def sample_episode(
 
 
 def sample_obstacle(
-    config: TaskConfig, start_ee: np.ndarray, goal: np.ndarray, rng: np.random.Generator, index: int
+    config: TaskConfig,
+    start_ee: np.ndarray,
+    goal: np.ndarray,
+    rng: np.random.Generator,
+    index: int,
+    scenario: ScenarioParams | None = None,
 ) -> SphereObstacle:
-    """A sphere beside the straight start-goal segment (between 30 % and 70 % of the way, 6–15 cm off)."""
-    s = rng.uniform(0.3, 0.7)
-    p = start_ee + s * (goal - start_ee)
+    """A sphere beside the straight start-goal segment (between 30 % and 70 % of the way, 6–15 cm off).
+
+    Redrawn (up to 100 times) until it lies wholly in front of the target's grasp face and its surface
+    is at least ``d_critical + 5 cm`` from the grasp point, so the goal pose itself is outside the
+    keep-out zone (the end-effector link has a 4 cm radius).
+    """
+    sc = scenario or ScenarioParams()
+    e_p = np.asarray(sc.approach_direction, dtype=float)
+    face = float(np.dot(goal, -e_p))  # the grasp face's coordinate along -e_p
     axis = goal - start_ee
     axis /= np.linalg.norm(axis)
-    perp = rng.normal(size=3)
-    perp -= perp.dot(axis) * axis
-    perp /= np.linalg.norm(perp)
-    radius = rng.uniform(*config.obstacle_radius)
-    center = p + perp * (radius + rng.uniform(0.06, 0.15))
+    for _ in range(100):
+        s = rng.uniform(0.3, 0.7)
+        p = start_ee + s * (goal - start_ee)
+        perp = rng.normal(size=3)
+        perp -= perp.dot(axis) * axis
+        perp /= np.linalg.norm(perp)
+        radius = rng.uniform(*config.obstacle_radius)
+        center = p + perp * (radius + rng.uniform(0.06, 0.15))
+        in_front = float(np.dot(center, -e_p)) - radius > face + 0.02
+        goal_clear = np.linalg.norm(center - goal) - radius >= sc.d_critical + 0.05
+        if in_front and goal_clear:
+            break
     return SphereObstacle(center=tuple(center), radius=float(radius), name=f"obstacle{index}")
 
 

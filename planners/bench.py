@@ -1,0 +1,106 @@
+"""Planner benchmark (the "## Planner" section of ``cfsr-bench``): planning cost per agent step.
+
+:func:`planner_benchmark_lines` runs :class:`~planners.nsga2.NSGA2Planner` with its defaults on the first
+``n_steps`` agent steps of ``CFSR/Reach-v0`` (DT, seed 0) and of ``CFSR/ReachObstacle-v0`` (mesh
+distances), once warm-started (default) and once cold (uniform initial population), and reports
+
+* planning time per step (mean, p95) and generations per step;
+* candidate evaluations per second, end to end (``n_evals`` / planning time: NSGA-II, pymoo overhead,
+  bookkeeping) and for the vectorised objective/constraint batch alone (one population of ``pop_size``
+  evaluated by :meth:`~planners.problem.StepEvaluator.evaluate` at the episode's contexts);
+* for the warm and the cold start, the same numbers side by side.
+
+Speed is measured here, never asserted in tests.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def _episode(env_id: str, n_steps: int, warm_start: bool) -> dict:
+    import gymnasium as gym
+
+    import cfsr_gym  # noqa: F401  (registers the ids)
+    from planners.nsga2 import NSGA2Planner
+    from planners.problem import StepProblem
+
+    env = gym.make(env_id, tracking="DT")
+    planner = NSGA2Planner(env, seed=0, warm_start=warm_start)
+    obs, _ = env.reset(seed=0)
+    state, contexts = None, []
+    for k in range(n_steps):
+        q = env.unwrapped.sim.q.copy()
+        action, state = planner.predict(obs, state=state, episode_start=(k == 0))
+        if len(contexts) < 20:
+            contexts.append((q, state))
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    hist = planner.history
+    times = np.array([h.time_s for h in hist])
+    evals = np.array([h.n_evals for h in hist])
+    # Objective batch alone: one population at contexts of this episode (copied state, planner unchanged).
+    rng = np.random.default_rng(0)
+    batch_times = []
+    goal = np.asarray(planner.scenario.grasp_point, float)
+    import copy
+
+    for q, st in contexts:
+        ctx = planner.context(q, goal, copy.deepcopy(st))
+        prob = StepProblem(planner.evaluator, ctx)
+        x = prob.xl + rng.random((planner.pop_size, 12)) * (prob.xu - prob.xl)
+        planner.evaluator.evaluate(ctx, x)  # warm caches
+        t = time.perf_counter()
+        reps = 20
+        for _ in range(reps):
+            planner.evaluator.evaluate(ctx, x)
+        batch_times.append((time.perf_counter() - t) / reps)
+    env.close()
+    return {
+        "steps": len(hist),
+        "mean_ms": 1e3 * times.mean(),
+        "p95_ms": 1e3 * np.percentile(times, 95),
+        "gens": float(np.mean([h.n_gen for h in hist])),
+        "evals_per_s": evals.sum() / times.sum(),
+        "batch_us": 1e6 * float(np.median(batch_times)),
+        "batch_evals_per_s": planner.pop_size / float(np.median(batch_times)),
+        "pop": planner.pop_size,
+        "max_gen": planner.n_gen,
+    }
+
+
+def planner_benchmark_lines(n_steps: int) -> list[str]:
+    """Markdown lines of the planner benchmark (see module docstring) over ``n_steps`` agent steps."""
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+    rows = []
+    for env_id in ("CFSR/Reach-v0", "CFSR/ReachObstacle-v0"):
+        for warm in (True, False):
+            rows.append((env_id, warm, _episode(env_id, n_steps, warm)))
+    r0 = rows[0][2]
+    lines = [
+        "## Planner",
+        "",
+        f"`NSGA2Planner` defaults (population {r0['pop']}, at most {r0['max_gen']} generations per step, "
+        f"early stop), DT, seed 0, the first {n_steps} agent steps of each env (fewer if it ends). "
+        "End to end = candidate evaluations / planning time (NSGA-II and pymoo overhead included); "
+        "batch = one vectorised `StepEvaluator.evaluate` of a population alone.",
+        "",
+        "| env | start | steps | plan time mean | p95 | generations/step | evals/s end to end "
+        "| batch of pop | evals/s batch |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for env_id, warm, r in rows:
+        lines.append(
+            f"| `{env_id}` | {'warm' if warm else 'cold'} | {r['steps']} | {r['mean_ms']:.1f} ms "
+            f"| {r['p95_ms']:.1f} ms | {r['gens']:.2f} | {r['evals_per_s']:,.0f} | {r['batch_us']:,.0f} µs "
+            f"| {r['batch_evals_per_s']:,.0f} |"
+        )
+    lines.append("")
+    return lines
+
+
+__all__ = ["planner_benchmark_lines"]

@@ -1,0 +1,233 @@
+"""Tests of ``cfsr-evaluate`` (training/evaluate.py), the agents and the bundled baseline."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cfsr_gym  # noqa: F401
+from training import evaluate as ev
+from training.agents import GreedyReachAgent, bundled_names, load_bundled
+
+BUNDLED = "bundled:sac-RandomReach-v0"
+AGENTS = [BUNDLED, "planner"]
+TASK = ["--envs", "CFSR/RandomReach-v0", "CFSR/ReachObstacle-v0", "--seeds", "1000", "--max-steps", "30"]
+
+
+def cfsr_evaluate(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "training.evaluate", "--no-progress", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def eval_run(tmp_path_factory) -> Path:
+    """Bundled SAC policy and the NSGA-II planner, 2 tasks x 30 steps, in a pool of 2 workers."""
+    out = tmp_path_factory.mktemp("eval")
+    res = cfsr_evaluate("--agents", *AGENTS, *TASK, "--workers", "2", "-o", str(out))
+    assert res.returncode == 0, res.stderr[-3000:]
+    return out
+
+
+def load_logs(out: Path) -> dict[tuple, ev.EpisodeLog]:
+    logs = [ev.EpisodeLog.from_dict(json.loads(p.read_text())) for p in (out / "episodes").glob("*.json")]
+    return {(log.agent, log.env_id, log.seed): log for log in logs}
+
+
+def test_outputs_exist_and_match_the_logs(eval_run):
+    logs = load_logs(eval_run)
+    assert set(logs) == {
+        (a, e, 1000) for a in AGENTS for e in ("CFSR/RandomReach-v0", "CFSR/ReachObstacle-v0")
+    }
+    rows = read_csv(eval_run / "episodes.csv")
+    assert len(rows) == 4
+    for row in rows:
+        log = logs[(row["agent"], row["env_id"], int(row["seed"]))]
+        assert log.n_steps == 30 and log.truncated and len(log.d) == 31 and len(log.action) == 30
+        ee = np.asarray(log.ee)
+        # recomputed from the JSON time series
+        assert float(row["ee_path_m"]) == pytest.approx(
+            np.linalg.norm(np.diff(ee, axis=0), axis=1).sum(), rel=1e-12
+        )
+        assert float(row["final_d_m"]) == pytest.approx(
+            np.linalg.norm(np.asarray(log.goal) - ee[-1]), abs=1e-9
+        )
+        assert float(row["fuel_kg"]) == log.fuel_used[-1] > 0
+        q = np.asarray(log.q)
+        assert float(row["joint_disp_rad"]) == pytest.approx(
+            np.abs(np.diff(q[:, 6:], axis=0)).sum(), rel=1e-12
+        )
+        assert float(row["peak_force_n"]) == pytest.approx(np.max(np.asarray(log.effort_max)[:, :3]))
+        assert float(row["compute_ms_mean"]) == pytest.approx(1e3 * np.mean(log.compute_s))
+        assert float(row["rtf"]) == pytest.approx(3.0 / log.wall_s)
+        assert int(row["success_5cm"]) == int(float(row["final_d_m"]) < 0.05)
+    # the agents saw identical tasks: same goal and start state per (env, seed)
+    for env_id in ("CFSR/RandomReach-v0", "CFSR/ReachObstacle-v0"):
+        a, b = (logs[(agent, env_id, 1000)] for agent in AGENTS)
+        assert a.goal == b.goal and a.q[0] == b.q[0] and a.d[0] == b.d[0]
+        assert a.action != b.action
+    # the random task of seed 1000 is not the paper scenario
+    assert (
+        logs[(BUNDLED, "CFSR/RandomReach-v0", 1000)].goal
+        != logs[(BUNDLED, "CFSR/ReachObstacle-v0", 1000)].goal
+    )
+
+    # summary.md holds the same numbers as the logs
+    table = (eval_run / "summary.md").read_text().splitlines()
+    header = [c.strip() for c in table[2].strip("|").split("|")]
+    assert header == [h for h, _ in ev.SUMMARY_COLUMNS]
+    body = [[c.strip() for c in line.strip("|").split("|")] for line in table[4:] if line.startswith("|")]
+    assert len(body) == 4
+    for cells in body:
+        cell = dict(zip(header, cells))
+        log = logs[(cell["agent"], cell["env"], 1000)]
+        assert cell["n"] == "1" and cell["tracking"] == "DT"
+        assert cell["final d (mm)"] == f"{1e3 * log.d[-1]:.1f}"
+        assert cell["fuel (kg)"] == f"{log.fuel_used[-1]:.4f}"
+        assert cell["min clear (m)"] == f"{min(log.min_clearance):.3f}"
+        assert cell["ms/step p95"] == f"{np.percentile(1e3 * np.asarray(log.compute_s), 95):.2f}"
+    for name in ("success_5mm.png", "fuel.png"):
+        assert (eval_run / "plots" / name).stat().st_size > 5000
+    pngs = sorted(p.name for p in (eval_run / "plots").glob("*.png"))
+    assert sum(p.startswith("d_vs_time__") for p in pngs) == 2
+    assert sum(p.startswith("ee_path__") for p in pngs) == 2
+    assert sum(p.startswith("episode__") for p in pngs) == 2  # one per agent on the first task
+
+
+def test_same_seeds_same_results_serial_vs_pool(eval_run):
+    """Re-running in this process (no pool) reproduces the pool's episodes exactly."""
+    logs = load_logs(eval_run)
+    for agent in AGENTS:
+        job = ev.Job(agent, "CFSR/RandomReach-v0", "DT", 1000, max_steps=30)
+        again = ev.EpisodeLog.from_dict(ev.run_job(job))
+        ref = logs[(agent, "CFSR/RandomReach-v0", 1000)]
+        assert again.action == ref.action and again.d == ref.d and again.fuel_used == ref.fuel_used
+
+
+def test_episode_metrics_known_numbers():
+    """A hand-made 3-step log: every metric by hand."""
+    log = ev.EpisodeLog(agent="x", env_id="E", tracking="DT", seed=0, dt=0.1, goal=[0.0, 0.0, 0.0])
+    log.t = [0.0, 0.1, 0.2, 0.3]
+    log.d = [0.5, 0.02, 0.004, 0.002]
+    log.ee = [[3.0, 4.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]
+    q = np.zeros((4, 12))
+    q[1, 0], q[2, 0] = 0.3, 0.3  # base: +0.3 m, then back at the last step
+    q[2, 3] = 0.4
+    q[1, 6], q[2, 6], q[3, 7] = 0.1, -0.1, 0.05
+    log.q = q.tolist()
+    log.fuel_used = [0.0, 0.001, 0.002, 0.0025]
+    log.min_clearance = [0.3, 0.2, 0.25, 0.1]
+    em = np.zeros((3, 12))
+    em[1, 2], em[0, 4], em[2, 9] = -1.0 + 8.0, 2.5, 0.7
+    log.effort_max = em.tolist()
+    log.compute_s = [0.001, 0.002, 0.003]
+    log.n_steps, log.wall_s = 3, 0.15
+    m = ev.episode_metrics(log)
+    assert m["success_2.5mm"] == 1 and m["success_5mm"] == 1 and m["success_1cm"] == 1
+    assert m["time_to_5mm_s"] == pytest.approx(0.2)
+    assert m["ee_path_m"] == pytest.approx(5.0 + 1.0)
+    assert m["joint_disp_rad"] == pytest.approx(0.1 + 0.2 + 0.1 + 0.05)
+    assert m["base_disp_m"] == pytest.approx(0.3 + 0.3)
+    assert m["base_rot_rad"] == pytest.approx(0.4 + 0.4)
+    assert m["fuel_kg"] == 0.0025 and m["min_clearance_m"] == 0.1
+    assert (m["peak_force_n"], m["peak_base_torque_nm"], m["peak_joint_torque_nm"]) == (7.0, 2.5, 0.7)
+    assert m["compute_ms_mean"] == pytest.approx(2.0)
+    assert m["rtf"] == pytest.approx(0.3 / 0.15)
+    log.is_collision = True
+    assert ev.episode_metrics(log)["success_5cm"] == 0
+    log.is_collision, log.d = False, [0.5, 0.4, 0.3, 0.2]
+    m = ev.episode_metrics(log)
+    assert math.isnan(m["time_to_5mm_s"]) and m["success_5cm"] == 0
+    s = ev.summarize([log, log])[0]
+    assert s["n"] == 2 and s["final d (mm)"] == pytest.approx(200.0) and s["RTF"] == pytest.approx(2.0)
+
+
+def test_greedy_reaches_the_paper_goal():
+    """The DLS reference agent reaches 5 mm (env success) on the paper scenario without collision."""
+    env = gym.make("CFSR/Reach-v0")
+    log = ev.run_episode(env, GreedyReachAgent(env), seed=0, agent_name="greedy")
+    assert log.is_success and log.terminated and not log.is_collision
+    assert log.d[-1] < 0.005 and log.ee_speed[-1] < 0.01
+    assert 10.0 < log.t[-1] < 30.0  # ~0.3 m at <= 3 cm/s
+
+
+def test_bundled_policy_loads_and_acts():
+    assert "sac-RandomReach-v0" in bundled_names()
+    agent = load_bundled("sac-RandomReach-v0")
+    env = gym.make("CFSR/RandomReach-v0")
+    obs, _ = env.reset(seed=5)
+    a1, _ = agent.predict(obs, deterministic=True)
+    a2, _ = agent.predict(obs, deterministic=True)
+    assert a1.shape == (12,) and np.array_equal(a1, a2) and np.all(np.abs(a1) <= 1)
+    with pytest.raises(ValueError, match="available: sac-RandomReach-v0"):
+        load_bundled("nope")
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ["--agents", "plannr"],
+            "unknown agent 'plannr'; valid: planner, greedy, bundled:sac-RandomReach-v0",
+        ),
+        (
+            ["--agents", "bundled:ppo-X"],
+            "unknown bundled model 'ppo-X'; available: bundled:sac-RandomReach-v0",
+        ),
+        (["--agents", "missing.zip"], "no such model file"),
+        (["--envs", "CFSR/Reach-v9"], "unknown env id 'CFSR/Reach-v9'; valid: CFSR/RandomReach-v0, "),
+        (["--seeds", "-1"], "seeds must be >= 0"),
+        (["--seeds", "abc"], "argument --seeds: invalid int value: 'abc'"),
+        (["--tracking", "XT"], "invalid choice: 'XT'"),
+        (["--seeds", "1", "--n-episodes", "2"], "give --seeds or --n-episodes, not both"),
+    ],
+)
+def test_bad_input_is_a_clear_error(args, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        ev.main([*args, "-o", str(tmp_path / "out")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and err.startswith("usage: cfsr-evaluate")
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_input_subprocess(tmp_path):
+    res = cfsr_evaluate("--agents", "nope", "-o", str(tmp_path / "o"), timeout=60)
+    assert res.returncode == 2 and "unknown agent 'nope'" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_saved_model_with_vecnormalize_is_normalised_like_training(tmp_path):
+    """``path/to/model.zip`` agents apply the run's VecNormalize statistics exactly as VecNormalize does."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from training.agents import load_model
+    from training.train import make_vec_env
+
+    venv = VecNormalize(make_vec_env("CFSR/RandomReach-v0", 1, 0, {}), norm_reward=False)
+    venv.reset()
+    for _ in range(20):
+        venv.step(np.random.default_rng(0).uniform(-1, 1, (1, 12)).astype(np.float32))
+    model = SAC("MlpPolicy", venv, learning_starts=10, policy_kwargs={"net_arch": [8]}, device="cpu")
+    model.save(tmp_path / "model.zip")
+    venv.save(str(tmp_path / "vecnormalize.pkl"))
+    (tmp_path / "config.yml").write_text("algo: sac\n")
+    agent = load_model(tmp_path / "model.zip")
+    obs = venv.get_original_obs()[0]
+    assert np.allclose(agent._normalize(obs), venv.normalize_obs(obs), atol=1e-6)
+    assert not np.allclose(agent._normalize(obs), obs)
+    a, _ = agent.predict(obs)
+    b, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
+    assert np.allclose(a, b, atol=1e-6)

@@ -1,0 +1,20 @@
+algo: sac
+env: CFSR/RandomReach-v0
+env_kwargs:
+  reward_weights:
+    collision: 250.0
+hyperparams:
+  policy: MlpPolicy
+  n_timesteps: 120000
+  learning_rate: 0.001
+  buffer_size: 300000
+  batch_size: 256
+  gamma: 0.98
+  tau: 0.02
+  train_freq: 1
+  gradient_steps: 1
+  learning_starts: 1000
+  ent_coef: auto
+  policy_kwargs: dict(net_arch=[256, 256])
+  normalize: '{''norm_obs'': True, ''norm_reward'': False}'
+  n_envs: 1

@@ -1,0 +1,569 @@
+"""``cfsr-evaluate``: run the planner and RL agents on identical seeded tasks and compare them (SPEC §10).
+
+Usage::
+
+    cfsr-evaluate                                   # default task set (see DEFAULT_TASKS)
+    cfsr-evaluate --agents planner bundled:sac-RandomReach-v0 greedy logs/sac/X_1/best_model.zip \\
+        --envs CFSR/Reach-v0 CFSR/RandomReach-v0 --seeds 0 1 2 --tracking DT DCT --workers 2 -o eval_out
+
+Every agent runs through the one function :func:`run_episode` (``agent.predict(obs, state,
+episode_start, deterministic=True)``), on ``gym.make(env_id, tracking=..., **env_kwargs)`` reset with the
+same seed. Episodes run in a process pool (``--workers``); each worker builds its own env and agent.
+
+Outputs in ``--output-dir``:
+
+=======================  ===========================================================================
+``episodes/*.json``      one :class:`EpisodeLog` per episode (full time series)
+``episodes.csv``         one row of :func:`episode_metrics` per episode
+``summary.md``           Markdown table per agent × env × tracking (:func:`summarize`); ``summary.csv``
+``plots/``               d vs time per task, success and fuel bars, EE paths in 3-D, and per-agent
+                         episode figures (paper Figs. 6–20 style) for the first task
+=======================  ===========================================================================
+
+Metric definitions (per episode; the table averages them over episodes unless stated):
+
+* ``success_<thr>``: final d below the threshold (2.5 mm, 5 mm, 1 cm, 5 cm), no collision and no
+  divergence (``diverged``: the simulation blew up, see :mod:`training.wrappers`);
+  ``env_success`` is the env's own ``is_success`` (d < 5 mm *and* EE speed < 1 cm/s).
+* ``time_to_5mm_s``: first time d < 5 mm (NaN if never; the table averages over episodes that got there).
+* ``min_clearance_m``: smallest ``info["min_clearance"]`` over the episode (the table: minimum).
+* ``fuel_kg``: fuel used at the end. ``joint_disp_rad``: Σ_t Σ_j |Δθ_j|. ``base_disp_m`` / ``base_rot_rad``:
+  path length of r_T and of the Euler angles (Σ_t ‖Δr_T‖, Σ_t ‖Δφ‖). ``ee_path_m``: Σ_t ‖Δr_e‖.
+* ``peak_force_n`` / ``peak_base_torque_nm`` / ``peak_joint_torque_nm``: largest per-axis magnitude over
+  all inner steps (``info["effort_max"]``).
+* ``compute_ms_mean`` / ``compute_ms_p95``: wall time of ``predict`` per step (the table pools all steps);
+  ``rtf``: simulated seconds / wall seconds of the whole loop (predict + env step; the table: totals).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import re
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from training.train import CLIError, check_env_id, parse_key_values
+
+SUCCESS_THRESHOLDS = {"2.5mm": 0.0025, "5mm": 0.005, "1cm": 0.01, "5cm": 0.05}
+PAPER_ENVS = ("CFSR/Reach-v0", "CFSR/ReachObstacle-v0")
+RANDOM_ENVS = ("CFSR/RandomReach-v0", "CFSR/RandomReachObstacle-v0")
+#: Reset seeds of the random tasks in the default set: never used in training (cfsr-train seeds its
+#: training env with --seed and its eval env with --seed + 10000, then draws episodes from those streams).
+DEFAULT_RANDOM_SEEDS = (1000, 1001, 1002)
+DEFAULT_AGENTS = ("planner", "bundled:sac-RandomReach-v0", "greedy")
+#: The default task set: (env id, reset seed); the paper scenarios are deterministic, so one seed each.
+DEFAULT_TASKS = tuple((e, 0) for e in PAPER_ENVS) + tuple(
+    (e, s) for e in RANDOM_ENVS for s in DEFAULT_RANDOM_SEEDS
+)
+
+
+# --------------------------------------------------------------------------------------------------
+# One episode
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class EpisodeLog:
+    """Everything measured in one episode. Series indexed by step; ``*_0`` entries include the reset state.
+
+    Arrays of the reset state and T steps: ``t``, ``d``, ``ee``, ``q``, ``v``, ``fuel_used``,
+    ``min_clearance``, ``clearance``, ``segment``, ``manipulability``, ``ee_speed`` (length T+1);
+    per step: ``action``, ``reward``, ``effort``, ``effort_max``, ``coupling_wrench``,
+    ``coupling_velocity``, ``tracking_error``, ``compute_s`` (length T).
+    """
+
+    agent: str
+    env_id: str
+    tracking: str
+    seed: int
+    env_kwargs: dict = field(default_factory=dict)
+    dt: float = 0.1
+    goal: list = field(default_factory=list)
+    obstacles: list = field(default_factory=list)
+    t: list = field(default_factory=list)
+    d: list = field(default_factory=list)
+    ee: list = field(default_factory=list)
+    q: list = field(default_factory=list)
+    v: list = field(default_factory=list)
+    fuel_used: list = field(default_factory=list)
+    min_clearance: list = field(default_factory=list)
+    clearance: list = field(default_factory=list)
+    segment: list = field(default_factory=list)
+    manipulability: list = field(default_factory=list)
+    ee_speed: list = field(default_factory=list)
+    action: list = field(default_factory=list)
+    reward: list = field(default_factory=list)
+    effort: list = field(default_factory=list)
+    effort_max: list = field(default_factory=list)
+    coupling_wrench: list = field(default_factory=list)
+    coupling_velocity: list = field(default_factory=list)
+    tracking_error: list = field(default_factory=list)
+    compute_s: list = field(default_factory=list)
+    is_success: bool = False
+    is_collision: bool = False
+    terminated: bool = False
+    truncated: bool = False
+    diverged: bool = False
+    n_steps: int = 0
+    wall_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> EpisodeLog:
+        return cls(**data)
+
+    def array(self, name: str) -> np.ndarray:
+        return np.asarray(getattr(self, name), dtype=float)
+
+
+def _tolist(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return np.where(np.isfinite(x), x, np.nan).tolist() if x.dtype.kind == "f" else x.tolist()
+    if isinstance(x, (np.floating, float)):
+        return float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    return x
+
+
+def _obstacle_summary(obstacles: list) -> list[dict]:
+    out = []
+    for o in obstacles:
+        entry: dict[str, Any] = {"type": type(o).__name__, "name": getattr(o, "name", "")}
+        for key in ("center", "radius", "extents"):
+            if hasattr(o, key):
+                entry[key] = _tolist(np.asarray(getattr(o, key), dtype=float))
+        out.append(entry)
+    return out
+
+
+def run_episode(
+    env: Any,
+    agent: Any,
+    seed: int,
+    agent_name: str = "",
+    max_steps: int | None = None,
+    deterministic: bool = True,
+) -> EpisodeLog:
+    """Run one episode of ``agent`` on ``env`` reset with ``seed``; the one evaluation loop of the project.
+
+    Args:
+        env: a Gymnasium env (from ``gym.make``, so with its TimeLimit).
+        agent: anything with SB3's ``predict(observation, state, episode_start, deterministic)``.
+        seed: the reset seed (the task).
+        agent_name: label stored in the log.
+        max_steps: optional cap on the steps (truncates like a TimeLimit).
+        deterministic: passed to ``predict``.
+    """
+    u = env.unwrapped
+    obs, info = env.reset(seed=seed)
+    spec = getattr(env, "spec", None)
+    log = EpisodeLog(
+        agent=agent_name,
+        env_id=spec.id if spec is not None else type(u).__name__,
+        tracking=str(getattr(u, "tracking", "")),
+        seed=int(seed),
+        env_kwargs={k: _tolist(v) for k, v in ((spec.kwargs if spec is not None else {}) or {}).items()},
+        dt=float(u.dt),
+        goal=_tolist(np.asarray(u.goal, dtype=float)),
+        obstacles=_obstacle_summary(getattr(u, "obstacles", [])),
+    )
+
+    def record_state(info: dict, t: float) -> None:
+        log.t.append(t)
+        log.d.append(float(info["d"]))
+        log.ee.append(_tolist(np.asarray(u.ee, dtype=float)))
+        log.q.append(_tolist(np.asarray(u.sim.q, dtype=float)))
+        log.v.append(_tolist(np.asarray(u.sim.v, dtype=float)))
+        log.fuel_used.append(float(info["fuel_used"]))
+        log.min_clearance.append(float(min(info["min_clearance"], 1e6)))
+        log.clearance.append(_tolist(np.minimum(np.asarray(info["clearance"], dtype=float), 1e6)))
+        log.segment.append(int(info["segment"]))
+        log.manipulability.append(float(info["manipulability"]))
+        log.ee_speed.append(float(info["ee_speed"]))
+
+    record_state(info, 0.0)
+    state, episode_start = None, np.array([True])
+    t_start = time.perf_counter()
+    step = 0
+    while True:
+        t0 = time.perf_counter()
+        action, state = agent.predict(
+            obs, state=state, episode_start=episode_start, deterministic=deterministic
+        )
+        log.compute_s.append(time.perf_counter() - t0)
+        episode_start = np.array([False])
+        action = np.asarray(action, dtype=np.float32).reshape(-1)
+        obs, reward, terminated, truncated, info = env.step(action)
+        step += 1
+        if max_steps is not None and step >= max_steps:
+            truncated = True
+        log.action.append(_tolist(action.astype(float)))
+        log.reward.append(float(reward))
+        for key in ("effort", "effort_max", "coupling_wrench", "coupling_velocity", "tracking_error"):
+            getattr(log, key).append(_tolist(np.asarray(info[key], dtype=float)))
+        record_state(info, step * log.dt)
+        if terminated or truncated:
+            break
+    log.wall_s = time.perf_counter() - t_start
+    log.n_steps = step
+    log.is_success = bool(info["is_success"])
+    log.is_collision = bool(info["is_collision"])
+    log.diverged = bool(info.get("diverged", False))
+    log.terminated, log.truncated = bool(terminated), bool(truncated)
+    return log
+
+
+# --------------------------------------------------------------------------------------------------
+# Metrics
+# --------------------------------------------------------------------------------------------------
+def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
+    """One CSV row of metrics from an episode log (definitions in the module docstring)."""
+    d = log.array("d")
+    q = log.array("q")
+    ee = log.array("ee")
+    em = log.array("effort_max").reshape(-1, 12)
+    comp = log.array("compute_s") * 1e3
+    final_d = float(d[-1])
+    row: dict[str, Any] = {
+        "agent": log.agent,
+        "env_id": log.env_id,
+        "tracking": log.tracking,
+        "seed": log.seed,
+        "n_steps": log.n_steps,
+        "sim_s": log.n_steps * log.dt,
+        "final_d_m": final_d,
+        "min_d_m": float(d.min()),
+    }
+    for name, thr in SUCCESS_THRESHOLDS.items():
+        row[f"success_{name}"] = int(final_d < thr and not (log.is_collision or log.diverged))
+    reached = np.flatnonzero(d < SUCCESS_THRESHOLDS["5mm"])
+    row.update(
+        env_success=int(log.is_success),
+        collision=int(log.is_collision),
+        diverged=int(log.diverged),
+        time_to_5mm_s=float(log.t[reached[0]]) if reached.size else math.nan,
+        min_clearance_m=float(np.min(log.min_clearance)),
+        fuel_kg=float(log.fuel_used[-1]),
+        joint_disp_rad=float(np.abs(np.diff(q[:, 6:12], axis=0)).sum()),
+        base_disp_m=float(np.linalg.norm(np.diff(q[:, 0:3], axis=0), axis=1).sum()),
+        base_rot_rad=float(np.linalg.norm(np.diff(q[:, 3:6], axis=0), axis=1).sum()),
+        ee_path_m=float(np.linalg.norm(np.diff(ee, axis=0), axis=1).sum()),
+        peak_force_n=float(em[:, 0:3].max()) if em.size else 0.0,
+        peak_base_torque_nm=float(em[:, 3:6].max()) if em.size else 0.0,
+        peak_joint_torque_nm=float(em[:, 6:12].max()) if em.size else 0.0,
+        compute_ms_mean=float(comp.mean()) if comp.size else 0.0,
+        compute_ms_p95=float(np.percentile(comp, 95)) if comp.size else 0.0,
+        wall_s=float(log.wall_s),
+        rtf=float(log.n_steps * log.dt / log.wall_s) if log.wall_s > 0 else math.nan,
+    )
+    return row
+
+
+#: (column header, formatter) of the summary table, in order.
+SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("agent", "{}"),
+    ("env", "{}"),
+    ("tracking", "{}"),
+    ("n", "{}"),
+    ("succ 2.5mm", "{:.2f}"),
+    ("succ 5mm", "{:.2f}"),
+    ("succ 1cm", "{:.2f}"),
+    ("succ 5cm", "{:.2f}"),
+    ("env succ", "{:.2f}"),
+    ("final d (mm)", "{:.1f}"),
+    ("t→5mm (s)", "{:.1f}"),
+    ("collisions", "{}"),
+    ("diverged", "{}"),
+    ("min clear (m)", "{:.3f}"),
+    ("fuel (kg)", "{:.4f}"),
+    ("joint disp (rad)", "{:.2f}"),
+    ("base (m)", "{:.3f}"),
+    ("base (rad)", "{:.3f}"),
+    ("EE path (m)", "{:.3f}"),
+    ("peak F (N)", "{:.2f}"),
+    ("peak base τ (N·m)", "{:.2f}"),
+    ("peak joint τ (N·m)", "{:.2f}"),
+    ("ms/step mean", "{:.2f}"),
+    ("ms/step p95", "{:.2f}"),
+    ("RTF", "{:.1f}"),
+)
+
+
+def summarize(logs: list[EpisodeLog]) -> list[dict[str, Any]]:
+    """Aggregate per (agent, env, tracking) in first-seen order; keys are the table headers."""
+    groups: dict[tuple, list[EpisodeLog]] = {}
+    for log in logs:
+        groups.setdefault((log.agent, log.env_id, log.tracking), []).append(log)
+    out = []
+    for (agent, env_id, tracking), group in groups.items():
+        rows = [episode_metrics(g) for g in group]
+
+        def mean(key: str, rows=rows) -> float:
+            vals = [r[key] for r in rows if not (isinstance(r[key], float) and math.isnan(r[key]))]
+            return float(np.mean(vals)) if vals else math.nan
+
+        comp = np.concatenate([g.array("compute_s") for g in group]) * 1e3
+        sim = sum(r["sim_s"] for r in rows)
+        wall = sum(r["wall_s"] for r in rows)
+        out.append(
+            {
+                "agent": agent,
+                "env": env_id,
+                "tracking": tracking,
+                "n": len(rows),
+                "succ 2.5mm": mean("success_2.5mm"),
+                "succ 5mm": mean("success_5mm"),
+                "succ 1cm": mean("success_1cm"),
+                "succ 5cm": mean("success_5cm"),
+                "env succ": mean("env_success"),
+                "final d (mm)": 1e3 * mean("final_d_m"),
+                "t→5mm (s)": mean("time_to_5mm_s"),
+                "collisions": int(sum(r["collision"] for r in rows)),
+                "diverged": int(sum(r["diverged"] for r in rows)),
+                "min clear (m)": float(min(r["min_clearance_m"] for r in rows)),
+                "fuel (kg)": mean("fuel_kg"),
+                "joint disp (rad)": mean("joint_disp_rad"),
+                "base (m)": mean("base_disp_m"),
+                "base (rad)": mean("base_rot_rad"),
+                "EE path (m)": mean("ee_path_m"),
+                "peak F (N)": mean("peak_force_n"),
+                "peak base τ (N·m)": mean("peak_base_torque_nm"),
+                "peak joint τ (N·m)": mean("peak_joint_torque_nm"),
+                "ms/step mean": float(comp.mean()) if comp.size else 0.0,
+                "ms/step p95": float(np.percentile(comp, 95)) if comp.size else 0.0,
+                "RTF": sim / wall if wall > 0 else math.nan,
+            }
+        )
+    return out
+
+
+def _fmt(value: Any, spec: str) -> str:
+    if isinstance(value, float) and math.isnan(value):
+        return "—"
+    return spec.format(value)
+
+
+def summary_markdown(summary: list[dict[str, Any]], title: str = "cfsr-gym evaluation") -> str:
+    """The comparison table (GitHub Markdown) with the metric definitions pointer."""
+    headers = [h for h, _ in SUMMARY_COLUMNS]
+    lines = [
+        f"# {title}",
+        "",
+        "| " + " | ".join(headers) + " |",
+        "|" + "|".join("---" for _ in headers) + "|",
+    ]
+    for row in summary:
+        lines.append("| " + " | ".join(_fmt(row[h], f) for h, f in SUMMARY_COLUMNS) + " |")
+    lines += [
+        "",
+        "Success: final d below the threshold, no collision, no divergence; env succ: the env's own "
+        "criterion (d < 5 mm and EE speed < 1 cm/s). Means over episodes, except collisions (count), "
+        "min clear (minimum), ms/step (pooled over steps) and RTF (simulated s / wall s, totals). "
+        "Definitions: `training/evaluate.py`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------------
+# Jobs and the CLI
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Job:
+    agent: str
+    env_id: str
+    tracking: str
+    seed: int
+    env_kwargs: tuple = ()
+    planner_kwargs: tuple = ()
+    max_steps: int | None = None
+
+
+def _init_worker() -> None:
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
+def run_job(job: Job) -> dict:
+    """Build the env and agent of ``job`` (in this process) and run the episode; returns the log dict."""
+    import gymnasium as gym
+
+    import cfsr_gym  # noqa: F401
+    from training.agents import make_agent
+    from training.wrappers import DivergenceGuard
+
+    env = DivergenceGuard(gym.make(job.env_id, tracking=job.tracking, **dict(job.env_kwargs)))
+    try:
+        agent = make_agent(job.agent, env, seed=job.seed, planner_kwargs=dict(job.planner_kwargs))
+        log = run_episode(env, agent, job.seed, agent_name=job.agent, max_steps=job.max_steps)
+    finally:
+        env.close()
+    return log.to_dict()
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-")
+
+
+def episode_filename(log: EpisodeLog) -> str:
+    return f"{_slug(log.agent)}__{_slug(log.env_id)}__{log.tracking}__seed{log.seed}.json"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="cfsr-evaluate",
+        description="Compare agents (NSGA-II planner, SB3 models, greedy) on identical seeded tasks.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "--agents",
+        nargs="+",
+        default=list(DEFAULT_AGENTS),
+        help="planner, greedy, bundled:<name> or path/to/model.zip",
+    )
+    p.add_argument("--envs", nargs="+", default=None, help="env ids (none: the default task set)")
+    p.add_argument(
+        "--seeds", nargs="+", type=int, default=None, help="reset seeds (none: the default task set, or 0)"
+    )
+    p.add_argument("--n-episodes", type=int, default=None, help="seeds 0..N-1 (instead of --seeds)")
+    p.add_argument("--tracking", nargs="+", default=["DT"], choices=("DT", "DCT"), help="tracking modes")
+    p.add_argument("--env-kwargs", nargs="*", metavar="KEY:VALUE", help="extra gym.make kwargs")
+    p.add_argument("--planner-kwargs", nargs="*", metavar="KEY:VALUE", help="NSGA2Planner kwargs")
+    p.add_argument("--max-steps", type=int, default=None, help="cap episodes at N steps")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel processes")
+    p.add_argument("-o", "--output-dir", default="eval_out", help="output folder")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def build_jobs(args: argparse.Namespace) -> list[Job]:
+    """The job list (agent × task × tracking), validated; raises :class:`CLIError` on bad input."""
+    from training.agents import check_agent_spec
+
+    for spec in args.agents:
+        try:
+            check_agent_spec(spec)
+        except ValueError as exc:
+            raise CLIError(str(exc)) from None
+    if args.seeds is not None and args.n_episodes is not None:
+        raise CLIError("give --seeds or --n-episodes, not both")
+    if args.n_episodes is not None and args.n_episodes < 1:
+        raise CLIError(f"--n-episodes must be >= 1, got {args.n_episodes}")
+    seeds = (
+        args.seeds
+        if args.seeds is not None
+        else (list(range(args.n_episodes)) if args.n_episodes is not None else None)
+    )
+    if seeds is not None and any(s < 0 for s in seeds):
+        raise CLIError(f"seeds must be >= 0, got {seeds}")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise CLIError(f"--max-steps must be >= 1, got {args.max_steps}")
+    if args.workers < 1:
+        raise CLIError(f"--workers must be >= 1, got {args.workers}")
+    if args.envs is None and seeds is None:
+        tasks = list(DEFAULT_TASKS)
+    else:
+        envs = args.envs if args.envs is not None else list(PAPER_ENVS + RANDOM_ENVS)
+        tasks = [(e, s) for e in envs for s in (seeds if seeds is not None else [0])]
+    for env_id in dict.fromkeys(e for e, _ in tasks):
+        check_env_id(env_id)
+    env_kwargs = tuple(sorted(parse_key_values(args.env_kwargs, "--env-kwargs").items()))
+    planner_kwargs = tuple(sorted(parse_key_values(args.planner_kwargs, "--planner-kwargs").items()))
+    return [
+        Job(agent, env_id, tracking, seed, env_kwargs, planner_kwargs, args.max_steps)
+        for agent in args.agents
+        for env_id, seed in tasks
+        for tracking in args.tracking
+    ]
+
+
+def run_jobs(jobs: list[Job], workers: int = 1, progress: bool = True) -> list[EpisodeLog]:
+    """Run the jobs (in a process pool when ``workers > 1``); logs come back in job order."""
+    from tqdm import tqdm
+
+    results: list[dict | None] = [None] * len(jobs)
+    bar = tqdm(total=len(jobs), desc="episodes", unit="ep", disable=not progress)
+    if workers == 1 or len(jobs) == 1:
+        _init_worker()
+        for i, job in enumerate(jobs):
+            results[i] = run_job(job)
+            bar.update()
+    else:
+        import multiprocessing as mp
+
+        # Long jobs (the planner) first, so the pool does not end waiting for one straggler.
+        order = sorted(range(len(jobs)), key=lambda i: jobs[i].agent != "planner")
+        ctx = mp.get_context("spawn")  # a fresh interpreter: no forked torch/OpenMP state
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
+            futures = {pool.submit(run_job, jobs[i]): i for i in order}
+            for fut in as_completed(futures):
+                results[futures[fut]] = fut.result()
+                bar.update()
+    bar.close()
+    return [EpisodeLog.from_dict(r) for r in results if r is not None]
+
+
+def write_outputs(logs: list[EpisodeLog], out_dir: Path, plots: bool = True) -> dict[str, Path]:
+    """Write episode JSON, ``episodes.csv``, ``summary.md``/``summary.csv`` and the plots."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ep_dir = out_dir / "episodes"
+    ep_dir.mkdir(exist_ok=True)
+    for log in logs:
+        (ep_dir / episode_filename(log)).write_text(json.dumps(log.to_dict()))
+    rows = [episode_metrics(log) for log in logs]
+    paths = {"episodes": ep_dir, "csv": out_dir / "episodes.csv", "summary": out_dir / "summary.md"}
+    with open(paths["csv"], "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    summary = summarize(logs)
+    paths["summary"].write_text(summary_markdown(summary))
+    with open(out_dir / "summary.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(summary[0]))
+        writer.writeheader()
+        writer.writerows(summary)
+    if plots:
+        from training import plots as plots_mod
+
+        paths["plots"] = plots_mod.evaluation_plots(logs, summary, out_dir / "plots")
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        jobs = build_jobs(args)
+    except CLIError as exc:
+        parser.error(str(exc))
+    out_dir = Path(args.output_dir)
+    t0 = time.time()
+    print(
+        f"cfsr-evaluate: {len(jobs)} episodes ({len(args.agents)} agents) with {args.workers} worker(s)",
+        flush=True,
+    )
+    logs = run_jobs(jobs, workers=args.workers, progress=not args.no_progress)
+    paths = write_outputs(logs, out_dir, plots=not args.no_plots)
+    print(paths["summary"].read_text())
+    print(f"wrote {out_dir} in {time.time() - t0:.0f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

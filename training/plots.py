@@ -1,0 +1,219 @@
+"""Plots of training and evaluation (matplotlib, headless ``Agg`` backend).
+
+* :func:`plot_learning_curve`: ``evaluations.csv`` of ``cfsr-train`` → success rate, final d and reward
+  vs timesteps.
+* :func:`evaluation_plots`: what ``cfsr-evaluate`` writes to ``plots/``: d vs time per task (all agents),
+  success-rate and fuel bars per agent × env, the EE paths in 3-D per task, and one multi-panel episode
+  figure per agent for the first task (paper Figs. 6–20: distance, joints, joint torques, base pose, base
+  forces and torques, velocities, EE path, coupling wrench, coupling-induced base velocity, tracking error,
+  clearances, manipulability).
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-")
+
+
+def read_curve(csv_path: str | Path) -> dict[str, np.ndarray]:
+    """Columns of an ``evaluations.csv`` as float arrays."""
+    with open(csv_path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise ValueError(f"{csv_path} has no rows")
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def plot_learning_curve(csv_path: str | Path, png_path: str | Path, title: str = "") -> Path:
+    """Three panels vs timesteps: eval success rate, mean final d (log scale) and mean reward ± std."""
+    c = read_curve(csv_path)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    t = c["timesteps"]
+    axes[0].plot(t, c["success_rate"], "o-")
+    axes[0].set(ylabel="success rate (eval)", ylim=(-0.05, 1.05))
+    axes[1].semilogy(t, c["mean_final_d"], "o-")
+    axes[1].axhline(0.005, color="k", ls="--", lw=0.8, label="5 mm")
+    axes[1].set(ylabel="mean final d (m)")
+    axes[1].legend()
+    axes[2].plot(t, c["mean_reward"], "o-")
+    axes[2].fill_between(t, c["mean_reward"] - c["std_reward"], c["mean_reward"] + c["std_reward"], alpha=0.2)
+    axes[2].set(ylabel="mean episode reward")
+    for ax in axes:
+        ax.set_xlabel("timesteps")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title or str(csv_path))
+    fig.tight_layout()
+    png_path = Path(png_path)
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+    return png_path
+
+
+def _task_key(log) -> tuple:
+    return (log.env_id, log.tracking, log.seed)
+
+
+def plot_distance(logs: list, path: Path, title: str) -> None:
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for log in logs:
+        ax.semilogy(log.t, np.maximum(log.array("d"), 1e-5), label=log.agent)
+    for thr in (0.0025, 0.005, 0.01, 0.05):
+        ax.axhline(thr, color="gray", ls=":", lw=0.7)
+    ax.set(xlabel="t (s)", ylabel="d (m)", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_ee_paths(logs: list, path: Path, title: str) -> None:
+    fig = plt.figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    for log in logs:
+        ee = log.array("ee")
+        ax.plot(ee[:, 0], ee[:, 1], ee[:, 2], label=log.agent)
+        ax.scatter(*ee[0], marker="o", s=15)
+    goal = np.asarray(logs[0].goal)
+    ax.scatter(*goal, marker="*", s=120, color="k", label="grasp point")
+    u, w = np.meshgrid(np.linspace(0, 2 * np.pi, 16), np.linspace(0, np.pi, 9))
+    for o in logs[0].obstacles:
+        if "center" in o and "radius" in o:  # spheres at their true size
+            c, r = np.asarray(o["center"]), float(o["radius"])
+            ax.plot_wireframe(
+                c[0] + r * np.cos(u) * np.sin(w),
+                c[1] + r * np.sin(u) * np.sin(w),
+                c[2] + r * np.cos(w),
+                color="r",
+                lw=0.5,
+                alpha=0.6,
+                label=o.get("name", "obstacle"),
+            )
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title=title)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_bars(summary: list[dict[str, Any]], key: str, path: Path, ylabel: str) -> None:
+    envs = list(dict.fromkeys(f"{r['env']} {r['tracking']}" for r in summary))
+    agents = list(dict.fromkeys(r["agent"] for r in summary))
+    width = 0.8 / max(len(agents), 1)
+    fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(envs)), 4))
+    x = np.arange(len(envs))
+    for i, agent in enumerate(agents):
+        vals = []
+        for env in envs:
+            match = [r for r in summary if r["agent"] == agent and f"{r['env']} {r['tracking']}" == env]
+            vals.append(match[0][key] if match else np.nan)
+        ax.bar(x + i * width - 0.4 + width / 2, vals, width, label=agent)
+    ax.set_xticks(x, [e.replace("CFSR/", "") for e in envs], rotation=20, fontsize=8)
+    ax.set(ylabel=ylabel)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_episode(log, path: Path) -> None:
+    """Multi-panel figure of one episode (the paper's Figs. 6–20 for one run)."""
+    t = log.array("t")
+    ts = t[1:]
+    q, v = log.array("q"), log.array("v")
+    eff = log.array("effort").reshape(-1, 12)
+    cw = log.array("coupling_wrench").reshape(-1, 6)
+    cv = log.array("coupling_velocity").reshape(-1, 6)
+    te = log.array("tracking_error").reshape(-1, 12)
+    clr = log.array("clearance")
+    ee = log.array("ee")
+    fig = plt.figure(figsize=(18, 12))
+    panels = [
+        ("d (m)", lambda ax: ax.semilogy(t, np.maximum(log.array("d"), 1e-5))),
+        ("joint angles θ (rad)", lambda ax: ax.plot(t, q[:, 6:12])),
+        ("joint torques (N·m)", lambda ax: ax.plot(ts, eff[:, 6:12])),
+        ("base position r_T (m)", lambda ax: ax.plot(t, q[:, 0:3])),
+        ("base attitude φ (rad)", lambda ax: ax.plot(t, q[:, 3:6])),
+        ("base force (N)", lambda ax: ax.plot(ts, eff[:, 0:3])),
+        ("base torque (N·m)", lambda ax: ax.plot(ts, eff[:, 3:6])),
+        ("velocities q̇ (base m/s, rad/s; joints rad/s)", lambda ax: ax.plot(t, v)),
+        ("coupling wrench", lambda ax: ax.plot(ts, cw)),
+        ("coupling-induced base velocity", lambda ax: ax.plot(ts, cv)),
+        ("tracking error q − q_d", lambda ax: ax.plot(ts, te)),
+        ("clearance per body (m)", lambda ax: ax.plot(t, np.minimum(clr, 2.0))),
+        ("manipulability M", lambda ax: ax.plot(t, log.array("manipulability"))),
+        ("fuel used (kg)", lambda ax: ax.plot(t, log.array("fuel_used"))),
+    ]
+    n_cols = 4
+    n_rows = (len(panels) + 1 + n_cols - 1) // n_cols
+    for i, (title, draw) in enumerate(panels):
+        ax = fig.add_subplot(n_rows, n_cols, i + 1)
+        if len(ts) or title.startswith(("d", "joint angles", "base position", "base attitude")):
+            draw(ax)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("t (s)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    ax = fig.add_subplot(n_rows, n_cols, len(panels) + 1, projection="3d")
+    ax.plot(ee[:, 0], ee[:, 1], ee[:, 2])
+    ax.scatter(*np.asarray(log.goal), marker="*", s=80, color="k")
+    ax.set_title("EE path (m)", fontsize=9)
+    fig.suptitle(f"{log.agent} on {log.env_id} ({log.tracking}, seed {log.seed})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def evaluation_plots(logs: list, summary: list[dict[str, Any]], out_dir: Path) -> Path:
+    """Write every evaluation plot into ``out_dir``; returns it."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tasks: dict[tuple, list] = {}
+    for log in logs:
+        tasks.setdefault(_task_key(log), []).append(log)
+    for (env_id, tracking, seed), group in tasks.items():
+        name = f"{_slug(env_id)}__{tracking}__seed{seed}"
+        title = f"{env_id} {tracking} seed {seed}"
+        plot_distance(group, out_dir / f"d_vs_time__{name}.png", title)
+        plot_ee_paths(group, out_dir / f"ee_path__{name}.png", title)
+    plot_bars(summary, "succ 5mm", out_dir / "success_5mm.png", "success rate (final d < 5 mm)")
+    plot_bars(summary, "fuel (kg)", out_dir / "fuel.png", "fuel used (kg)")
+    first = next(iter(tasks.values()))
+    for log in first:
+        plot_episode(log, out_dir / f"episode__{_slug(log.agent)}__{_slug(log.env_id)}__seed{log.seed}.png")
+    return out_dir
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m training.plots EVALUATIONS_CSV OUT_PNG [--title T]``: draw a learning curve."""
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="python -m training.plots", description="Plot a cfsr-train learning curve."
+    )
+    p.add_argument("csv", help="evaluations.csv of a cfsr-train run")
+    p.add_argument("png", help="output PNG")
+    p.add_argument("--title", default="")
+    args = p.parse_args(argv)
+    if not Path(args.csv).is_file():
+        p.error(f"no such file {args.csv}")
+    print(plot_learning_curve(args.csv, args.png, args.title))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
