@@ -230,3 +230,22 @@ def test_rgb_array_render_not_blank() -> None:
     # Robot blue is present.
     assert np.any((frame[..., 2] > 120) & (frame[..., 0] < 80))
     env.close()
+
+
+def test_divergence_and_singular_pitch_end_the_episode(monkeypatch) -> None:
+    env = gym.make("CFSR/Reach-v0").unwrapped
+    env.reset(seed=0)
+
+    def boom(cmd):
+        raise FloatingPointError("closed loop diverged")
+
+    monkeypatch.setattr(env.sim, "step", boom)
+    _, reward, terminated, _, info = env.step(np.zeros(12))
+    assert terminated and info["is_nonfinite"] and not info["is_success"]
+    assert info["reward_collision"] == -RewardWeights().collision
+    monkeypatch.undo()
+    env.reset(seed=0)
+    env.sim.q[4] = np.radians(85.0)  # base pitched past the guard
+    env.sim.reference.reset(env.sim.q)
+    _, _, terminated, _, info = env.step(np.zeros(12))
+    assert terminated and info["is_singular"]

@@ -42,7 +42,9 @@ front of the grasp face with their surface at least ``d_critical + 5 cm`` from t
 
 ## Episode end
 Terminates on success (``d < success_threshold`` (5 mm) and ``|r_e_dot| < success_speed`` (1 cm/s)),
-on a collision (any contact except the end-effector on the grasp point), or on a non-finite state.
+on a collision (any contact except the end-effector on the grasp point), on a non-finite (diverged)
+state or a base pitch beyond 80° (the Z-Y-X singularity is at 90°); the last two are penalised like a
+collision and flagged ``info["is_nonfinite"]`` / ``info["is_singular"]``.
 Truncated by ``TimeLimit`` (600 steps = 60 s).
 
 ## Arguments
@@ -97,6 +99,8 @@ from cfsr_gym.params import RobotParams, ScenarioParams, replace_checked
 from cfsr_gym.simulation import TRACKING_MODES, ClosedLoop
 
 CLEARANCE_CAP = 2.0
+#: Episodes end (as failures) beyond this base pitch (rad); Z-Y-X angles are singular at 90°.
+SINGULAR_PITCH = np.radians(80.0)
 #: Random starts keep every body at least d_critical + this from every obstacle (m).
 START_MARGIN = 0.03
 AGENT_DT = 0.1
@@ -489,12 +493,20 @@ class CFSREnv(gym.Env):
 
     def step(self, action):
         a = self._check_action(action)
-        result = self.sim.step(a * self.velocity_limits)
+        try:
+            result = self.sim.step(a * self.velocity_limits)
+        except FloatingPointError:  # the closed loop diverged: a non-finite state ends the episode
+            result = None
         self.last_action = a
         self.steps += 1
-        finite = bool(np.all(np.isfinite(self.sim.q)) and np.all(np.isfinite(self.sim.v)))
+        finite = result is not None and bool(
+            np.all(np.isfinite(self.sim.q)) and np.all(np.isfinite(self.sim.v))
+        )
+        # Z-Y-X Euler angles are singular at a pitch of ±90°: stop well before (the limit is ±30°).
+        singular = finite and abs(self.sim.q[4]) > SINGULAR_PITCH
         if finite:
             self._update_geometry()
+        failed = not finite or singular
         collided = finite and self.collision.is_collision
         speed = float(np.linalg.norm(self.ee_vel)) if finite else np.inf
         success = (
@@ -503,8 +515,10 @@ class CFSREnv(gym.Env):
             and bool(task_mod.success_mask(self.d, speed, self.success_threshold, self.success_speed))
         )
         n_lim = task_mod.limit_violations(self.sim.q, self.robot_params) if finite else 0
+        fuel_step = result.fuel_used_step if result is not None else 0.0
+        # A diverged or singular state is penalised like a collision (so it is no escape route).
         terms = task_mod.reward_terms(
-            self.reward_weights, self.d_prev, self.d, result.fuel_used_step, collided, n_lim, success
+            self.reward_weights, self.d_prev, self.d, fuel_step, collided or failed, n_lim, success
         )
         obs = self._get_obs()
         if self.goal_conditioned:
@@ -515,9 +529,10 @@ class CFSREnv(gym.Env):
             terms["progress"] = 0.0
             terms["success"] = self.reward_weights.success * float(d_goal < self.success_threshold)
         self.d_prev = self.d
-        terminated = bool(success or collided or not finite)
+        terminated = bool(success or collided or failed)
         info = self._get_info(collided, success, result, terms)
         info["is_nonfinite"] = not finite
+        info["is_singular"] = bool(singular)
         if self.goal_conditioned:
             reward = float(self.goal_reward(obs["achieved_goal"], obs["desired_goal"], info))
         else:
