@@ -23,7 +23,8 @@ Outputs in ``--output-dir``:
 Metric definitions (per episode; the table averages them over episodes unless stated):
 
 * ``success_<thr>``: final d below the threshold (2.5 mm, 5 mm, 1 cm, 5 cm), no collision and no
-  divergence (``diverged``: the simulation blew up, see :mod:`training.wrappers`);
+  divergence (``diverged``: the closed loop blew up or the base reached the Euler singularity, the env's
+  ``is_nonfinite`` / ``is_singular``);
   ``env_success`` is the env's own ``is_success`` (d < 5 mm *and* EE speed < 1 cm/s).
 * ``time_to_5mm_s``: first time d < 5 mm (NaN if never; the table averages over episodes that got there).
 * ``min_clearance_m``: smallest ``info["min_clearance"]`` over the episode (the table: minimum).
@@ -219,7 +220,7 @@ def run_episode(
     log.n_steps = step
     log.is_success = bool(info["is_success"])
     log.is_collision = bool(info["is_collision"])
-    log.diverged = bool(info.get("diverged", False))
+    log.diverged = bool(info.get("is_nonfinite", False) or info.get("is_singular", False))
     log.terminated, log.truncated = bool(terminated), bool(truncated)
     return log
 
@@ -405,9 +406,8 @@ def run_job(job: Job) -> dict:
 
     import cfsr_gym  # noqa: F401
     from training.agents import make_agent
-    from training.wrappers import DivergenceGuard
 
-    env = DivergenceGuard(gym.make(job.env_id, tracking=job.tracking, **dict(job.env_kwargs)))
+    env = gym.make(job.env_id, tracking=job.tracking, **dict(job.env_kwargs))
     try:
         agent = make_agent(job.agent, env, seed=job.seed, planner_kwargs=dict(job.planner_kwargs))
         log = run_episode(env, agent, job.seed, agent_name=job.agent, max_steps=job.max_steps)

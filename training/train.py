@@ -261,14 +261,13 @@ def make_vec_env(
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     import cfsr_gym  # noqa: F401
-    from training.wrappers import DivergenceGuard
 
     def make(rank: int):
         def _init():
             kw = dict(env_kwargs)
             if max_episode_steps is not None:
                 kw["max_episode_steps"] = max_episode_steps
-            env = DivergenceGuard(gym.make(env_id, **kw))
+            env = gym.make(env_id, **kw)
             path = None if monitor_dir is None else os.path.join(monitor_dir, str(rank))
             env = Monitor(env, filename=path, info_keywords=("is_success",))
             env.action_space.seed(seed + rank)
