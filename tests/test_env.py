@@ -120,10 +120,12 @@ def test_reward_is_sum_of_terms() -> None:
 def test_documented_defaults_match_code() -> None:
     sig = inspect.signature(CFSREnv.__init__)
     doc = CFSREnv.__module__ and inspect.getmodule(CFSREnv).__doc__
-    for name in ("tracking", "success_threshold", "success_speed", "inner_dt", "distance_mode"):
-        if name in sig.parameters:
-            default = sig.parameters[name].default
-            assert f"{name}={default!r}" in doc.replace('"', "'"), name
+    # Every constructor argument appears in the docstring's Arguments section with its default.
+    flat = " ".join(doc.replace('"', "'").split())
+    for name, param in sig.parameters.items():
+        if name == "self":
+            continue
+        assert f"{name}={param.default!r}" in flat, name
     w = RewardWeights()
     for text in (f"-{w.distance} d", f"{w.progress:g} (d_prev - d)", f"-{w.fuel:g}", f"-{w.collision:g}"):
         assert text in doc, text

@@ -48,11 +48,12 @@ collision and flagged ``info["is_nonfinite"]`` / ``info["is_singular"]``.
 Truncated by ``TimeLimit`` (600 steps = 60 s).
 
 ## Arguments
-``gym.make(id, tracking="DT", goal_conditioned=False, randomize=..., paper_obstacle=...,
-random_obstacles=..., obstacles=None, target_mesh=None, disturbance=None, mismatch=None,
+``gym.make(id, tracking="DT", goal_conditioned=False, randomize=False, paper_obstacle=False,
+random_obstacles=0, obstacles=None, target_mesh=None, disturbance=None, mismatch=None,
 success_threshold=0.005, success_speed=0.01, reward_weights=None, scenario=None, robot_params=None,
-urdf_path=None, inner_dt=0.01, controller_kwargs=None, distance_mode="mesh", render_mode=None,
-render_size=(480, 480))``. ``obstacles`` is a list of obstacle specs (:mod:`cfsr_gym.collision`) or
+urdf_path=None, inner_dt=0.01, controller_kwargs=None, render_mode=None,
+render_size=(480, 480))``; the ids set ``randomize``, ``paper_obstacle`` and ``random_obstacles``
+(``cfsr_gym.envs.ENV_IDS``). ``obstacles`` is a list of obstacle specs (:mod:`cfsr_gym.collision`) or
 dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "center", "extents"}``
 / ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB) replacing the 0.6 m cube
 (placed with its bounding-box centre at ``target_center``); ``disturbance`` a
