@@ -147,7 +147,7 @@ _HTML = """<!DOCTYPE html>
 <canvas id="c" width="720" height="540"></canvas><br>
 <button id="play">play</button> <input id="s" type="range" min="0" value="0" style="width:600px">
 <span id="lbl"></span><p>Drag to rotate, wheel to zoom. Gold: base, blue: arm, grey: target,
-red: obstacles, green star: grasp point, purple: end-effector path.</p>
+red: obstacles, green square: grasp point, purple: end-effector path.</p>
 <script>
 const D = __DATA__;
 const cv = document.getElementById('c'), g = cv.getContext('2d');
