@@ -251,3 +251,16 @@ def test_divergence_and_singular_pitch_end_the_episode(monkeypatch) -> None:
     env.sim.reference.reset(env.sim.q)
     _, _, terminated, _, info = env.step(np.zeros(12))
     assert terminated and info["is_singular"]
+
+
+def test_import_does_not_pull_torch_or_sb3() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, cfsr_gym, gymnasium as gym; gym.make('CFSR/Reach-v0'); "
+        "bad = [m for m in ('torch', 'stable_baselines3') if m in sys.modules]; "
+        "assert not bad, bad"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
