@@ -13,15 +13,17 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 
-def _check_positive(obj: object, *names: str) -> None:
+def check_positive(obj: object, *names: str, allow_zero: bool = False) -> None:
+    """Raise ``ValueError`` naming the field unless every named attribute (or tuple entry) of ``obj`` is a
+    finite number > 0 (``>= 0`` with ``allow_zero``)."""
+    bound, word = (">= 0", "non-negative") if allow_zero else ("> 0", "positive")
     for name in names:
         value = getattr(obj, name)
-        vals = value if isinstance(value, tuple) else (value,)
-        for v in vals:
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+        for v in value if isinstance(value, tuple) else (value,):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 or (allow_zero and v == 0))):
                 raise ValueError(
-                    f"{type(obj).__name__}.{name} must be finite and > 0, got {value!r}; "
-                    "pass a positive number (SI units)."
+                    f"{type(obj).__name__}.{name} must be finite and {bound}, got {value!r}; "
+                    f"pass a {word} number (SI units)."
                 )
 
 
@@ -103,7 +105,7 @@ class RobotParams:
     """Lever arm converting base torque to thrust for the fuel model (m). SPEC §2.2."""
 
     def __post_init__(self) -> None:
-        _check_positive(
+        check_positive(
             self,
             "base_side",
             "base_dry_mass",
@@ -123,7 +125,7 @@ class RobotParams:
             raise ValueError(f"RobotParams.fuel_mass must be finite and >= 0 kg, got {self.fuel_mass!r}.")
         _check_len(self, "link_lengths", 5)
         _check_len(self, "link_masses", 5)
-        _check_positive(self, "link_lengths", "link_masses")
+        check_positive(self, "link_lengths", "link_masses")
         _check_len(self, "mount", 3)
         if len(self.joint_axes) != 6 or len(self.link_directions) != 5:
             raise ValueError("RobotParams needs 6 joint_axes and 5 link_directions.")
@@ -236,7 +238,7 @@ class ScenarioParams:
             _check_len(self, name, 3)
         _check_len(self, "joint_angles", 6)
         _check_len(self, "weights", 6)
-        _check_positive(
+        check_positive(
             self, "target_size", "d_impact", "d_safe", "d_sphere", "d_critical", "nu", "eps1", "eps2"
         )
         if not self.d_critical < self.d_sphere:

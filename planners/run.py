@@ -200,6 +200,12 @@ def _run(args, tracking: str, weights=None, avoid: bool | None = None) -> dict[s
     return data
 
 
+def _write_log(path: Path, data: dict) -> Path:
+    """Write an episode log as JSON (numpy arrays as lists) and return its path."""
+    path.write_text(json.dumps(_jsonable(data)))
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``cfsr-plan``."""
     args = _parser().parse_args(argv)
@@ -208,8 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     slug = args.env.replace("/", "_")
     data = _run(args, args.tracking)
-    path = out / f"{slug}_{args.tracking}_seed{args.seed}.json"
-    path.write_text(json.dumps(_jsonable(data)))
+    path = _write_log(out / f"{slug}_{args.tracking}_seed{args.seed}.json", data)
     s = data["summary"]
     print(
         f"{args.env} {args.tracking} seed {args.seed}: success={s['success']} collision={s['collision']} "
@@ -220,18 +225,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.compare_tracking:
         other_mode = "DCT" if args.tracking == "DT" else "DT"
         other = _run(args, other_mode)
-        (out / f"{slug}_{other_mode}_seed{args.seed}.json").write_text(json.dumps(_jsonable(other)))
+        _write_log(out / f"{slug}_{other_mode}_seed{args.seed}.json", other)
     if args.compare_f2:
         from cfsr_gym.params import ScenarioParams
 
         w = list(ScenarioParams().weights)
         w[1] = 0.0
         no_f2 = _run(args, args.tracking, weights=tuple(w))
-        (out / f"{slug}_{args.tracking}_seed{args.seed}_no_f2.json").write_text(json.dumps(_jsonable(no_f2)))
+        _write_log(out / f"{slug}_{args.tracking}_seed{args.seed}_no_f2.json", no_f2)
     if args.compare_avoidance:
         no_avoid = _run(args, args.tracking, avoid=False)
-        path = out / f"{slug}_{args.tracking}_seed{args.seed}_no_avoidance.json"
-        path.write_text(json.dumps(_jsonable(no_avoid)))
+        _write_log(out / f"{slug}_{args.tracking}_seed{args.seed}_no_avoidance.json", no_avoid)
         s = no_avoid["summary"]
         print(
             f"  without the obstacle constraint: success={s['success']} collision={s['collision']} "

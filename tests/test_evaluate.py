@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import subprocess
@@ -12,6 +11,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import read_csv
 
 import cfsr_gym  # noqa: F401
 from training import evaluate as ev
@@ -25,11 +25,6 @@ TASK = ["--envs", "CFSR/RandomReach-v0", "CFSR/ReachObstacle-v0", "--seeds", "10
 def cfsr_evaluate(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "training.evaluate", "--no-progress", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-
-
-def read_csv(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import subprocess
 import sys
 from importlib import resources
@@ -10,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import read_csv
 
 from training import train as train_mod
 
@@ -25,11 +25,6 @@ TINY = [
 def cfsr_train(*args: str, timeout: float = 180) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "training.train", "--num-threads", "1", "--verbose", "0", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-
-
-def read_csv(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
 
 
 @pytest.fixture(scope="module")

@@ -18,13 +18,13 @@ success         ``+w_success`` on the success step, else 0
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from cfsr_gym.collision import Obstacle, SphereObstacle
 from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
-from cfsr_gym.params import RobotParams, ScenarioParams
+from cfsr_gym.params import RobotParams, ScenarioParams, check_positive
 
 #: The paper-scenario obstacle of ``CFSR/ReachObstacle-v0``: a 2 cm-radius sphere beside the straight
 #: end-effector path from r_e(0) = [0.658, 0, 0.75] to r_ef = [0.5, 0, 0.5]. The straight path brings
@@ -45,10 +45,7 @@ class RewardWeights:
     success: float = 50.0
 
     def __post_init__(self) -> None:
-        for name in ("distance", "progress", "fuel", "collision", "limits", "success"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"RewardWeights.{name} must be a finite number >= 0, got {v!r}")
+        check_positive(self, *(f.name for f in fields(self)), allow_zero=True)
 
 
 @dataclass(frozen=True)
