@@ -686,6 +686,27 @@ class CollisionScene:
             ee_row=self._ee_index,
         )
 
+    def self_distances(self) -> np.ndarray:
+        """(n_bodies,) minimum surface distance of each robot body to every other body it may collide
+        with (all but the excluded, adjacent ones), in m; 0 on overlap; exact (fcl, convex primitives)
+        where the bounding-sphere bound is below ``margin``, that bound elsewhere; inf for a body
+        without such a partner."""
+        out = np.full(len(self.body_names), np.inf)
+        if not len(self._self_pairs):
+            return out
+        a, b = self._self_pairs[:, 0], self._self_pairs[:, 1]
+        c = self._T[:, :3, 3]
+        d = np.linalg.norm(c[a] - c[b], axis=1) - self._body_radius[a] - self._body_radius[b]
+        d = np.maximum(d, np.max(np.maximum(self._lo[a] - self._hi[b], self._lo[b] - self._hi[a]), axis=1))
+        d = np.maximum(d, 0.0)
+        req = fcl.DistanceRequest()
+        for n in np.nonzero(d < self.margin)[0]:
+            dist = fcl.distance(self._body_prims[a[n]], self._body_prims[b[n]], req, fcl.DistanceResult())
+            d[n] = max(float(dist), 0.0)
+        np.minimum.at(out, a, d)
+        np.minimum.at(out, b, d)
+        return out
+
     def _columns(self, include_target: bool) -> np.ndarray:
         return np.array(
             [k for k in range(len(self.object_names)) if include_target or k != self._target_index], dtype=int

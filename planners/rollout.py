@@ -17,6 +17,7 @@ import numpy as np
 
 from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs.observation import ObservationLayout
+from cfsr_gym.envs.task import approach_vector
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.params import RobotParams, ScenarioParams
 
@@ -82,6 +83,9 @@ def observation(
         distance=np.linalg.norm(goal - ee),
         manipulability=kin.manipulability(q[None], fk)[0],
         clearance=np.ones(6),
+        self_clearance=np.ones(5),
+        ee_clearance=1.0,
+        approach_vec=approach_vector(goal - ee, np.asarray(view.scenario.approach_direction, float)),
         obstacles=obs_slots,
         fuel=view.robot_params.fuel_mass,
         segment=0,

@@ -13,8 +13,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import cfsr_gym
+from cfsr_gym.envs import task
 from cfsr_gym.envs.cfsr_env import CFSREnv
 from cfsr_gym.envs.task import RewardWeights
+from cfsr_gym.params import RobotParams
 
 IDS = list(cfsr_gym.ENV_IDS)
 
@@ -111,7 +113,7 @@ def test_reward_is_sum_of_terms() -> None:
     for _ in range(10):
         _, reward, terminated, _, info = env.step(env.action_space.sample())
         terms = {k: v for k, v in info.items() if k.startswith("reward_")}
-        assert set(terms) == {f"reward_{t}" for t in RewardWeights.__dataclass_fields__}
+        assert set(terms) == {f"reward_{t}" for t in RewardWeights.__dataclass_fields__ if t != "d_cap"}
         assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
         if terminated:
             break
@@ -127,13 +129,19 @@ def test_documented_defaults_match_code() -> None:
             continue
         assert f"{name}={param.default!r}" in flat, name
     w = RewardWeights()
-    for text in (f"-{w.distance} d", f"{w.progress:g} (d_prev - d)", f"-{w.fuel:g}", f"-{w.collision:g}"):
+    for text in (
+        f"-{w.distance} d_a",
+        f"{w.progress:g} (d_a_prev - d_a)",
+        f"-{w.fuel:g}",
+        f"-{w.collision:g}",
+    ):
         assert text in doc, text
     assert gym.spec("CFSR/Reach-v0").max_episode_steps == 600
     env = gym.make("CFSR/Reach-v0")
     assert env.unwrapped.dt == pytest.approx(0.1)
-    assert env.observation_space.shape == (70,)
-    assert "size 70" in doc
+    assert env.observation_space.shape == (79,)
+    assert "size 79" in doc
+    assert f"{task.max_safe_discount(w, RobotParams()):.4f}" in doc
 
 
 def test_bad_actions_raise_clear_errors() -> None:

@@ -6,7 +6,10 @@ An *agent spec* is a string (the ``--agents`` of ``cfsr-evaluate``):
 ``planner``                    :class:`planners.nsga2.NSGA2Planner` (the paper's reference agent)
 ``greedy``                     :class:`GreedyReachAgent`: damped-least-squares EE reaching (cheap)
 ``bundled:<name>``             a model shipped in ``training/baselines/<name>/`` (e.g.
-                               ``bundled:sac-RandomReach-v0``), see :func:`load_bundled`
+                               ``bundled:ppo-RandomReach-v0``), see :func:`load_bundled`
+``bundled:<algo>``             per task, the bundle of that algorithm trained on it (``bundled:ppo``:
+                               ``ppo-RandomReachObstacle-v0`` on the obstacle tasks, ``ppo-RandomReach-v0``
+                               on the others), see :func:`resolve_bundled`
 ``path/to/model.zip``          any SB3 model saved by ``cfsr-train`` (algo from ``config.yml`` next to
                                it, else tried as SAC, TD3, PPO; ``vecnormalize.pkl`` applied if present)
 =============================  ===================================================================
@@ -24,6 +27,7 @@ import numpy as np
 import yaml
 
 from cfsr_gym.envs.observation import ObservationLayout
+from cfsr_gym.envs.task import APPROACH_STANDOFF, APPROACH_STANDOFF_GAIN, approach_vector
 
 BUILTIN_AGENTS = ("planner", "greedy")
 BUNDLED_PREFIX = "bundled:"
@@ -70,8 +74,8 @@ class GreedyReachAgent:
         v_max: float = 0.03,
         damping: float = 0.01,
         base_weight: float = 0.3,
-        standoff: float = 0.08,
-        standoff_gain: float = 3.0,
+        standoff: float = APPROACH_STANDOFF,
+        standoff_gain: float = APPROACH_STANDOFF_GAIN,
     ) -> None:
         self.env = env
         self.gain, self.v_max, self.damping = float(gain), float(v_max), float(damping)
@@ -107,10 +111,7 @@ class GreedyReachAgent:
         q, r_d = f["q"], f["goal_vec"]
         # Aim at a pre-grasp point on the approach line that slides into the goal as the lateral error
         # shrinks, so the EE arrives along e_p instead of brushing the target face.
-        e_p = self.e_p
-        axial = float(r_d @ e_p)
-        lateral = float(np.linalg.norm(r_d - axial * e_p))
-        r_d = r_d - e_p * min(self.standoff, self.standoff_gain * lateral)
+        r_d = approach_vector(r_d, self.e_p, self.standoff, self.standoff_gain)
         d = float(np.linalg.norm(r_d))
         v_des = np.zeros(3) if d < 1e-9 else min(self.gain * d, self.v_max) * r_d / d
         j_a = self.model.ee_jacobian(q)[:3] * self.vlim
@@ -148,19 +149,45 @@ class SB3Agent:
         )
 
 
-def load_model(path: str | Path, device: str = "cpu") -> SB3Agent:
-    """Load an SB3 model saved by ``cfsr-train`` (``.zip``) as an :class:`SB3Agent`."""
-    from stable_baselines3 import PPO, SAC, TD3
+def _zoo_yaml(path: Path) -> dict:
+    """A zoo ``args.yml``/``config.yml`` (OrderedDict-tagged YAML) or a plain one, as a dict."""
+    if not path.is_file():
+        return {}
+    data = yaml.load(path.read_text(), Loader=yaml.UnsafeLoader) or {}
+    return dict(data) if isinstance(data, dict) else {}
 
-    classes = {"sac": SAC, "td3": TD3, "ppo": PPO}
+
+def model_files(path: str | Path) -> tuple[Path, str | None, Path | None]:
+    """(model .zip, algo name or None, VecNormalize .pkl or None) for a model file in any of the layouts
+    we write: a bundle (``model.zip`` + ``vecnormalize.pkl`` + ``args.yml``), a zoo run folder
+    (``<EnvName>.zip`` + ``<EnvName>/vecnormalize.pkl`` + ``<EnvName>/args.yml``; ``best_model.zip``
+    uses the same statistics) or a :class:`~training.callbacks.ReachCurveCallback` pick
+    (``best_reach_model.zip`` + ``best_reach_vecnormalize.pkl``)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no model file {path}")
+    folder = path.parent
+    meta = [folder] + sorted(p for p in folder.iterdir() if p.is_dir() and (p / "args.yml").is_file())
     algo = None
-    cfg = path.parent / "config.yml"
-    if cfg.is_file():
-        algo = (yaml.safe_load(cfg.read_text()) or {}).get("algo")
-    order = [algo] if algo in classes else list(classes)
+    for d in meta:
+        algo = _zoo_yaml(d / "args.yml").get("algo") or _zoo_yaml(d / "config.yml").get("algo")
+        if algo:
+            break
+    stem = path.stem.removesuffix("_model")
+    candidates = [folder / f"{stem}_vecnormalize.pkl", folder / "vecnormalize.pkl"]
+    candidates += [d / "vecnormalize.pkl" for d in meta[1:]]
+    vec = next((c for c in candidates if c.is_file()), None)
+    return path, algo, vec
+
+
+def load_model(path: str | Path, device: str = "cpu") -> SB3Agent:
+    """Load an SB3 model trained by ``cfsr-train`` / rl-baselines3-zoo (``.zip``) as an :class:`SB3Agent`,
+    with its VecNormalize observation statistics (:func:`model_files`)."""
+    from training.train import zoo_algos
+
+    path, algo, vec = model_files(path)
+    classes = zoo_algos()
+    order = [algo] if algo in classes else ["ppo", "sac", "tqc", "td3"]
     model, errors = None, []
     for name in order:
         try:
@@ -171,21 +198,46 @@ def load_model(path: str | Path, device: str = "cpu") -> SB3Agent:
     if model is None:
         raise ValueError(f"cannot load {path} as an SB3 model ({'; '.join(errors)})")
     obs_rms = None
-    vn = path.parent / "vecnormalize.pkl"
-    if vn.is_file():
+    if vec is not None:
         import pickle
 
-        with open(vn, "rb") as fh:
-            obs_rms = pickle.load(fh).obs_rms
+        with open(vec, "rb") as fh:
+            vn = pickle.load(fh)
+        obs_rms = vn.obs_rms if vn.norm_obs else None
+        return SB3Agent(model, obs_rms, clip_obs=vn.clip_obs, epsilon=vn.epsilon)
     return SB3Agent(model, obs_rms)
 
 
-def load_bundled(name: str, device: str = "cpu") -> SB3Agent:
-    """Load a bundled baseline by name, e.g. ``load_bundled("sac-RandomReach-v0")``."""
+def resolve_bundled(name: str, env_id: str | None = None) -> str:
+    """The bundle a ``bundled:<name>`` spec means: ``name`` itself when a bundle has that name, else, for an
+    algorithm family such as ``ppo``, the bundle trained on the env's task (``ppo-RandomReach-v0`` for
+    ``CFSR/RandomReach-v0``; a paper scenario ``CFSR/Reach-v0`` takes its random family's bundle)."""
     names = bundled_names()
-    if name not in names:
+    if name in names:
+        return name
+    family = [n for n in names if n.startswith(name + "-")]
+    if not family:
         raise ValueError(f"unknown bundled model {name!r}; available: {', '.join(names) or '(none)'}")
-    return load_model(baselines_dir() / name / "model.zip", device=device)
+    if env_id is None:
+        return family[0]
+    task = env_id.split("/")[-1]
+    for cand in (task, task if task.startswith("Random") else "Random" + task):
+        if f"{name}-{cand}" in names:
+            return f"{name}-{cand}"
+    raise ValueError(f"no bundled {name!r} model for {env_id}; {name} bundles: {', '.join(family)}")
+
+
+def load_bundled(name: str, device: str = "cpu", env_id: str | None = None) -> SB3Agent:
+    """Load a bundled baseline, e.g. ``load_bundled("ppo-RandomReach-v0")`` or, per task,
+    ``load_bundled("ppo", env_id="CFSR/RandomReachObstacle-v0")`` (:func:`resolve_bundled`)."""
+    return load_model(baselines_dir() / resolve_bundled(name, env_id) / "model.zip", device=device)
+
+
+def bundled_specs() -> list[str]:
+    """Every ``bundled:`` agent spec: each bundle and each algorithm family (chosen per task)."""
+    names = bundled_names()
+    families = sorted({n.split("-", 1)[0] for n in names if "-" in n})
+    return [BUNDLED_PREFIX + n for n in families + names]
 
 
 def check_agent_spec(spec: str) -> None:
@@ -193,18 +245,17 @@ def check_agent_spec(spec: str) -> None:
     if spec in BUILTIN_AGENTS:
         return
     if spec.startswith(BUNDLED_PREFIX):
-        name = spec[len(BUNDLED_PREFIX) :]
-        if name not in bundled_names():
+        if spec not in bundled_specs():
+            name = spec[len(BUNDLED_PREFIX) :]
             raise ValueError(
-                f"unknown bundled model {name!r}; available: "
-                f"{', '.join(BUNDLED_PREFIX + n for n in bundled_names()) or '(none)'}"
+                f"unknown bundled model {name!r}; available: {', '.join(bundled_specs()) or '(none)'}"
             )
         return
     if spec.endswith(".zip"):
         if not Path(spec).is_file():
             raise ValueError(f"agent {spec!r}: no such model file")
         return
-    valid = [*BUILTIN_AGENTS, *(BUNDLED_PREFIX + n for n in bundled_names()), "path/to/model.zip"]
+    valid = [*BUILTIN_AGENTS, *bundled_specs(), "path/to/model.zip"]
     raise ValueError(f"unknown agent {spec!r}; valid: {', '.join(valid)}")
 
 
@@ -218,5 +269,6 @@ def make_agent(spec: str, env: Any, seed: int = 0, planner_kwargs: dict | None =
     if spec == "greedy":
         return GreedyReachAgent(env)
     if spec.startswith(BUNDLED_PREFIX):
-        return load_bundled(spec[len(BUNDLED_PREFIX) :])
+        spec_env = getattr(env, "spec", None)
+        return load_bundled(spec[len(BUNDLED_PREFIX) :], env_id=spec_env.id if spec_env is not None else None)
     return load_model(spec)

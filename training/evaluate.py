@@ -3,7 +3,7 @@
 Usage::
 
     cfsr-evaluate                                   # default task set (see DEFAULT_TASKS)
-    cfsr-evaluate --agents planner bundled:sac-RandomReach-v0 greedy logs/sac/X_1/best_model.zip \\
+    cfsr-evaluate --agents planner bundled:ppo greedy logs/ppo/CFSR-RandomReach-v0_1/best_model.zip \\
         --envs CFSR/Reach-v0 CFSR/RandomReach-v0 --seeds 0 1 2 --tracking DT DCT --workers 2 -o eval_out
 
 Every agent runs through the one function :func:`run_episode` (``agent.predict(obs, state,
@@ -53,15 +53,15 @@ from typing import Any
 
 import numpy as np
 
-from training.train import CLIError, check_env_id, parse_key_values
+from training.cli import CLIError, check_env_id, parse_key_values
 
 SUCCESS_THRESHOLDS = {"2.5mm": 0.0025, "5mm": 0.005, "1cm": 0.01, "5cm": 0.05}
 PAPER_ENVS = ("CFSR/Reach-v0", "CFSR/ReachObstacle-v0")
 RANDOM_ENVS = ("CFSR/RandomReach-v0", "CFSR/RandomReachObstacle-v0")
-#: Reset seeds of the random tasks in the default set: never used in training (cfsr-train seeds its
-#: training env with --seed and its eval env with --seed + 10000, then draws episodes from those streams).
+#: Reset seeds of the random tasks in the default set: never used in training (zoo seeds its training envs
+#: with --seed + rank and draws episodes from those streams; the learning curves use 20000 + k).
 DEFAULT_RANDOM_SEEDS = (1000, 1001, 1002)
-DEFAULT_AGENTS = ("planner", "bundled:sac-RandomReach-v0", "greedy")
+DEFAULT_AGENTS = ("planner", "bundled:ppo", "greedy")
 #: The default task set: (env id, reset seed); the paper scenarios are deterministic, so one seed each.
 DEFAULT_TASKS = tuple((e, 0) for e in PAPER_ENVS) + tuple(
     (e, s) for e in RANDOM_ENVS for s in DEFAULT_RANDOM_SEEDS

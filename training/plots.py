@@ -1,7 +1,7 @@
 """Plots of training and evaluation (matplotlib, headless ``Agg`` backend).
 
-* :func:`plot_learning_curve`: ``evaluations.csv`` of ``cfsr-train`` → success rate, final d and reward
-  vs timesteps.
+* :func:`plot_reach_curves`: ``reach_curve.csv`` of training runs (one per seed) → success at 5 mm / 1 cm /
+  5 cm against env steps and wall-clock time, mean and min–max over seeds, per algorithm.
 * :func:`evaluation_plots`: what ``cfsr-evaluate`` writes to ``plots/``: d vs time per task (all agents),
   success-rate and fuel bars per agent × env, the EE paths in 3-D per task, and one multi-panel episode
   figure per agent for the first task (paper Figs. 6–20: distance, joints, joint torques, base pose, base
@@ -28,34 +28,56 @@ def _slug(text: str) -> str:
 
 
 def read_curve(csv_path: str | Path) -> dict[str, np.ndarray]:
-    """Columns of an ``evaluations.csv`` as float arrays."""
+    """Columns of a ``reach_curve.csv`` (:class:`training.callbacks.ReachCurveCallback`) as float arrays."""
     with open(csv_path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     if not rows:
         raise ValueError(f"{csv_path} has no rows")
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+    try:
+        return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+    except ValueError as exc:
+        raise ValueError(f"{csv_path}: not a numeric learning curve ({exc})") from None
 
 
-def plot_learning_curve(csv_path: str | Path, png_path: str | Path, title: str = "") -> Path:
-    """Three panels vs timesteps: eval success rate, mean final d (log scale) and mean reward ± std."""
-    c = read_curve(csv_path)
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    t = c["timesteps"]
-    axes[0].plot(t, c["success_rate"], "o-")
-    axes[0].set(ylabel="success rate (eval)", ylim=(-0.05, 1.05))
-    axes[1].semilogy(t, c["mean_final_d"], "o-")
-    axes[1].axhline(0.005, color="k", ls="--", lw=0.8, label="5 mm")
-    axes[1].set(ylabel="mean final d (m)")
-    axes[1].legend()
-    axes[2].plot(t, c["mean_reward"], "o-")
-    axes[2].fill_between(t, c["mean_reward"] - c["std_reward"], c["mean_reward"] + c["std_reward"], alpha=0.2)
-    axes[2].set(ylabel="mean episode reward")
-    for ax in axes:
-        ax.set_xlabel("timesteps")
-        ax.grid(alpha=0.3)
-    fig.suptitle(title or str(csv_path))
+CURVE_THRESHOLDS = (("success_5mm", "5 mm"), ("success_1cm", "1 cm"), ("success_5cm", "5 cm"))
+
+
+def aggregate_curves(paths: list[str | Path]) -> dict[str, np.ndarray]:
+    """Mean, min and max over seeds (one ``reach_curve.csv`` each) on their common evaluation points
+    (the shortest run's length); ``wall_s`` is the mean over seeds."""
+    curves = [read_curve(p) for p in paths]
+    n = min(len(c["timesteps"]) for c in curves)
+    out = {"timesteps": curves[0]["timesteps"][:n], "wall_s": np.mean([c["wall_s"][:n] for c in curves], 0)}
+    for key in ("success_5mm", "success_1cm", "success_5cm", "collision", "final_d_mean_m"):
+        stack = np.array([c[key][:n] for c in curves])
+        out[key], out[key + "_min"], out[key + "_max"] = stack.mean(0), stack.min(0), stack.max(0)
+    out["n_seeds"] = np.array(len(curves))
+    return out
+
+
+def plot_reach_curves(runs: dict[str, list[str | Path]], png_path: str | Path, title: str = "") -> Path:
+    """Success rate at 5 mm / 1 cm / 5 cm (mean over seeds, min–max band) against env steps (top row)
+    and wall-clock hours (bottom row), one colour per label (algorithm); ``runs``: label → CSV paths."""
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7), sharey=True)
+    for label, paths in runs.items():
+        c = aggregate_curves(paths)
+        name = f"{label} ({int(c['n_seeds'])} seed{'s' if int(c['n_seeds']) > 1 else ''})"
+        for col, (key, thr) in enumerate(CURVE_THRESHOLDS):
+            for row, x in enumerate((c["timesteps"], c["wall_s"] / 3600.0)):
+                ax = axes[row, col]
+                (line,) = ax.plot(x, c[key], "o-", ms=3, label=name)
+                ax.fill_between(x, c[key + "_min"], c[key + "_max"], color=line.get_color(), alpha=0.2)
+                ax.set_title(f"success at {thr}" if row == 0 else "")
+                ax.set_xlabel("env steps" if row == 0 else "wall-clock (h, 2-core CPU)")
+                ax.grid(alpha=0.3)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("success rate (validation tasks)")
+        ax.set_ylim(-0.05, 1.05)
+    axes[0, 0].legend(loc="upper left", fontsize=8)
+    fig.suptitle(title or "learning curves")
     fig.tight_layout()
     png_path = Path(png_path)
+    png_path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png_path, dpi=100)
     plt.close(fig)
     return png_path
@@ -199,19 +221,29 @@ def evaluation_plots(logs: list, summary: list[dict[str, Any]], out_dir: Path) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m training.plots EVALUATIONS_CSV OUT_PNG [--title T]``: draw a learning curve."""
+    """``python -m training.plots OUT_PNG LABEL=CSV [LABEL=CSV ...] [--title T]``: draw learning curves;
+    CSVs sharing a label are seeds of one algorithm (mean and min-max band)."""
     import argparse
 
     p = argparse.ArgumentParser(
-        prog="python -m training.plots", description="Plot a cfsr-train learning curve."
+        prog="python -m training.plots", description="Plot reach_curve.csv learning curves over seeds."
     )
-    p.add_argument("csv", help="evaluations.csv of a cfsr-train run")
     p.add_argument("png", help="output PNG")
+    p.add_argument("curves", nargs="+", metavar="LABEL=CSV", help="a reach_curve.csv and its label")
     p.add_argument("--title", default="")
     args = p.parse_args(argv)
-    if not Path(args.csv).is_file():
-        p.error(f"no such file {args.csv}")
-    print(plot_learning_curve(args.csv, args.png, args.title))
+    runs: dict[str, list[str]] = {}
+    for item in args.curves:
+        label, sep, path = item.partition("=")
+        if not sep:
+            p.error(f"expected LABEL=CSV, got {item!r}")
+        if not Path(path).is_file():
+            p.error(f"no such file {path}")
+        runs.setdefault(label, []).append(path)
+    try:
+        print(plot_reach_curves(runs, args.png, args.title))
+    except ValueError as exc:
+        p.error(str(exc))
     return 0
 
 

@@ -20,18 +20,23 @@ force and torque. Collisions are checked on meshes (trimesh + python-fcl). Conve
 Out-of-range actions act as the bound; a wrong shape, NaN or inf raises ``ValueError``.
 
 ## Observation space
-``Box(float32)`` of size 70 with finite bounds, laid out by
+``Box(float32)`` of size 79 with finite bounds, laid out by
 :class:`~cfsr_gym.envs.observation.ObservationLayout` (q, qdot, r_e, r_e_dot, r_ef, r_d, d,
-manipulability, clearance per body, 3 obstacle slots (centre + radius), fuel, segment, last action).
+manipulability, clearance per body, self-clearance per arm body, end-effector-to-target clearance,
+approach vector, 3 obstacle slots (centre + radius), fuel, segment, last action).
 Values are clipped to the bounds. With ``goal_conditioned=True`` it is a ``Dict`` with
 ``observation`` (the same vector), ``achieved_goal`` (r_e) and ``desired_goal`` (r_ef), for HER.
 
 ## Rewards
-See :mod:`cfsr_gym.envs.task`: ``distance = -1.0 d``, ``progress = 10 (d_prev - d)``,
-``fuel = -100 Δm_fuel``, ``collision = -50``, ``limits = -1 × violations``, ``success = +50``;
-each term in ``info["reward_<term>"]``. With ``goal_conditioned`` the progress term is 0 and the success
-term depends on d only, so that ``compute_reward(achieved_goal, desired_goal, info)`` reproduces the
-reward for relabelled goals.
+See :mod:`cfsr_gym.envs.task`: with the capped approach distance ``d_a`` (to an aim point that
+stands in front of the grasp face until the EE is lined up with e_p, capped at 1 m),
+``distance = -1.0 d_a``, ``progress = 10 (d_a_prev - d_a)``, ``fuel = -10 Δm_fuel``,
+``collision = -250`` (also on divergence / singular attitude), ``limits = -0.1 × violations``,
+``success = +50``; each term in ``info["reward_<term>"]``. Ending by a collision is never worth more
+than staying alive without progress for every discount γ <= 0.9920
+(:func:`~cfsr_gym.envs.task.max_safe_discount`). With ``goal_conditioned`` the progress term is 0 and the
+success term depends on d only, so that ``compute_reward(achieved_goal, desired_goal, info)`` reproduces
+the reward for relabelled goals.
 
 ## Starting state
 The paper's: r_T = [1.4, 0, 0.5] m, phi = 0, theta = 0, at rest, full tank; r_ef = [0.5, 0, 0.5] m.
@@ -61,6 +66,11 @@ dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "
 ``mismatch`` a :class:`~cfsr_gym.disturbance.ModelMismatch` or a dict of its fields.
 
 ## Version history
+* v0 (unreleased, changed in place): observation 70 -> 79 floats (self-clearance per arm body,
+  end-effector-to-target clearance, approach vector); reward shaped on the capped approach distance
+  d_a instead of d; collision penalty 50 -> 250, limits weight 1 -> 0.1 and fuel weight 100 -> 10 so
+  that a collision is never an escape (the inequality of :mod:`cfsr_gym.envs.task`) and the fuel of
+  exploration noise does not drown the reaching signal.
 * v0: initial release.
 """
 
@@ -263,6 +273,7 @@ class CFSREnv(gym.Env):
         self.plant = self.sim.plant
         self.layout = ObservationLayout(max_obstacles=3)
         self._adjacent = adjacent_body_pairs(self.plant)
+        self._e_p = np.asarray(self.scenario0.approach_direction, dtype=float)
         self.velocity_limits = self.robot_params.velocity_limits
         self.action_space = spaces.Box(-1.0, 1.0, (12,), dtype=np.float32)
         low, high = self._observation_bounds()
@@ -306,6 +317,8 @@ class CFSREnv(gym.Env):
             ("distance", 0.0, 20.0),
             ("manipulability", 0.0, 10.0),
             ("clearance", 0.0, CLEARANCE_CAP),
+            ("self_clearance", 0.0, CLEARANCE_CAP),
+            ("ee_clearance", 0.0, CLEARANCE_CAP),
             ("fuel", 0.0, self.robot_params.fuel_mass),
             ("segment", 0.0, 2.0),
             ("last_action", -1.0, 1.0),
@@ -346,7 +359,7 @@ class CFSREnv(gym.Env):
         self.last_action = np.zeros(12)
         self.steps = 0
         self._update_geometry()
-        self.d_prev = self.d
+        self.d_prev = self.d_approach
         self.history: list[dict] = []
 
     def _start_ok(self) -> bool:
@@ -386,7 +399,7 @@ class CFSREnv(gym.Env):
             raise RuntimeError("could not sample a collision-free start in 200 tries")
         self.sim.reset(ep.q0, seed=int(rng.integers(2**31)))
         self._update_geometry()
-        self.d_prev = self.d
+        self.d_prev = self.d_approach
         obs = self._get_obs()
         info = self._get_info(collided=False, success=False)
         if self.render_mode == "human":
@@ -413,7 +426,14 @@ class CFSREnv(gym.Env):
             target[dist.ee_row] = np.inf  # the EE approaches the target on purpose
         self.clearance = np.minimum(self.clearance_obstacles, target)
         self.min_clearance = float(self.clearance.min())
-        self.d = float(np.linalg.norm(self.goal - self.ee))
+        self.self_clearance = self.scene.self_distances()
+        self.ee_clearance = (
+            float(dist.clearance_to_target[dist.ee_row]) if dist.ee_row is not None else CLEARANCE_CAP
+        )
+        goal_vec = self.goal - self.ee
+        self.d = float(np.linalg.norm(goal_vec))
+        self.approach_vec = task_mod.approach_vector(goal_vec, self._e_p)
+        self.d_approach = float(min(np.linalg.norm(self.approach_vec), self.reward_weights.d_cap))
         obstacle_clear = float(self.clearance_obstacles.min()) if self.obstacles else np.inf
         self.segment = task_mod.segment_of(self.d, obstacle_clear, self.scenario)
 
@@ -436,6 +456,9 @@ class CFSREnv(gym.Env):
             distance=self.d,
             manipulability=self.manipulability,
             clearance=np.minimum(self.clearance, CLEARANCE_CAP),
+            self_clearance=np.minimum(self.self_clearance[1:], CLEARANCE_CAP),
+            ee_clearance=min(self.ee_clearance, CLEARANCE_CAP),
+            approach_vec=self.approach_vec,
             obstacles=self._obstacle_slots(),
             fuel=self.sim.fuel_remaining,
             segment=self.segment,
@@ -459,6 +482,8 @@ class CFSREnv(gym.Env):
             "fuel_used": self.sim.fuel_used,
             "min_clearance": self.min_clearance,
             "clearance": self.clearance.copy(),
+            "self_clearance": self.self_clearance.copy(),
+            "d_approach": self.d_approach,
             "segment": int(self.segment),
             "manipulability": self.manipulability,
             "ee_speed": float(np.linalg.norm(self.ee_vel)),
@@ -518,18 +543,21 @@ class CFSREnv(gym.Env):
         n_lim = task_mod.limit_violations(self.sim.q, self.robot_params) if finite else 0
         fuel_step = result.fuel_used_step if result is not None else 0.0
         # A diverged or singular state is penalised like a collision (so it is no escape route).
+        d_a = self.d_approach if finite else self.reward_weights.d_cap
         terms = task_mod.reward_terms(
-            self.reward_weights, self.d_prev, self.d, fuel_step, collided or failed, n_lim, success
+            self.reward_weights, self.d_prev, d_a, fuel_step, collided or failed, n_lim, success
         )
         obs = self._get_obs()
         if self.goal_conditioned:
             # The goal terms exactly as compute_reward sees them (float32 goals), so that
             # reward == compute_reward(achieved_goal, desired_goal, info) bit for bit.
-            d_goal = float(np.linalg.norm(obs["achieved_goal"].astype(float) - obs["desired_goal"]))
-            terms["distance"] = -self.reward_weights.distance * d_goal
+            goal_vec = obs["desired_goal"].astype(float) - obs["achieved_goal"]
+            d_goal = float(np.linalg.norm(goal_vec))
+            d_a_goal = float(task_mod.approach_distance(goal_vec, self._e_p, self.reward_weights.d_cap))
+            terms["distance"] = -self.reward_weights.distance * d_a_goal
             terms["progress"] = 0.0
             terms["success"] = self.reward_weights.success * float(d_goal < self.success_threshold)
-        self.d_prev = self.d
+        self.d_prev = d_a
         terminated = bool(success or collided or failed)
         info = self._get_info(collided, success, result, terms)
         info["is_nonfinite"] = not finite
@@ -545,9 +573,11 @@ class CFSREnv(gym.Env):
     def goal_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
         """Vectorised reward for (relabelled) goals: the goal-dependent terms recomputed, the others
         (fuel, collision, limits) taken from ``info`` (a dict or a sequence of dicts)."""
-        d = np.linalg.norm(np.asarray(achieved_goal, float) - np.asarray(desired_goal, float), axis=-1)
+        goal_vec = np.asarray(desired_goal, float) - np.asarray(achieved_goal, float)
+        d = np.linalg.norm(goal_vec, axis=-1)
         w = self.reward_weights
-        reward = -w.distance * d + w.success * (d < self.success_threshold)
+        d_a = task_mod.approach_distance(goal_vec, self._e_p, w.d_cap)
+        reward = -w.distance * d_a + w.success * (d < self.success_threshold)
         if info is not None:
             infos = [info] if isinstance(info, dict) else list(info)
             other = np.array(

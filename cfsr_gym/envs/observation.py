@@ -16,6 +16,13 @@ manipulability     1      M of paper eq. (3)
 clearance          6      minimum surface distance of each robot body (base, link1..5) to any
                           obstacle (m), capped at ``clearance_cap``; the target counts for every
                           body except the end-effector link
+self_clearance     5      minimum surface distance of each arm body (link1..link5) to the base and
+                          to every non-adjacent arm body (m), capped at ``clearance_cap``
+ee_clearance       1      surface distance of the end-effector link to the target (m), capped;
+                          0 at the grasp contact, so it tells the face is near before the goal is
+approach_vec       3      r_a - r_e: from the end-effector to the approach aim point
+                          (:func:`cfsr_gym.envs.task.approach_vector`, m); equals r_d once the EE
+                          is lined up with the approach direction e_p
 obstacles          4*K    per obstacle slot: centre (3, m) and bounding radius (1, m); empty
                           slots are all zero
 fuel               1      fuel remaining (kg)
@@ -40,6 +47,9 @@ FIELDS: tuple[tuple[str, int], ...] = (
     ("distance", 1),
     ("manipulability", 1),
     ("clearance", 6),
+    ("self_clearance", 5),
+    ("ee_clearance", 1),
+    ("approach_vec", 3),
     ("obstacles", -1),  # 4 * max_obstacles
     ("fuel", 1),
     ("segment", 1),

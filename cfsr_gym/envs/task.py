@@ -1,18 +1,40 @@
 """The reach task: goal and obstacle sampling, segments, reward terms and success (panda-gym's Task role).
 
-Reward (our choice; every term is reported as ``info["reward_<term>"]`` and they sum to the reward):
+Reward (our choice; every term is reported as ``info["reward_<term>"]`` and they sum to the reward).
+The shaping distance is the *approach distance* ``d_a = min(||r_a - r_e||, d_cap)`` to the aim point
+``r_a = r_ef - e_p min(standoff, standoff_gain * lateral)`` (:func:`approach_vector`): while the
+end-effector is off the approach axis the aim point stands in front of the grasp face, so the shaping
+prefers lining up with e_p and then coming in (a straight line to r_ef brushes the face; see
+``shared/notes/rl-probe.md``); once lined up ``d_a = d``. Success is judged on the true d.
 
 ==============  =========================================================================
 term            formula (per agent step)
 ==============  =========================================================================
-distance        ``-w_distance * d``                      (d in m, after the step)
-progress        ``w_progress * (d_prev - d)``
+distance        ``-w_distance * d_a``                    (m, after the step; in [-w_d d_cap, 0])
+progress        ``w_progress * (d_a_prev - d_a)``        (potential difference; sums to
+                                                          ``w_progress (d_a(0) - d_a(T))``)
 fuel            ``-w_fuel * fuel_step``                  (kg burnt in this step)
-collision       ``-w_collision`` on a collision step, else 0
+collision       ``-w_collision`` on a collision, divergence or singular-attitude step, else 0
 limits          ``-w_limits * n_violations``              (joints beyond ±170°, base attitude
                                                           beyond ±30°)
 success         ``+w_success`` on the success step, else 0
 ==============  =========================================================================
+
+**Collision is never an escape.** Every step that does not end the episode earns at least
+``-R_lo`` with ``R_lo = w_distance d_cap + w_fuel m_max + w_limits n_max`` (``m_max`` the fuel of one
+agent step at full thrust on every axis, ``n_max`` = joints + 3 base angles), so staying alive
+forever without progress is worth at least ``-R_lo / (1 - γ)``. A step that ends in a collision earns
+at most ``w_progress d_cap - w_collision`` (distance, fuel and limits are <= 0, progress is at most
+``w_progress d_cap`` because ``d_a`` is capped) and nothing after it. Hence ending by a collision is
+never worth more than staying alive without progress when
+
+    w_collision >= w_progress d_cap + R_lo / (1 - γ),
+    i.e.  γ <= γ_max = 1 - R_lo / (w_collision - w_progress d_cap).
+
+:func:`max_safe_discount` returns γ_max (0.9920 for the default weights and robot); the shipped
+hyperparameters use γ <= 0.99 (a test checks every file and the inequality on the real env). Success
+ends the episode too, and since every alive step is worth <= 0 and the bonus is >= 0, arriving is never
+worse than hovering.
 """
 
 from __future__ import annotations
@@ -33,19 +55,77 @@ from cfsr_gym.params import RobotParams, ScenarioParams, check_positive
 PAPER_OBSTACLE = SphereObstacle(center=(0.56, 0.14, 0.62), radius=0.02, name="obstacle0")
 
 
+#: Approach aim point (shared by the reward, the observation and the greedy agent): at most this far (m)
+#: in front of the grasp point along -e_p ...
+APPROACH_STANDOFF = 0.08
+#: ... and this many metres of standoff per metre of lateral error (1).
+APPROACH_STANDOFF_GAIN = 3.0
+
+
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of the reward terms (module docstring). Our choice."""
+    """Weights of the reward terms and the shaping cap (module docstring). Our choice."""
 
     distance: float = 1.0
     progress: float = 10.0
-    fuel: float = 100.0
-    collision: float = 50.0
-    limits: float = 1.0
+    fuel: float = 10.0
+    collision: float = 250.0
+    limits: float = 0.1
     success: float = 50.0
+    d_cap: float = 1.0
+    """Cap of the shaping distance d_a (m): bounds every alive step's reward from below."""
 
     def __post_init__(self) -> None:
-        check_positive(self, *(f.name for f in fields(self)), allow_zero=True)
+        check_positive(self, *(f.name for f in fields(self) if f.name != "d_cap"), allow_zero=True)
+        check_positive(self, "d_cap")
+
+
+def alive_reward_floor(weights: RewardWeights, robot: RobotParams, agent_dt: float) -> float:
+    """``R_lo``: no step that leaves the episode running earns less than ``-R_lo`` (module docstring)."""
+    from cfsr_gym.fuel import fuel_rate
+
+    n_joints = len(robot.joint_axes)
+    m_max = agent_dt * fuel_rate(
+        np.full(3, robot.max_base_force),
+        np.full(3, robot.max_base_torque),
+        robot.isp,
+        robot.thruster_lever_arm,
+    )
+    return weights.distance * weights.d_cap + weights.fuel * m_max + weights.limits * (n_joints + 3)
+
+
+def max_safe_discount(weights: RewardWeights, robot: RobotParams, agent_dt: float = 0.1) -> float:
+    """γ_max: for every discount γ <= γ_max, ending an episode by a collision is worth no more than
+    staying alive without progress (module docstring). 0 if no discount qualifies."""
+    margin = weights.collision - weights.progress * weights.d_cap
+    r_lo = alive_reward_floor(weights, robot, agent_dt)
+    if margin <= r_lo:
+        return 0.0
+    return 1.0 - r_lo / margin
+
+
+def approach_vector(
+    goal_vec: np.ndarray,
+    e_p: np.ndarray,
+    standoff: float = APPROACH_STANDOFF,
+    standoff_gain: float = APPROACH_STANDOFF_GAIN,
+) -> np.ndarray:
+    """``r_a - r_e`` for ``goal_vec = r_d = r_ef - r_e`` (vectorised over leading axes), where
+    ``r_a = r_ef - e_p min(standoff, standoff_gain * lateral)`` and ``lateral = |r_d - (r_d·e_p) e_p|``.
+
+    The aim point stands in front of the grasp face while the EE is off the approach axis, and
+    slides onto r_ef as the EE lines up, so the path it traces arrives along e_p.
+    """
+    r_d = np.asarray(goal_vec, dtype=float)
+    e = np.asarray(e_p, dtype=float)
+    axial = r_d @ e
+    lateral = np.linalg.norm(r_d - axial[..., None] * e, axis=-1)
+    return r_d - np.minimum(standoff, standoff_gain * lateral)[..., None] * e
+
+
+def approach_distance(goal_vec: np.ndarray, e_p: np.ndarray, d_cap: float) -> np.ndarray:
+    """The capped shaping distance ``d_a = min(|approach_vector|, d_cap)`` (m), vectorised."""
+    return np.minimum(np.linalg.norm(approach_vector(goal_vec, e_p), axis=-1), d_cap)
 
 
 @dataclass(frozen=True)
@@ -164,7 +244,8 @@ def reward_terms(
     n_limits: int,
     success: bool,
 ) -> dict[str, float]:
-    """The reward terms of the module docstring (their sum is the reward)."""
+    """The reward terms of the module docstring (their sum is the reward); ``d_prev`` and ``d`` are the
+    capped approach distances d_a before and after the step."""
     return {
         "distance": -weights.distance * d,
         "progress": weights.progress * (d_prev - d),

@@ -1,21 +1,36 @@
-# PPO hyperparameters (rl-baselines3-zoo format); see sac.yml for the conventions.
-default:
-  policy: MlpPolicy
+# PPO hyperparameters in rl-baselines3-zoo's own format (one block per env id, no `default:`), used as
+#   python -m rl_zoo3.train --algo ppo --env CFSR/RandomReach-v0 --gym-packages cfsr_gym \
+#       -conf training/hyperparams/ppo.yml --vec-env subproc
+# γ must stay <= cfsr_gym.envs.task.max_safe_discount() (0.9915 for the default reward), so that a
+# collision is never worth more than staying alive (tests/test_rl_task.py checks every file).
+CFSR/RandomReach-v0: &reach
   n_envs: 4
   n_timesteps: !!float 1e6
-  normalize: true
-  learning_rate: !!float 3e-4
-  n_steps: 1024
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  n_steps: 512
   batch_size: 256
-  n_epochs: 10
-  gamma: 0.98
+  gamma: 0.99
   gae_lambda: 0.95
-  clip_range: 0.2
+  n_epochs: 10
+  learning_rate: !!float 3e-4
   ent_coef: 0.0
-  policy_kwargs: "dict(net_arch=dict(pi=[256, 256], vf=[256, 256]), log_std_init=-1.0)"
-
-CFSR/RandomReach-v0:
-  n_timesteps: !!float 1e6
+  clip_range: 0.2
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[256, 256], vf=[256, 256]))"
+  # Success at 5 mm / 1 cm / 5 cm on 10 fixed validation tasks every 50k steps -> reach_curve.csv
+  callback:
+    - training.callbacks.ReachCurveCallback:
+        eval_freq: 50000
+        n_episodes: 10
 
 CFSR/RandomReachObstacle-v0:
-  n_timesteps: !!float 2e6
+  <<: *reach
+
+CFSR/Reach-v0:
+  <<: *reach
+  n_timesteps: !!float 2e5
+
+CFSR/ReachObstacle-v0:
+  <<: *reach
+  n_timesteps: !!float 2e5

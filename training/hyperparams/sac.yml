@@ -1,35 +1,36 @@
-# SAC hyperparameters (rl-baselines3-zoo format): one block per env id, merged over `default:`.
-# `policy_kwargs` / `replay_buffer_kwargs` are Python literals (parsed with ast.literal_eval, `dict(...)`
-# allowed); `her: true` switches to the goal-conditioned Dict observation and SB3's HerReplayBuffer.
-default:
-  policy: MlpPolicy
-  n_timesteps: !!float 1e5
-  learning_rate: !!float 1e-3
+# SAC hyperparameters in rl-baselines3-zoo's own format (one block per env id, no `default:`), used as
+#   python -m rl_zoo3.train --algo sac --env CFSR/RandomReach-v0 --gym-packages cfsr_gym \
+#       -conf training/hyperparams/sac.yml
+# Settings after zoo's SAC for the PyBullet robots (gSDE with a small initial std, 8 gradient steps per
+# 8 env steps), with obs normalisation since the observation mixes metres, radians and kilograms.
+# γ must stay <= cfsr_gym.envs.task.max_safe_discount() (0.9915; tests/test_rl_task.py checks it).
+CFSR/RandomReach-v0: &reach
+  n_timesteps: !!float 2e5
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': False}"
+  learning_rate: !!float 7.3e-4
   buffer_size: 300000
   batch_size: 256
   gamma: 0.98
   tau: 0.02
-  train_freq: 1
-  gradient_steps: 1
-  learning_starts: 1000
-  ent_coef: auto
-  policy_kwargs: "dict(net_arch=[256, 256])"
-
-# The bundled baseline (training/baselines/sac-RandomReach-v0) was trained with these settings and
-# `-n 150000` (stopped at 90k steps, 33 min on 2 shared CPU cores; the EvalCallback best model, at 50k
-# steps, is bundled). A second run with normalize "{'norm_obs': True, 'norm_reward': False}" and a
-# collision penalty of 250 (env kwarg reward_weights) was worse on the validation seeds.
-CFSR/RandomReach-v0:
-  n_timesteps: !!float 1.5e5
+  train_freq: 8
+  gradient_steps: 8
+  learning_starts: 5000
+  ent_coef: 'auto'
+  use_sde: True
+  policy_kwargs: "dict(log_std_init=-3, net_arch=[256, 256])"
+  callback:
+    - training.callbacks.ReachCurveCallback:
+        eval_freq: 10000
+        n_episodes: 10
 
 CFSR/RandomReachObstacle-v0:
-  n_timesteps: !!float 2e5
+  <<: *reach
 
 CFSR/Reach-v0:
+  <<: *reach
   n_timesteps: !!float 5e4
 
 CFSR/ReachObstacle-v0:
+  <<: *reach
   n_timesteps: !!float 5e4
-
-# Goal-conditioned variant (SAC + HER on the Dict observation): add `-params her:True` on the command line,
-# e.g. `cfsr-train --algo sac --env CFSR/RandomReach-v0 -params her:True policy:MultiInputPolicy`.

@@ -1,0 +1,181 @@
+"""The task signals a policy learns from: self-clearance, end-effector clearance, the approach vector, and
+the reward inequality that makes a collision never an escape (cfsr_gym.envs.task docstring)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import fcl
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import cfsr_gym  # noqa: F401
+from cfsr_gym.collision import CollisionScene
+from cfsr_gym.dynamics import RobotModel
+from cfsr_gym.envs import task
+from cfsr_gym.params import RobotParams
+
+ROOT = Path(__file__).resolve().parents[1]
+Q0 = np.array([1.4, 0, 0.5, 0, 0, 0, 0, 0, 0, 0, 0, 0], dtype=float)
+
+
+def _bvh(mesh, T):
+    m = mesh.copy().apply_transform(T)
+    geom = fcl.BVHModel()
+    geom.beginModel(len(m.vertices), len(m.faces))
+    geom.addSubModel(m.vertices, m.faces)
+    geom.endModel()
+    return fcl.CollisionObject(geom, fcl.Transform())
+
+
+def test_self_distances_match_a_mesh_computation():
+    """Second algorithm: triangle-mesh BVH distances between the tessellated bodies (circumscribed
+    cylinders, so the mesh distance is a lower bound within the two bodies' sag)."""
+    robot = RobotModel()
+    scene = CollisionScene.from_robot(robot, margin=np.inf)
+    n = scene.cylinder_sections
+    sag = RobotParams().link_radius * (1 / math.cos(math.pi / n) - 1)
+    rng = np.random.default_rng(7)
+    names = scene.body_names
+    excluded = scene.excluded_pairs
+    checked = 0
+    while checked < 15:
+        q = Q0.copy()
+        q[6:] = rng.uniform(-2.0, 2.0, 6)
+        placements = robot.body_placements(q)
+        scene.update(placements)
+        got = scene.self_distances()
+        pairs = [p for p in scene.check().pairs if p[1] in names]
+        if pairs:  # a nested body: surface meshes cannot see it, the primitives report 0
+            for a, b in pairs:
+                assert got[names.index(a)] == 0.0 and got[names.index(b)] == 0.0
+            continue
+        want = np.full(len(names), np.inf)
+        for i, a in enumerate(names):
+            for j, b in enumerate(names):
+                if i >= j or frozenset((a, b)) in excluded:
+                    continue
+                d = fcl.distance(
+                    _bvh(scene.body_meshes[i], placements[a]),
+                    _bvh(scene.body_meshes[j], placements[b]),
+                    fcl.DistanceRequest(),
+                    fcl.DistanceResult(),
+                )
+                d = max(d, 0.0)
+                want[i], want[j] = min(want[i], d), min(want[j], d)
+        assert np.all(got >= want - 1e-9)
+        assert np.all(got <= want + 2 * sag + 1e-9)
+        checked += 1
+    assert checked == 15 and 0 < sag < 1e-3
+
+
+def test_self_clearance_is_zero_exactly_when_the_arm_hits_the_base():
+    robot = RobotModel()
+    scene = CollisionScene.from_robot(robot)
+    link2 = scene.body_names.index("link2")
+    last = np.inf
+    for pitch, hit in ((0.0, False), (0.3, False), (0.5, False), (0.6, True), (1.5, True)):
+        q = Q0.copy()
+        q[7] = pitch  # shoulder pitch folds link2 towards the base
+        scene.update(robot.body_placements(q))
+        report = scene.check()
+        d = scene.self_distances()
+        assert (("base", "link2") in report.pairs) == hit
+        assert (d[link2] == 0.0) == hit
+        if not hit:
+            assert 0.0 < d[link2] < last  # closes in as the shoulder folds towards the base
+            last = d[link2]
+    assert last < 0.01
+
+
+def test_observation_carries_the_new_signals():
+    env = gym.make("CFSR/RandomReach-v0")
+    obs, info = env.reset(seed=3)
+    u = env.unwrapped
+    f = u.layout.decode(obs)
+    assert obs.shape == (79,) and env.observation_space.contains(obs)
+    np.testing.assert_allclose(f["self_clearance"], np.minimum(u.scene.self_distances()[1:], 2.0), atol=1e-6)
+    e_p = np.array(u.scenario.approach_direction)
+    np.testing.assert_allclose(f["approach_vec"], task.approach_vector(u.goal - u.ee, e_p), atol=1e-6)
+    assert 0.0 < f["ee_clearance"][0] < 0.5
+    np.testing.assert_allclose(info["self_clearance"][1:], np.minimum(info["self_clearance"][1:], 2.0))
+
+
+def test_approach_vector_geometry():
+    e_p = np.array([-1.0, 0.0, 0.0])
+    # Lined up with the approach axis: the aim point is the grasp point itself.
+    np.testing.assert_allclose(task.approach_vector(np.array([-0.2, 0.0, 0.0]), e_p), [-0.2, 0, 0])
+    # 0.1 m off the axis: the aim point stands min(0.08, 3 * 0.1) = 0.08 m in front of the face (+x).
+    np.testing.assert_allclose(task.approach_vector(np.array([-0.2, 0.0, -0.1]), e_p), [-0.12, 0, -0.1])
+    # Vectorised over a batch, equal to the one-by-one values.
+    batch = np.random.default_rng(0).normal(size=(5, 3)) * 0.2
+    one = np.array([task.approach_vector(b, e_p) for b in batch])
+    np.testing.assert_allclose(task.approach_vector(batch, e_p), one)
+    assert np.all(task.approach_distance(batch * 100, e_p, 0.5) == 0.5)
+
+
+def test_max_safe_discount_is_the_inequality():
+    w, robot = task.RewardWeights(), RobotParams()
+    g = task.max_safe_discount(w, robot)
+    r_lo = task.alive_reward_floor(w, robot, 0.1)
+    assert g == pytest.approx(0.99198, abs=1e-5)
+    # At γ_max the two sides are equal; above it the collision would pay.
+    assert w.collision == pytest.approx(w.progress * w.d_cap + r_lo / (1 - g))
+    weak = task.RewardWeights(collision=50.0)
+    assert task.max_safe_discount(weak, robot) < 0.98
+    assert task.max_safe_discount(task.RewardWeights(collision=1.0), robot) == 0.0
+
+
+def _shipped_gammas() -> dict[str, float]:
+    out = {}
+    for path in sorted((ROOT / "training" / "hyperparams").glob("*.yml")):
+        table = yaml.load(path.read_text(), Loader=yaml.UnsafeLoader)
+        for env_id, block in table.items():
+            out[f"{path.name}:{env_id}"] = float(block.get("gamma", 0.99))
+    return out
+
+
+def test_every_shipped_discount_keeps_collisions_unprofitable():
+    g_max = task.max_safe_discount(task.RewardWeights(), RobotParams())
+    gammas = _shipped_gammas()
+    assert gammas, "no hyperparameter files found"
+    bad = {k: g for k, g in gammas.items() if g > g_max}
+    assert not bad, f"gamma above {g_max:.4f} makes a collision worth more than staying alive: {bad}"
+
+
+def test_inequality_holds_on_the_real_env():
+    """Premises measured on the env: every alive step earns >= -R_lo, and the collision step earns
+    <= w_progress d_cap - w_collision, which is below the alive floor -R_lo / (1 - γ) for the shipped γ."""
+    w, robot = task.RewardWeights(), RobotParams()
+    r_lo = task.alive_reward_floor(w, robot, 0.1)
+    gamma = max(_shipped_gammas().values())
+    env = gym.make("CFSR/RandomReach-v0")
+    rng = np.random.default_rng(0)
+    alive = []
+    for seed in range(2):
+        env.reset(seed=seed)
+        for _ in range(60):
+            obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 12))
+            terms = {k: v for k, v in info.items() if k.startswith("reward_")}
+            assert set(terms) == {
+                f"reward_{k}" for k in ("distance", "progress", "fuel", "collision", "limits", "success")
+            }
+            assert r == pytest.approx(sum(terms.values()))
+            if term:
+                break
+            alive.append(r - info["reward_progress"])
+    assert min(alive) >= -r_lo
+    # Fold the shoulder into the base at full speed: the episode ends in a self-collision.
+    env.reset(seed=0)
+    a = np.zeros(12)
+    a[7] = 1.0
+    for _ in range(200):
+        obs, r, term, trunc, info = env.step(a)
+        if term:
+            break
+    assert info["is_collision"] and ("base", "link2") in info["colliding_pairs"]
+    assert r <= w.progress * w.d_cap - w.collision
+    assert r < -r_lo / (1 - gamma)
