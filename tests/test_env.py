@@ -113,7 +113,7 @@ def test_reward_is_sum_of_terms() -> None:
     for _ in range(10):
         _, reward, terminated, _, info = env.step(env.action_space.sample())
         terms = {k: v for k, v in info.items() if k.startswith("reward_")}
-        assert set(terms) == {f"reward_{t}" for t in RewardWeights.__dataclass_fields__ if t != "d_cap"}
+        assert set(terms) == {f"reward_{t}" for t in RewardWeights().terms}
         assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
         if terminated:
             break

@@ -121,7 +121,7 @@ def test_max_safe_discount_is_the_inequality():
     w, robot = task.RewardWeights(), RobotParams()
     g = task.max_safe_discount(w, robot)
     r_lo = task.alive_reward_floor(w, robot, 0.1)
-    assert g == pytest.approx(0.99198, abs=1e-5)
+    assert g == pytest.approx(0.99094, abs=1e-5)
     # At γ_max the two sides are equal; above it the collision would pay.
     assert w.collision == pytest.approx(w.progress * w.d_cap + r_lo / (1 - g))
     weak = task.RewardWeights(collision=50.0)
@@ -160,13 +160,13 @@ def test_inequality_holds_on_the_real_env():
         for _ in range(60):
             obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 12))
             terms = {k: v for k, v in info.items() if k.startswith("reward_")}
-            assert set(terms) == {
-                f"reward_{k}" for k in ("distance", "progress", "fuel", "collision", "limits", "success")
-            }
+            assert set(terms) == {f"reward_{k}" for k in task.RewardWeights().terms}
+            assert len(terms) == 8
             assert r == pytest.approx(sum(terms.values()))
             if term:
                 break
             alive.append(r - info["reward_progress"])
+            assert 0.0 <= -info["reward_proximity"] <= w.proximity and -info["reward_joints"] <= w.joints
     assert min(alive) >= -r_lo
     # Fold the shoulder into the base at full speed: the episode ends in a self-collision.
     env.reset(seed=0)
@@ -179,3 +179,24 @@ def test_inequality_holds_on_the_real_env():
     assert info["is_collision"] and ("base", "link2") in info["colliding_pairs"]
     assert r <= w.progress * w.d_cap - w.collision
     assert r < -r_lo / (1 - gamma)
+
+
+def test_proximity_term_warns_before_contact():
+    sc = np.array([np.inf, 0.06, 0.05, 0.025, 0.08, 0.2])
+    assert task.proximity(sc, np.full(6, np.inf), 0.05, 0.1) == pytest.approx(0.5)  # link3 at half margin
+    assert task.proximity(np.full(6, 0.1), np.full(6, np.inf), 0.05, 0.1) == 0.0
+    assert task.proximity(
+        np.full(6, 0.1), np.array([0.5, 0.5, 0.02, 0.5, 0.5, 0.5]), 0.05, 0.1
+    ) == pytest.approx(0.8)
+    # On the env: folding the shoulder raises the proximity penalty before the contact ends the episode.
+    env = gym.make("CFSR/Reach-v0")
+    env.reset(seed=0)
+    a = np.zeros(12)
+    a[7] = 1.0
+    seen = []
+    for _ in range(200):
+        _, _, term, _, info = env.step(a)
+        seen.append(-info["reward_proximity"])
+        if term:
+            break
+    assert info["is_collision"] and seen[0] == 0.0 and max(seen[:-1]) > 0.3

@@ -31,9 +31,10 @@ Values are clipped to the bounds. With ``goal_conditioned=True`` it is a ``Dict`
 See :mod:`cfsr_gym.envs.task`: with the capped approach distance ``d_a`` (to an aim point that
 stands in front of the grasp face until the EE is lined up with e_p, capped at 1 m),
 ``distance = -1.0 d_a``, ``progress = 10 (d_a_prev - d_a)``, ``fuel = -10 Δm_fuel``,
-``collision = -250`` (also on divergence / singular attitude), ``limits = -0.1 × violations``,
-``success = +50``; each term in ``info["reward_<term>"]``. Ending by a collision is never worth more
-than staying alive without progress for every discount γ <= 0.9920
+``collision = -250`` (also on divergence / singular attitude), ``limits = -0.05 × violations``,
+``proximity = -0.5 p`` (p in [0, 1]: self-clearance under 5 cm or obstacle clearance under d_critical),
+``joints = -0.2 mean(a_joints²)``, ``success = +50``; each term in ``info["reward_<term>"]``. Ending by a collision is never worth more
+than staying alive without progress for every discount γ <= 0.9909
 (:func:`~cfsr_gym.envs.task.max_safe_discount`). With ``goal_conditioned`` the progress term is 0 and the
 success term depends on d only, so that ``compute_reward(achieved_goal, desired_goal, info)`` reproduces
 the reward for relabelled goals.
@@ -68,7 +69,8 @@ dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "
 ## Version history
 * v0 (unreleased, changed in place): observation 70 -> 79 floats (self-clearance per arm body,
   end-effector-to-target clearance, approach vector); reward shaped on the capped approach distance
-  d_a instead of d; collision penalty 50 -> 250, limits weight 1 -> 0.1 and fuel weight 100 -> 10 so
+  d_a instead of d; new proximity and joint-command terms; collision penalty 50 -> 250, limits weight
+  1 -> 0.05 and fuel weight 100 -> 10 so
   that a collision is never an escape (the inequality of :mod:`cfsr_gym.envs.task`) and the fuel of
   exploration noise does not drown the reaching signal.
 * v0: initial release.
@@ -544,8 +546,16 @@ class CFSREnv(gym.Env):
         fuel_step = result.fuel_used_step if result is not None else 0.0
         # A diverged or singular state is penalised like a collision (so it is no escape route).
         d_a = self.d_approach if finite else self.reward_weights.d_cap
+        w = self.reward_weights
+        prox = (
+            task_mod.proximity(
+                self.self_clearance, self.clearance_obstacles, w.self_margin, self.scenario.d_critical
+            )
+            if finite
+            else 1.0
+        )
         terms = task_mod.reward_terms(
-            self.reward_weights, self.d_prev, d_a, fuel_step, collided or failed, n_lim, success
+            w, self.d_prev, d_a, fuel_step, collided or failed, n_lim, success, prox, a[6:]
         )
         obs = self._get_obs()
         if self.goal_conditioned:
@@ -572,7 +582,7 @@ class CFSREnv(gym.Env):
 
     def goal_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
         """Vectorised reward for (relabelled) goals: the goal-dependent terms recomputed, the others
-        (fuel, collision, limits) taken from ``info`` (a dict or a sequence of dicts)."""
+        (:data:`~cfsr_gym.envs.task.GOAL_FREE_TERMS`) taken from ``info`` (a dict or a sequence of dicts)."""
         goal_vec = np.asarray(desired_goal, float) - np.asarray(achieved_goal, float)
         d = np.linalg.norm(goal_vec, axis=-1)
         w = self.reward_weights
@@ -581,7 +591,7 @@ class CFSREnv(gym.Env):
         if info is not None:
             infos = [info] if isinstance(info, dict) else list(info)
             other = np.array(
-                [sum(i.get(f"reward_{k}", 0.0) for k in ("fuel", "collision", "limits")) for i in infos]
+                [sum(i.get(f"reward_{k}", 0.0) for k in task_mod.GOAL_FREE_TERMS) for i in infos]
             )
             reward = reward + (other[0] if isinstance(info, dict) else other.reshape(np.shape(d)))
         return reward

@@ -17,21 +17,27 @@ fuel            ``-w_fuel * fuel_step``                  (kg burnt in this step)
 collision       ``-w_collision`` on a collision, divergence or singular-attitude step, else 0
 limits          ``-w_limits * n_violations``              (joints beyond ±170°, base attitude
                                                           beyond ±30°)
+proximity       ``-w_proximity * p``, ``p = max_bodies max(relu(1 - c_self / self_margin),
+                relu(1 - c_obs / d_critical))`` in [0, 1] (c_self: the body's self-clearance,
+                c_obs: its clearance to the obstacles): a dense warning before a contact
+joints          ``-w_joints * mean(a_joints^2)``          (normalised joint commands; keeps the
+                                                          arm from drifting into itself)
 success         ``+w_success`` on the success step, else 0
 ==============  =========================================================================
 
 **Collision is never an escape.** Every step that does not end the episode earns at least
-``-R_lo`` with ``R_lo = w_distance d_cap + w_fuel m_max + w_limits n_max`` (``m_max`` the fuel of one
-agent step at full thrust on every axis, ``n_max`` = joints + 3 base angles), so staying alive
+``-R_lo`` with ``R_lo = w_distance d_cap + w_fuel m_max + w_limits n_max + w_proximity + w_joints``
+(``m_max`` the fuel of one agent step at full thrust on every axis, ``n_max`` = joints + 3 base angles;
+the progress term aside, which telescopes), so staying alive
 forever without progress is worth at least ``-R_lo / (1 - γ)``. A step that ends in a collision earns
-at most ``w_progress d_cap - w_collision`` (distance, fuel and limits are <= 0, progress is at most
+at most ``w_progress d_cap - w_collision`` (every other term is <= 0, progress is at most
 ``w_progress d_cap`` because ``d_a`` is capped) and nothing after it. Hence ending by a collision is
 never worth more than staying alive without progress when
 
     w_collision >= w_progress d_cap + R_lo / (1 - γ),
     i.e.  γ <= γ_max = 1 - R_lo / (w_collision - w_progress d_cap).
 
-:func:`max_safe_discount` returns γ_max (0.9920 for the default weights and robot); the shipped
+:func:`max_safe_discount` returns γ_max (0.9909 for the default weights and robot); the shipped
 hyperparameters use γ <= 0.99 (a test checks every file and the inequality on the real env). Success
 ends the episode too, and since every alive step is worth <= 0 and the bonus is >= 0, arriving is never
 worse than hovering.
@@ -70,14 +76,29 @@ class RewardWeights:
     progress: float = 10.0
     fuel: float = 10.0
     collision: float = 250.0
-    limits: float = 0.1
+    limits: float = 0.05
+    proximity: float = 0.5
+    joints: float = 0.2
     success: float = 50.0
     d_cap: float = 1.0
     """Cap of the shaping distance d_a (m): bounds every alive step's reward from below."""
+    self_margin: float = 0.05
+    """Self-clearance (m) below which the proximity term starts (the start pose has ~0.06 m)."""
 
     def __post_init__(self) -> None:
-        check_positive(self, *(f.name for f in fields(self) if f.name != "d_cap"), allow_zero=True)
-        check_positive(self, "d_cap")
+        check_positive(self, *(f.name for f in fields(self) if f.name not in SHAPE_FIELDS), allow_zero=True)
+        check_positive(self, *SHAPE_FIELDS)
+
+    @property
+    def terms(self) -> tuple[str, ...]:
+        """Names of the reward terms (``info["reward_<term>"]``)."""
+        return tuple(f.name for f in fields(self) if f.name not in SHAPE_FIELDS)
+
+
+#: Terms that do not depend on the goal: HER's relabelled reward takes them from ``info``.
+GOAL_FREE_TERMS = ("fuel", "collision", "limits", "proximity", "joints")
+#: RewardWeights fields that shape a term rather than weigh one.
+SHAPE_FIELDS = ("d_cap", "self_margin")
 
 
 def alive_reward_floor(weights: RewardWeights, robot: RobotParams, agent_dt: float) -> float:
@@ -91,7 +112,23 @@ def alive_reward_floor(weights: RewardWeights, robot: RobotParams, agent_dt: flo
         robot.isp,
         robot.thruster_lever_arm,
     )
-    return weights.distance * weights.d_cap + weights.fuel * m_max + weights.limits * (n_joints + 3)
+    return (
+        weights.distance * weights.d_cap
+        + weights.fuel * m_max
+        + weights.limits * (n_joints + 3)
+        + weights.proximity
+        + weights.joints
+    )
+
+
+def proximity(
+    self_clearance: np.ndarray, obstacle_clearance: np.ndarray, self_margin: float, d_critical: float
+) -> float:
+    """``p`` of the proximity term: 0 while every body keeps ``self_margin`` from the other bodies and
+    ``d_critical`` from every obstacle, rising linearly to 1 at contact (module docstring)."""
+    p_self = np.maximum(0.0, 1.0 - np.asarray(self_clearance) / self_margin)
+    p_obs = np.maximum(0.0, 1.0 - np.asarray(obstacle_clearance) / d_critical)
+    return float(max(p_self.max(initial=0.0), p_obs.max(initial=0.0)))
 
 
 def max_safe_discount(weights: RewardWeights, robot: RobotParams, agent_dt: float = 0.1) -> float:
@@ -243,6 +280,8 @@ def reward_terms(
     collided: bool,
     n_limits: int,
     success: bool,
+    proximity: float = 0.0,
+    joint_action: np.ndarray | None = None,
 ) -> dict[str, float]:
     """The reward terms of the module docstring (their sum is the reward); ``d_prev`` and ``d`` are the
     capped approach distances d_a before and after the step."""
@@ -252,6 +291,9 @@ def reward_terms(
         "fuel": -weights.fuel * fuel_step,
         "collision": -weights.collision if collided else 0.0,
         "limits": -weights.limits * n_limits,
+        "proximity": -weights.proximity * proximity,
+        "joints": -weights.joints
+        * (float(np.mean(np.square(joint_action))) if joint_action is not None else 0.0),
         "success": weights.success if success else 0.0,
     }
 
