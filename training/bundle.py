@@ -1,4 +1,6 @@
-"""``python -m training.bundle RUN_DIR NAME [--curves CSV ...]``: ship a zoo run as ``training/baselines/NAME``.
+"""``python -m training.bundle RUN_DIR NAME [--curves CSV ...]``: ship a zoo run as a bundled baseline.
+
+The bundle is ``training/baselines/NAME``.
 
 Copies the policy :class:`~training.callbacks.ReachCurveCallback` kept as best on its success-rate curve
 (``best_reach_model.zip`` + ``best_reach_vecnormalize.pkl``; ``--final`` takes zoo's final model instead),
@@ -17,7 +19,9 @@ from pathlib import Path
 from training.agents import baselines_dir
 
 
-def bundle(run_dir: Path, name: str, curves: list[Path], final: bool = False, root: Path | None = None) -> Path:
+def bundle(
+    run_dir: Path, name: str, curves: list[Path], final: bool = False, root: Path | None = None
+) -> Path:
     run_dir = Path(run_dir)
     meta = [p for p in run_dir.iterdir() if p.is_dir() and (p / "config.yml").is_file()]
     if len(meta) != 1:

@@ -33,8 +33,9 @@ stands in front of the grasp face until the EE is lined up with e_p, capped at 1
 ``distance = -1.0 d_a``, ``progress = 10 (d_a_prev - d_a)``, ``fuel = -10 Δm_fuel``,
 ``collision = -250`` (also on divergence / singular attitude), ``limits = -0.05 × violations``,
 ``proximity = -0.5 p`` (p in [0, 1]: self-clearance under 5 cm or obstacle clearance under d_critical),
-``joints = -0.2 mean(a_joints²)``, ``success = +50``; each term in ``info["reward_<term>"]``. Ending by a collision is never worth more
-than staying alive without progress for every discount γ <= 0.9909
+``joints = -0.2 mean(a_joints²)``, ``success = +50``; each term in ``info["reward_<term>"]``.
+Ending by a collision is never worth more than staying alive without progress for every discount
+γ <= 0.9909
 (:func:`~cfsr_gym.envs.task.max_safe_discount`). With ``goal_conditioned`` the progress term is 0 and the
 success term depends on d only, so that ``compute_reward(achieved_goal, desired_goal, info)`` reproduces
 the reward for relabelled goals.
