@@ -129,14 +129,17 @@ def bench_env(lines: list[str], n_steps: int) -> None:
         "| env | steps/s | simulated s per wall s |",
         "|---|---|---|",
     ]
-    for env_id in ("CFSR/Reach-v0", "CFSR/ReachObstacle-v0"):
-        for wrapped in (False, True):
-            env = gym.make(env_id)
-            target = env if wrapped else env.unwrapped
-            el = _run_env(target, n_steps)
-            sps = n_steps / el
-            label = f"`{env_id}` ({'gym.make' if wrapped else 'unwrapped'}, {env.unwrapped.tracking})"
-            lines.append(f"| {label} | {sps:,.0f} | {sps * env.unwrapped.dt:,.0f} |")
+    for env_id in cfsr_gym.ENV_IDS:
+        for tracking in ("DT", "DCT"):
+            for wrapped in (False, True):
+                if wrapped and tracking == "DCT":
+                    continue
+                env = gym.make(env_id, tracking=tracking)
+                target = env if wrapped else env.unwrapped
+                el = _run_env(target, n_steps)
+                sps = n_steps / el
+                label = f"`{env_id}` ({'gym.make' if wrapped else 'unwrapped'}, {tracking})"
+                lines.append(f"| {label} | {sps:,.0f} | {sps * env.unwrapped.dt:,.0f} |")
     # Per-step breakdown on the unwrapped paper env.
     env = gym.make("CFSR/Reach-v0").unwrapped
     acc: dict[str, float] = {}
@@ -173,6 +176,46 @@ def bench_env(lines: list[str], n_steps: int) -> None:
     lines.append("")
 
 
+def _run_vec(venv, n: int, seed: int = 0) -> float:
+    """Seconds for ``n`` steps of a vector env (either API: Gymnasium's or SB3's VecEnv)."""
+    rng = np.random.default_rng(seed)
+    num = venv.num_envs
+    actions = rng.uniform(-0.3, 0.3, (n, num, 12)).astype(np.float32)
+    venv.reset()
+    t = time.perf_counter()
+    for k in range(n):
+        venv.step(actions[k])  # both APIs auto-reset finished envs
+    return time.perf_counter() - t
+
+
+def bench_vec(lines: list[str], n_steps: int, sizes: tuple[int, ...] = (1, 2, 4)) -> None:
+    """Total env steps/s of ``gym.make_vec(..., "async")`` and SB3's ``SubprocVecEnv`` for N copies."""
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    import cfsr_gym  # noqa: F401
+
+    env_id = "CFSR/RandomReach-v0"
+    lines += [
+        "## Vectorised envs",
+        "",
+        f"`{env_id}`, {n_steps} vector steps, total env steps/s over all copies (one process per copy).",
+        "",
+        "| N | `gym.make_vec(..., vectorization_mode=\"async\")` | SB3 `SubprocVecEnv` |",
+        "|---|---|---|",
+    ]
+    for n in sizes:
+        venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="async")
+        el_gym = _run_vec(venv, n_steps)
+        venv.close()
+        venv = make_vec_env(f"cfsr_gym:{env_id}", n_envs=n, vec_env_cls=SubprocVecEnv)
+        el_sb3 = _run_vec(venv, n_steps)
+        venv.close()
+        lines.append(f"| {n} | {n * n_steps / el_gym:,.0f} | {n * n_steps / el_sb3:,.0f} |")
+    lines.append("")
+
+
 def bench_planner(lines: list[str], n_steps: int) -> None:
     try:
         from planners.bench import planner_benchmark_lines
@@ -187,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env-steps", type=int, default=2000, help="env steps per throughput run")
     parser.add_argument("--planner-steps", type=int, default=60, help="planner steps to time")
     parser.add_argument("--skip-planner", action="store_true")
+    parser.add_argument("--skip-vec", action="store_true", help="skip the vectorised-env section")
     parser.add_argument("--output", "-o", help="write the report (Markdown) to this file")
     args = parser.parse_args(argv)
     if args.env_steps < 10 or args.planner_steps < 1:
@@ -204,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
     ]
     bench_core(lines)
     bench_env(lines, args.env_steps)
+    if not args.skip_vec:
+        bench_vec(lines, max(args.env_steps // 4, 10))
     if not args.skip_planner:
         bench_planner(lines, args.planner_steps)
     text = "\n".join(lines) + "\n"

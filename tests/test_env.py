@@ -272,3 +272,28 @@ def test_import_does_not_pull_torch_or_sb3() -> None:
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr[-2000:]
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_vectorised_envs(mode: str) -> None:
+    """gym.make_vec works in both modes and steps the same tasks as single envs with the same seeds."""
+    venv = gym.make_vec("CFSR/RandomReach-v0", num_envs=2, vectorization_mode=mode)
+    obs, _ = venv.reset(seed=[5, 6])
+    single = [gym.make("CFSR/RandomReach-v0").reset(seed=s)[0] for s in (5, 6)]
+    np.testing.assert_array_equal(obs, np.stack(single))
+    a = np.zeros((2, 12), dtype=np.float32)
+    obs, r, term, trunc, info = venv.step(a)
+    assert obs.shape == (2, 79) and r.shape == (2,) and not term.any()
+    venv.close()
+
+
+def test_sb3_subproc_vec_env() -> None:
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    # "module:id" makes each subprocess import cfsr_gym (and so register the ids) before gym.make
+    venv = make_vec_env("cfsr_gym:CFSR/RandomReach-v0", n_envs=2, vec_env_cls=SubprocVecEnv, seed=0)
+    obs = venv.reset()
+    obs, r, done, info = venv.step(np.zeros((2, 12), dtype=np.float32))
+    assert obs.shape == (2, 79) and len(info) == 2 and "d" in info[0]
+    venv.close()
