@@ -17,7 +17,7 @@ import cfsr_gym  # noqa: F401
 from training import evaluate as ev
 from training.agents import GreedyReachAgent, bundled_names, load_bundled
 
-BUNDLED = "bundled:sac-RandomReach-v0"
+BUNDLED = "bundled:ppo"
 AGENTS = [BUNDLED, "planner"]
 TASK = ["--envs", "CFSR/RandomReach-v0", "CFSR/ReachObstacle-v0", "--seeds", "1000", "--max-steps", "30"]
 
@@ -29,7 +29,7 @@ def cfsr_evaluate(*args: str, timeout: float = 240) -> subprocess.CompletedProce
 
 @pytest.fixture(scope="module")
 def eval_run(tmp_path_factory) -> Path:
-    """Bundled SAC policy and the NSGA-II planner, 2 tasks x 30 steps, in a pool of 2 workers."""
+    """Bundled PPO policy and the NSGA-II planner, 2 tasks x 30 steps, in a pool of 2 workers."""
     out = tmp_path_factory.mktemp("eval")
     res = cfsr_evaluate("--agents", *AGENTS, *TASK, "--workers", "2", "-o", str(out))
     assert res.returncode == 0, res.stderr[-3000:]
@@ -159,15 +159,33 @@ def test_greedy_reaches_the_paper_goal():
 
 
 def test_bundled_policy_loads_and_acts():
-    assert "sac-RandomReach-v0" in bundled_names()
-    agent = load_bundled("sac-RandomReach-v0")
+    assert {"ppo-RandomReach-v0", "ppo-RandomReachObstacle-v0"} <= set(bundled_names())
+    agent = load_bundled("ppo-RandomReach-v0")
     env = gym.make("CFSR/RandomReach-v0")
     obs, _ = env.reset(seed=5)
     a1, _ = agent.predict(obs, deterministic=True)
     a2, _ = agent.predict(obs, deterministic=True)
     assert a1.shape == (12,) and np.array_equal(a1, a2) and np.all(np.abs(a1) <= 1)
-    with pytest.raises(ValueError, match="available: sac-RandomReach-v0"):
+    with pytest.raises(ValueError, match="available: ppo-RandomReach-v0"):
         load_bundled("nope")
+
+
+def test_bundled_family_is_chosen_per_task():
+    from training.agents import resolve_bundled
+
+    assert resolve_bundled("ppo", "CFSR/RandomReachObstacle-v0") == "ppo-RandomReachObstacle-v0"
+    assert resolve_bundled("ppo", "CFSR/ReachObstacle-v0") == "ppo-RandomReachObstacle-v0"
+    assert resolve_bundled("ppo", "CFSR/Reach-v0") == "ppo-RandomReach-v0"
+    assert resolve_bundled("ppo-RandomReach-v0", "CFSR/ReachObstacle-v0") == "ppo-RandomReach-v0"
+
+
+@pytest.mark.parametrize("seed", [7, 8, 9])
+def test_bundled_random_reach_policy_reaches_5cm(seed):
+    """The shipped RL baseline reaches the grasp point (5 cm, no collision) on fixed random tasks."""
+    env = gym.make("CFSR/RandomReach-v0")
+    log = ev.run_episode(env, load_bundled("ppo-RandomReach-v0"), seed=seed, agent_name="ppo")
+    assert not log.is_collision and not log.diverged
+    assert log.d[-1] < 0.05 < log.d[0]
 
 
 @pytest.mark.parametrize(
@@ -175,11 +193,11 @@ def test_bundled_policy_loads_and_acts():
     [
         (
             ["--agents", "plannr"],
-            "unknown agent 'plannr'; valid: planner, greedy, bundled:sac-RandomReach-v0",
+            "unknown agent 'plannr'; valid: planner, greedy, bundled:ppo, bundled:ppo-RandomReach-v0",
         ),
         (
             ["--agents", "bundled:ppo-X"],
-            "unknown bundled model 'ppo-X'; available: bundled:sac-RandomReach-v0",
+            "unknown bundled model 'ppo-X'; available: bundled:ppo, bundled:ppo-RandomReach-v0",
         ),
         (["--agents", "missing.zip"], "no such model file"),
         (["--envs", "CFSR/Reach-v9"], "unknown env id 'CFSR/Reach-v9'; valid: CFSR/RandomReach-v0, "),
@@ -208,10 +226,11 @@ def test_saved_model_with_vecnormalize_is_normalised_like_training(tmp_path):
     from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from training.agents import load_model
-    from training.train import make_vec_env
+    from stable_baselines3.common.env_util import make_vec_env
 
-    venv = VecNormalize(make_vec_env("CFSR/RandomReach-v0", 1, 0, {}), norm_reward=False)
+    from training.agents import load_model
+
+    venv = VecNormalize(make_vec_env("CFSR/RandomReach-v0", 1, seed=0), norm_reward=False)
     venv.reset()
     for _ in range(20):
         venv.step(np.random.default_rng(0).uniform(-1, 1, (1, 12)).astype(np.float32))

@@ -49,6 +49,29 @@ def test_zoo_trains_ppo_with_the_shipped_file_as_written(tmp_path):
     curve = read_csv(folder / "reach_curve.csv")
     assert tuple(curve[0]) == CURVE_FIELDS and int(curve[0]["timesteps"]) == 4  # the starting policy
     assert (folder / "best_reach_model.zip").is_file() and (folder / "best_reach_vecnormalize.pkl").is_file()
+    # cfsr-evaluate reads zoo's layout: algo from <EnvName>/args.yml, statistics from the matching .pkl
+    from training.agents import model_files
+
+    for name, vec in (
+        ("CFSR-RandomReach-v0.zip", "CFSR-RandomReach-v0/vecnormalize.pkl"),
+        ("best_reach_model.zip", "best_reach_vecnormalize.pkl"),
+    ):
+        path, algo, vec_path = model_files(folder / name)
+        assert algo == "ppo" and vec_path == folder / vec
+    # ... and the bundle script ships the curve's pick with its config
+    from training.bundle import bundle
+
+    out = bundle(folder, "ppo-test", [folder / "reach_curve.csv"], root=tmp_path / "baselines")
+    assert {p.name for p in out.iterdir()} >= {
+        "model.zip",
+        "vecnormalize.pkl",
+        "config.yml",
+        "args.yml",
+        "command.txt",
+        "reach_curve.csv",
+        "learning_curve.png",
+    }
+    assert model_files(out / "model.zip")[1:] == ("ppo", out / "vecnormalize.pkl")
 
 
 @pytest.fixture(scope="module")
