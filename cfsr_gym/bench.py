@@ -202,7 +202,7 @@ def bench_vec(lines: list[str], n_steps: int, sizes: tuple[int, ...] = (1, 2, 4)
         "",
         f"`{env_id}`, {n_steps} vector steps, total env steps/s over all copies (one process per copy).",
         "",
-        "| N | `gym.make_vec(..., vectorization_mode=\"async\")` | SB3 `SubprocVecEnv` |",
+        '| N | `gym.make_vec(..., vectorization_mode="async")` | SB3 `SubprocVecEnv` |',
         "|---|---|---|",
     ]
     for n in sizes:

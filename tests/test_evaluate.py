@@ -224,9 +224,8 @@ def test_bad_input_subprocess(tmp_path):
 def test_saved_model_with_vecnormalize_is_normalised_like_training(tmp_path):
     """``path/to/model.zip`` agents apply the run's VecNormalize statistics exactly as VecNormalize does."""
     from stable_baselines3 import SAC
-    from stable_baselines3.common.vec_env import VecNormalize
-
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
 
     from training.agents import load_model
 

@@ -121,7 +121,7 @@ def test_max_safe_discount_is_the_inequality():
     w, robot = task.RewardWeights(), RobotParams()
     g = task.max_safe_discount(w, robot)
     r_lo = task.alive_reward_floor(w, robot, 0.1)
-    assert g == pytest.approx(0.99094, abs=1e-5)
+    assert g == pytest.approx(0.99066, abs=1e-5)
     # At γ_max the two sides are equal; above it the collision would pay.
     assert w.collision == pytest.approx(w.progress * w.d_cap + r_lo / (1 - g))
     weak = task.RewardWeights(collision=50.0)
@@ -161,7 +161,7 @@ def test_inequality_holds_on_the_real_env():
             obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 12))
             terms = {k: v for k, v in info.items() if k.startswith("reward_")}
             assert set(terms) == {f"reward_{k}" for k in task.RewardWeights().terms}
-            assert len(terms) == 8
+            assert len(terms) == 9
             assert r == pytest.approx(sum(terms.values()))
             if term:
                 break

@@ -30,12 +30,13 @@ Values are clipped to the bounds. With ``goal_conditioned=True`` it is a ``Dict`
 ## Rewards
 See :mod:`cfsr_gym.envs.task`: with the capped approach distance ``d_a`` (to an aim point that
 stands in front of the grasp face until the EE is lined up with e_p, capped at 1 m),
-``distance = -1.0 d_a``, ``progress = 10 (d_a_prev - d_a)``, ``fuel = -10 Δm_fuel``,
-``collision = -250`` (also on divergence / singular attitude), ``limits = -0.05 × violations``,
+``distance = -1.0 d_a``, ``precision = -1 (1 - exp(-d_a / 2 cm))``,
+``progress = 10 (d_a_prev - d_a)``, ``fuel = -10 Δm_fuel``,
+``collision = -350`` (also on divergence / singular attitude), ``limits = -0.05 × violations``,
 ``proximity = -0.5 p`` (p in [0, 1]: self-clearance under 5 cm or obstacle clearance under d_critical),
 ``joints = -0.2 mean(a_joints²)``, ``success = +50``; each term in ``info["reward_<term>"]``.
 Ending by a collision is never worth more than staying alive without progress for every discount
-γ <= 0.9909
+γ <= 0.9907
 (:func:`~cfsr_gym.envs.task.max_safe_discount`). With ``goal_conditioned`` the progress term is 0 and the
 success term depends on d only, so that ``compute_reward(achieved_goal, desired_goal, info)`` reproduces
 the reward for relabelled goals.
@@ -70,8 +71,8 @@ dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "
 ## Version history
 * v0 (unreleased, changed in place): observation 70 -> 79 floats (self-clearance per arm body,
   end-effector-to-target clearance, approach vector); reward shaped on the capped approach distance
-  d_a instead of d; new proximity and joint-command terms; collision penalty 50 -> 250, limits weight
-  1 -> 0.05 and fuel weight 100 -> 10 so
+  d_a instead of d; new precision, proximity and joint-command terms; collision penalty 50 -> 350,
+  limits weight 1 -> 0.05 and fuel weight 100 -> 10 so
   that a collision is never an escape (the inequality of :mod:`cfsr_gym.envs.task`) and the fuel of
   exploration noise does not drown the reaching signal.
 * v0: initial release.
@@ -563,11 +564,8 @@ class CFSREnv(gym.Env):
             # The goal terms exactly as compute_reward sees them (float32 goals), so that
             # reward == compute_reward(achieved_goal, desired_goal, info) bit for bit.
             goal_vec = obs["desired_goal"].astype(float) - obs["achieved_goal"]
-            d_goal = float(np.linalg.norm(goal_vec))
-            d_a_goal = float(task_mod.approach_distance(goal_vec, self._e_p, self.reward_weights.d_cap))
-            terms["distance"] = -self.reward_weights.distance * d_a_goal
-            terms["progress"] = 0.0
-            terms["success"] = self.reward_weights.success * float(d_goal < self.success_threshold)
+            goal = task_mod.goal_terms(self.reward_weights, goal_vec, self._e_p, self.success_threshold)
+            terms.update({k: float(v) for k, v in goal.items()}, progress=0.0)
         self.d_prev = d_a
         terminated = bool(success or collided or failed)
         info = self._get_info(collided, success, result, terms)
@@ -586,9 +584,8 @@ class CFSREnv(gym.Env):
         (:data:`~cfsr_gym.envs.task.GOAL_FREE_TERMS`) taken from ``info`` (a dict or a sequence of dicts)."""
         goal_vec = np.asarray(desired_goal, float) - np.asarray(achieved_goal, float)
         d = np.linalg.norm(goal_vec, axis=-1)
-        w = self.reward_weights
-        d_a = task_mod.approach_distance(goal_vec, self._e_p, w.d_cap)
-        reward = -w.distance * d_a + w.success * (d < self.success_threshold)
+        goal = task_mod.goal_terms(self.reward_weights, goal_vec, self._e_p, self.success_threshold)
+        reward = goal["distance"] + goal["precision"] + goal["success"]
         if info is not None:
             infos = [info] if isinstance(info, dict) else list(info)
             other = np.array(

@@ -11,6 +11,8 @@ prefers lining up with e_p and then coming in (a straight line to r_ef brushes t
 term            formula (per agent step)
 ==============  =========================================================================
 distance        ``-w_distance * d_a``                    (m, after the step; in [-w_d d_cap, 0])
+precision       ``-w_precision * (1 - exp(-d_a / precision_scale))`` (in [-w_p, 0]: a steep
+                pull within a few cm, where -d_a is nearly flat, so the policy settles on the goal)
 progress        ``w_progress * (d_a_prev - d_a)``        (potential difference; sums to
                                                           ``w_progress (d_a(0) - d_a(T))``)
 fuel            ``-w_fuel * fuel_step``                  (kg burnt in this step)
@@ -26,7 +28,8 @@ success         ``+w_success`` on the success step, else 0
 ==============  =========================================================================
 
 **Collision is never an escape.** Every step that does not end the episode earns at least
-``-R_lo`` with ``R_lo = w_distance d_cap + w_fuel m_max + w_limits n_max + w_proximity + w_joints``
+``-R_lo`` with ``R_lo = w_distance d_cap + w_precision + w_fuel m_max + w_limits n_max + w_proximity
++ w_joints``
 (``m_max`` the fuel of one agent step at full thrust on every axis, ``n_max`` = joints + 3 base angles;
 the progress term aside, which telescopes), so staying alive
 forever without progress is worth at least ``-R_lo / (1 - γ)``. A step that ends in a collision earns
@@ -37,7 +40,7 @@ never worth more than staying alive without progress when
     w_collision >= w_progress d_cap + R_lo / (1 - γ),
     i.e.  γ <= γ_max = 1 - R_lo / (w_collision - w_progress d_cap).
 
-:func:`max_safe_discount` returns γ_max (0.9909 for the default weights and robot); the shipped
+:func:`max_safe_discount` returns γ_max (0.9907 for the default weights and robot); the shipped
 hyperparameters use γ <= 0.99 (a test checks every file and the inequality on the real env). Success
 ends the episode too, and since every alive step is worth <= 0 and the bonus is >= 0, arriving is never
 worse than hovering.
@@ -73,9 +76,10 @@ class RewardWeights:
     """Weights of the reward terms and the shaping cap (module docstring). Our choice."""
 
     distance: float = 1.0
+    precision: float = 1.0
     progress: float = 10.0
     fuel: float = 10.0
-    collision: float = 250.0
+    collision: float = 350.0
     limits: float = 0.05
     proximity: float = 0.5
     joints: float = 0.2
@@ -84,6 +88,8 @@ class RewardWeights:
     """Cap of the shaping distance d_a (m): bounds every alive step's reward from below."""
     self_margin: float = 0.05
     """Self-clearance (m) below which the proximity term starts (the start pose has ~0.06 m)."""
+    precision_scale: float = 0.02
+    """Length (m) of the precision term's exponential."""
 
     def __post_init__(self) -> None:
         check_positive(self, *(f.name for f in fields(self) if f.name not in SHAPE_FIELDS), allow_zero=True)
@@ -98,7 +104,7 @@ class RewardWeights:
 #: Terms that do not depend on the goal: HER's relabelled reward takes them from ``info``.
 GOAL_FREE_TERMS = ("fuel", "collision", "limits", "proximity", "joints")
 #: RewardWeights fields that shape a term rather than weigh one.
-SHAPE_FIELDS = ("d_cap", "self_margin")
+SHAPE_FIELDS = ("d_cap", "self_margin", "precision_scale")
 
 
 def alive_reward_floor(weights: RewardWeights, robot: RobotParams, agent_dt: float) -> float:
@@ -114,6 +120,7 @@ def alive_reward_floor(weights: RewardWeights, robot: RobotParams, agent_dt: flo
     )
     return (
         weights.distance * weights.d_cap
+        + weights.precision
         + weights.fuel * m_max
         + weights.limits * (n_joints + 3)
         + weights.proximity
@@ -272,6 +279,18 @@ def limit_violations(q: np.ndarray, robot: RobotParams) -> int:
     return int(np.sum(np.abs(q[6:]) > robot.joint_limit) + np.sum(np.abs(q[3:6]) > robot.base_attitude_limit))
 
 
+def goal_terms(weights: RewardWeights, goal_vec: np.ndarray, e_p: np.ndarray, threshold: float) -> dict:
+    """The goal-dependent terms (distance, precision, success on d only) for ``r_d`` vectors, vectorised:
+    what HER's ``compute_reward`` recomputes for relabelled goals."""
+    d_a = approach_distance(goal_vec, e_p, weights.d_cap)
+    d = np.linalg.norm(np.asarray(goal_vec, dtype=float), axis=-1)
+    return {
+        "distance": -weights.distance * d_a,
+        "precision": -weights.precision * (1.0 - np.exp(-d_a / weights.precision_scale)),
+        "success": weights.success * (d < threshold),
+    }
+
+
 def reward_terms(
     weights: RewardWeights,
     d_prev: float,
@@ -287,6 +306,7 @@ def reward_terms(
     capped approach distances d_a before and after the step."""
     return {
         "distance": -weights.distance * d,
+        "precision": -weights.precision * (1.0 - math.exp(-d / weights.precision_scale)),
         "progress": weights.progress * (d_prev - d),
         "fuel": -weights.fuel * fuel_step,
         "collision": -weights.collision if collided else 0.0,
