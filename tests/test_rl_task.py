@@ -121,7 +121,7 @@ def test_max_safe_discount_is_the_inequality():
     w, robot = task.RewardWeights(), RobotParams()
     g = task.max_safe_discount(w, robot)
     r_lo = task.alive_reward_floor(w, robot, 0.1)
-    assert g == pytest.approx(0.99066, abs=1e-5)
+    assert g == pytest.approx(0.99360, abs=1e-5)
     # At γ_max the two sides are equal; above it the collision would pay.
     assert w.collision == pytest.approx(w.progress * w.d_cap + r_lo / (1 - g))
     weak = task.RewardWeights(collision=50.0)
@@ -200,3 +200,17 @@ def test_proximity_term_warns_before_contact():
         if term:
             break
     assert info["is_collision"] and seen[0] == 0.0 and max(seen[:-1]) > 0.3
+
+
+def test_precision_term_when_enabled():
+    w = task.RewardWeights(precision=1.0)
+    e_p = np.array([-1.0, 0.0, 0.0])
+    goal = task.goal_terms(w, np.array([[-0.02, 0.0, 0.0], [-0.5, 0.0, 0.0]]), e_p, 0.005)
+    np.testing.assert_allclose(goal["precision"], [-(1 - math.exp(-1.0)), -(1 - math.exp(-25.0))])
+    assert task.max_safe_discount(w, RobotParams()) < task.max_safe_discount(
+        task.RewardWeights(), RobotParams()
+    )
+    env = gym.make("CFSR/Reach-v0", reward_weights={"precision": 1.0})
+    env.reset(seed=0)
+    _, r, _, _, info = env.step(np.zeros(12))
+    assert info["reward_precision"] == pytest.approx(-(1 - math.exp(-info["d_approach"] / 0.02)))
