@@ -225,3 +225,22 @@ def test_learning_curve_plot(sac_run, tmp_path):
     np.testing.assert_allclose(agg["success_5cm_min"], agg["success_5cm_max"])
     png = plot_reach_curves({"sac": [csv_path]}, tmp_path / "curve.png", title="t")
     assert png.stat().st_size > 10_000
+
+
+def test_curves_of_different_steps_are_interpolated(tmp_path):
+    """Seeds evaluated at different steps are averaged on the union of their steps (linear interpolation)."""
+    from training.plots import aggregate_curves
+
+    def write(name, steps, s5):
+        path = tmp_path / name
+        rows = [",".join(CURVE_FIELDS)]
+        rows += [f"{t},{t / 10},10,0,0,{v},0,0,0,0.1,0.1,0" for t, v in zip(steps, s5)]
+        path.write_text("\n".join(rows) + "\n")
+        return path
+
+    agg = aggregate_curves(
+        [write("a.csv", [0, 100, 200], [0, 0.5, 1.0]), write("b.csv", [0, 50, 150, 250], [0, 0, 1, 1])]
+    )
+    assert agg["timesteps"].tolist() == [0, 50, 100, 150, 200]
+    np.testing.assert_allclose(agg["success_5cm"], [0, 0.125, 0.5, 0.875, 1.0])
+    np.testing.assert_allclose(agg["success_5cm_min"], [0, 0, 0.5, 0.75, 1.0])

@@ -43,13 +43,19 @@ CURVE_THRESHOLDS = (("success_5mm", "5 mm"), ("success_1cm", "1 cm"), ("success_
 
 
 def aggregate_curves(paths: list[str | Path]) -> dict[str, np.ndarray]:
-    """Mean, min and max over seeds (one ``reach_curve.csv`` each) on their common evaluation points
-    (the shortest run's length); ``wall_s`` is the mean over seeds."""
+    """Mean, min and max over seeds (one ``reach_curve.csv`` each), linearly interpolated onto the union of
+    their evaluation steps up to the shortest run's last one; ``wall_s`` is the mean over seeds."""
     curves = [read_curve(p) for p in paths]
-    n = min(len(c["timesteps"]) for c in curves)
-    out = {"timesteps": curves[0]["timesteps"][:n], "wall_s": np.mean([c["wall_s"][:n] for c in curves], 0)}
+    end = min(c["timesteps"][-1] for c in curves)
+    grid = np.unique(np.concatenate([c["timesteps"] for c in curves]))
+    grid = grid[grid <= end]
+
+    def on_grid(c, key):
+        return np.interp(grid, c["timesteps"], c[key])
+
+    out = {"timesteps": grid, "wall_s": np.mean([on_grid(c, "wall_s") for c in curves], 0)}
     for key in ("success_5mm", "success_1cm", "success_5cm", "collision", "final_d_mean_m"):
-        stack = np.array([c[key][:n] for c in curves])
+        stack = np.array([on_grid(c, key) for c in curves])
         out[key], out[key + "_min"], out[key + "_max"] = stack.mean(0), stack.min(0), stack.max(0)
     out["n_seeds"] = np.array(len(curves))
     return out
