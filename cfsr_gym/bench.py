@@ -140,6 +140,8 @@ def bench_env(lines: list[str], n_steps: int) -> None:
                 sps = n_steps / el
                 label = f"`{env_id}` ({'gym.make' if wrapped else 'unwrapped'}, {tracking})"
                 lines.append(f"| {label} | {sps:,.0f} | {sps * env.unwrapped.dt:,.0f} |")
+                if env_id == "CFSR/Reach-v0" and tracking == "DT" and not wrapped:
+                    reach_sim_rate = sps * env.unwrapped.dt
     # Per-step breakdown on the unwrapped paper env.
     env = gym.make("CFSR/Reach-v0").unwrapped
     acc: dict[str, float] = {}
@@ -167,7 +169,9 @@ def bench_env(lines: list[str], n_steps: int) -> None:
         lines.append("")
         lines.append(
             f"Anchor: Gymnasium MuJoCo `Reacher-v5` unwrapped, same loop: **{sps:,.0f} steps/s** "
-            f"({sps * anchor.unwrapped.dt:,.0f} simulated s per wall s, dt = {anchor.unwrapped.dt} s)."
+            f"({sps * anchor.unwrapped.dt:,.0f} simulated s per wall s, dt = {anchor.unwrapped.dt} s); "
+            f"`CFSR/Reach-v0` unwrapped DT runs **{reach_sim_rate / (sps * anchor.unwrapped.dt):.2f}×** "
+            "its simulated seconds per wall second."
         )
     except Exception as exc:  # mujoco missing
         lines.append(
