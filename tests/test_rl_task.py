@@ -214,3 +214,19 @@ def test_precision_term_when_enabled():
     env.reset(seed=0)
     _, r, _, _, info = env.step(np.zeros(12))
     assert info["reward_precision"] == pytest.approx(-(1 - math.exp(-info["d_approach"] / 0.02)))
+
+
+def test_precision_on_the_goal_distance():
+    """precision_target="goal" pulls to r_ef itself (d), "approach" to the aim point (d_a)."""
+    env = gym.make("CFSR/Reach-v0", reward_weights={"precision": 1.0, "precision_target": "goal"})
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(12))
+    assert info["reward_precision"] == pytest.approx(-(1 - math.exp(-info["d"] / 0.02)))
+    e_p = np.array([-1.0, 0.0, 0.0])
+    r_d = np.array([[-0.03, 0.0, -0.01]])  # 1 cm off axis: the aim point stands 3 cm out, d_a ~ 1 cm
+    goal = task.goal_terms(task.RewardWeights(precision=1.0, precision_target="goal"), r_d, e_p, 0.005)
+    aim = task.goal_terms(task.RewardWeights(precision=1.0), r_d, e_p, 0.005)
+    assert goal["precision"][0] == pytest.approx(-(1 - math.exp(-np.linalg.norm(r_d) / 0.02)))
+    assert aim["precision"][0] > goal["precision"][0]
+    with pytest.raises(ValueError, match="precision_target must be 'approach' or 'goal'"):
+        task.RewardWeights(precision_target="face")

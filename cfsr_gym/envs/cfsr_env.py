@@ -557,7 +557,16 @@ class CFSREnv(gym.Env):
             else 1.0
         )
         terms = task_mod.reward_terms(
-            w, self.d_prev, d_a, fuel_step, collided or failed, n_lim, success, prox, a[6:]
+            w,
+            self.d_prev,
+            d_a,
+            fuel_step,
+            collided or failed,
+            n_lim,
+            success,
+            prox,
+            a[6:],
+            d_goal=self.d if finite else w.d_cap,
         )
         obs = self._get_obs()
         if self.goal_conditioned:

@@ -91,10 +91,16 @@ class RewardWeights:
     """Self-clearance (m) below which the proximity term starts (the start pose has ~0.06 m)."""
     precision_scale: float = 0.02
     """Length (m) of the precision term's exponential."""
+    precision_target: str = "approach"
+    """Distance the precision term uses: ``"approach"`` (d_a, to the aim point) or ``"goal"`` (d, to r_ef)."""
 
     def __post_init__(self) -> None:
         check_positive(self, *(f.name for f in fields(self) if f.name not in SHAPE_FIELDS), allow_zero=True)
-        check_positive(self, *SHAPE_FIELDS)
+        check_positive(self, *SHAPE_FIELDS[:-1])
+        if self.precision_target not in ("approach", "goal"):
+            raise ValueError(
+                f"RewardWeights.precision_target must be 'approach' or 'goal', got {self.precision_target!r}"
+            )
 
     @property
     def terms(self) -> tuple[str, ...]:
@@ -105,7 +111,7 @@ class RewardWeights:
 #: Terms that do not depend on the goal: HER's relabelled reward takes them from ``info``.
 GOAL_FREE_TERMS = ("fuel", "collision", "limits", "proximity", "joints")
 #: RewardWeights fields that shape a term rather than weigh one.
-SHAPE_FIELDS = ("d_cap", "self_margin", "precision_scale")
+SHAPE_FIELDS = ("d_cap", "self_margin", "precision_scale", "precision_target")
 
 
 def alive_reward_floor(weights: RewardWeights, robot: RobotParams, agent_dt: float) -> float:
@@ -287,7 +293,8 @@ def goal_terms(weights: RewardWeights, goal_vec: np.ndarray, e_p: np.ndarray, th
     d = np.linalg.norm(np.asarray(goal_vec, dtype=float), axis=-1)
     return {
         "distance": -weights.distance * d_a,
-        "precision": -weights.precision * (1.0 - np.exp(-d_a / weights.precision_scale)),
+        "precision": -weights.precision
+        * (1.0 - np.exp(-(d if weights.precision_target == "goal" else d_a) / weights.precision_scale)),
         "success": weights.success * (d < threshold),
     }
 
@@ -302,12 +309,15 @@ def reward_terms(
     success: bool,
     proximity: float = 0.0,
     joint_action: np.ndarray | None = None,
+    d_goal: float | None = None,
 ) -> dict[str, float]:
     """The reward terms of the module docstring (their sum is the reward); ``d_prev`` and ``d`` are the
-    capped approach distances d_a before and after the step."""
+    capped approach distances d_a before and after the step, ``d_goal`` the true d (for the precision term
+    with ``precision_target="goal"``)."""
+    d_prec = d_goal if weights.precision_target == "goal" and d_goal is not None else d
     return {
         "distance": -weights.distance * d,
-        "precision": -weights.precision * (1.0 - math.exp(-d / weights.precision_scale)),
+        "precision": -weights.precision * (1.0 - math.exp(-d_prec / weights.precision_scale)),
         "progress": weights.progress * (d_prev - d),
         "fuel": -weights.fuel * fuel_step,
         "collision": -weights.collision if collided else 0.0,
