@@ -286,6 +286,12 @@ def limit_violations(q: np.ndarray, robot: RobotParams) -> int:
     return int(np.sum(np.abs(q[6:]) > robot.joint_limit) + np.sum(np.abs(q[3:6]) > robot.base_attitude_limit))
 
 
+def precision_term(weights: RewardWeights, d_a, d):
+    """``-w_precision (1 - exp(-x / precision_scale))``, x = d_a or d by ``precision_target`` (vectorised)."""
+    x = np.asarray(d if weights.precision_target == "goal" else d_a, dtype=float)
+    return -weights.precision * (1.0 - np.exp(-x / weights.precision_scale))
+
+
 def goal_terms(weights: RewardWeights, goal_vec: np.ndarray, e_p: np.ndarray, threshold: float) -> dict:
     """The goal-dependent terms (distance, precision, success on d only) for ``r_d`` vectors, vectorised:
     what HER's ``compute_reward`` recomputes for relabelled goals."""
@@ -293,8 +299,7 @@ def goal_terms(weights: RewardWeights, goal_vec: np.ndarray, e_p: np.ndarray, th
     d = np.linalg.norm(np.asarray(goal_vec, dtype=float), axis=-1)
     return {
         "distance": -weights.distance * d_a,
-        "precision": -weights.precision
-        * (1.0 - np.exp(-(d if weights.precision_target == "goal" else d_a) / weights.precision_scale)),
+        "precision": precision_term(weights, d_a, d),
         "success": weights.success * (d < threshold),
     }
 
@@ -314,10 +319,9 @@ def reward_terms(
     """The reward terms of the module docstring (their sum is the reward); ``d_prev`` and ``d`` are the
     capped approach distances d_a before and after the step, ``d_goal`` the true d (for the precision term
     with ``precision_target="goal"``)."""
-    d_prec = d_goal if weights.precision_target == "goal" and d_goal is not None else d
     return {
         "distance": -weights.distance * d,
-        "precision": -weights.precision * (1.0 - math.exp(-d_prec / weights.precision_scale)),
+        "precision": float(precision_term(weights, d, d if d_goal is None else d_goal)),
         "progress": weights.progress * (d_prev - d),
         "fuel": -weights.fuel * fuel_step,
         "collision": -weights.collision if collided else 0.0,
