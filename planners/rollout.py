@@ -17,7 +17,7 @@ import numpy as np
 
 from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs.observation import ObservationLayout
-from cfsr_gym.envs.task import approach_vector
+from cfsr_gym.envs.task import approach_direction, approach_vector
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.params import RobotParams, ScenarioParams
 
@@ -85,7 +85,8 @@ def observation(
         clearance=np.ones(6),
         self_clearance=np.ones(5),
         ee_clearance=1.0,
-        approach_vec=approach_vector(goal - ee, np.asarray(view.scenario.approach_direction, float)),
+        approach_vec=(av := approach_vector(goal - ee, np.asarray(view.scenario.approach_direction, float))),
+        approach_dir=approach_direction(av),
         obstacles=obs_slots,
         fuel=view.robot_params.fuel_mass,
         segment=0,

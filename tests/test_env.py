@@ -139,8 +139,8 @@ def test_documented_defaults_match_code() -> None:
     assert gym.spec("CFSR/Reach-v0").max_episode_steps == 600
     env = gym.make("CFSR/Reach-v0")
     assert env.unwrapped.dt == pytest.approx(0.1)
-    assert env.observation_space.shape == (79,)
-    assert "size 79" in doc
+    assert env.observation_space.shape == (82,)
+    assert "size 82" in doc
     assert f"{task.max_safe_discount(w, RobotParams()):.4f}" in doc
 
 
@@ -283,7 +283,7 @@ def test_vectorised_envs(mode: str) -> None:
     np.testing.assert_array_equal(obs, np.stack(single))
     a = np.zeros((2, 12), dtype=np.float32)
     obs, r, term, trunc, info = venv.step(a)
-    assert obs.shape == (2, 79) and r.shape == (2,) and not term.any()
+    assert obs.shape == (2, 82) and r.shape == (2,) and not term.any()
     venv.close()
 
 
@@ -295,5 +295,5 @@ def test_sb3_subproc_vec_env() -> None:
     venv = make_vec_env("cfsr_gym:CFSR/RandomReach-v0", n_envs=2, vec_env_cls=SubprocVecEnv, seed=0)
     obs = venv.reset()
     obs, r, done, info = venv.step(np.zeros((2, 12), dtype=np.float32))
-    assert obs.shape == (2, 79) and len(info) == 2 and "d" in info[0]
+    assert obs.shape == (2, 82) and len(info) == 2 and "d" in info[0]
     venv.close()

@@ -96,12 +96,24 @@ def test_observation_carries_the_new_signals():
     obs, info = env.reset(seed=3)
     u = env.unwrapped
     f = u.layout.decode(obs)
-    assert obs.shape == (79,) and env.observation_space.contains(obs)
+    assert obs.shape == (82,) and env.observation_space.contains(obs)
     np.testing.assert_allclose(f["self_clearance"], np.minimum(u.scene.self_distances()[1:], 2.0), atol=1e-6)
     e_p = np.array(u.scenario.approach_direction)
     np.testing.assert_allclose(f["approach_vec"], task.approach_vector(u.goal - u.ee, e_p), atol=1e-6)
+    v = f["approach_vec"]
+    n = np.linalg.norm(v)
+    np.testing.assert_allclose(f["approach_dir"], v / (n + task.APPROACH_DIR_SOFTENING), atol=1e-6)
     assert 0.0 < f["ee_clearance"][0] < 0.5
     np.testing.assert_allclose(info["self_clearance"][1:], np.minimum(info["self_clearance"][1:], 2.0))
+
+
+def test_approach_direction_scale_free():
+    # 1 cm off reads as 2/3 of a unit vector, 1 m off as a unit vector, the aim point itself as 0
+    for v, norm in (([0.01, 0.0, 0.0], 2 / 3), ([0.0, -1.0, 0.0], 1 / 1.005), ([0.0, 0.0, 0.0], 0.0)):
+        out = task.approach_direction(np.array(v))
+        assert np.linalg.norm(out) == pytest.approx(norm)
+    batch = np.random.default_rng(0).normal(size=(5, 3))
+    np.testing.assert_allclose(task.approach_direction(batch), [task.approach_direction(b) for b in batch])
 
 
 def test_approach_vector_geometry():

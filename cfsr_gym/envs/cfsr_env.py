@@ -20,10 +20,10 @@ force and torque. Collisions are checked on meshes (trimesh + python-fcl). Conve
 Out-of-range actions act as the bound; a wrong shape, NaN or inf raises ``ValueError``.
 
 ## Observation space
-``Box(float32)`` of size 79 with finite bounds, laid out by
+``Box(float32)`` of size 82 with finite bounds, laid out by
 :class:`~cfsr_gym.envs.observation.ObservationLayout` (q, qdot, r_e, r_e_dot, r_ef, r_d, d,
 manipulability, clearance per body, self-clearance per arm body, end-effector-to-target clearance,
-approach vector, 3 obstacle slots (centre + radius), fuel, segment, last action).
+approach vector and direction, 3 obstacle slots (centre + radius), fuel, segment, last action).
 Values are clipped to the bounds. With ``goal_conditioned=True`` it is a ``Dict`` with
 ``observation`` (the same vector), ``achieved_goal`` (r_e) and ``desired_goal`` (r_ef), for HER.
 
@@ -69,6 +69,8 @@ dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "
 ``mismatch`` a :class:`~cfsr_gym.disturbance.ModelMismatch` or a dict of its fields.
 
 ## Version history
+* v0 (unreleased, changed in place): observation 79 -> 82 floats: the softened approach direction
+  (``approach_dir``), so a policy sees centimetre errors (PPO hovered ~1.2 cm off the approach axis).
 * v0 (unreleased, changed in place): observation 70 -> 79 floats (self-clearance per arm body,
   end-effector-to-target clearance, approach vector); reward shaped on the capped approach distance
   d_a instead of d; new precision, proximity and joint-command terms; collision penalty 50 -> 350,
@@ -323,6 +325,7 @@ class CFSREnv(gym.Env):
             ("clearance", 0.0, CLEARANCE_CAP),
             ("self_clearance", 0.0, CLEARANCE_CAP),
             ("ee_clearance", 0.0, CLEARANCE_CAP),
+            ("approach_dir", -1.0, 1.0),
             ("fuel", 0.0, self.robot_params.fuel_mass),
             ("segment", 0.0, 2.0),
             ("last_action", -1.0, 1.0),
@@ -463,6 +466,7 @@ class CFSREnv(gym.Env):
             self_clearance=np.minimum(self.self_clearance[1:], CLEARANCE_CAP),
             ee_clearance=min(self.ee_clearance, CLEARANCE_CAP),
             approach_vec=self.approach_vec,
+            approach_dir=task_mod.approach_direction(self.approach_vec),
             obstacles=self._obstacle_slots(),
             fuel=self.sim.fuel_remaining,
             segment=self.segment,

@@ -23,6 +23,10 @@ ee_clearance       1      surface distance of the end-effector link to the targe
 approach_vec       3      r_a - r_e: from the end-effector to the approach aim point
                           (:func:`cfsr_gym.envs.task.approach_vector`, m); equals r_d once the EE
                           is lined up with the approach direction e_p
+approach_dir       3      ``approach_vec / (|approach_vec| + 5 mm)``
+                          (:func:`cfsr_gym.envs.task.approach_direction`, 1): the direction to the
+                          aim point at every scale (|.| ~ 1 far away, -> 0 at the aim point), so the
+                          last centimetres are as visible to a policy as the first metre
 obstacles          4*K    per obstacle slot: centre (3, m) and bounding radius (1, m); empty
                           slots are all zero
 fuel               1      fuel remaining (kg)
@@ -50,6 +54,7 @@ FIELDS: tuple[tuple[str, int], ...] = (
     ("self_clearance", 5),
     ("ee_clearance", 1),
     ("approach_vec", 3),
+    ("approach_dir", 3),
     ("obstacles", -1),  # 4 * max_obstacles
     ("fuel", 1),
     ("segment", 1),

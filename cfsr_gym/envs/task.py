@@ -174,6 +174,18 @@ def approach_vector(
     return r_d - np.minimum(standoff, standoff_gain * lateral)[..., None] * e
 
 
+#: Softening length (m) of :func:`approach_direction`.
+APPROACH_DIR_SOFTENING = 0.005
+
+
+def approach_direction(approach_vec: np.ndarray, softening: float = APPROACH_DIR_SOFTENING) -> np.ndarray:
+    """``v / (|v| + softening)`` for ``v = r_a - r_e`` (vectorised): a unit-like direction to the aim point
+    that stays smooth at the aim point (norm ``|v| / (|v| + softening)`` < 1). A policy reading metres
+    through observation normalisation sees a 1 cm error as a tiny number; this field shows it as ~0.7."""
+    v = np.asarray(approach_vec, dtype=float)
+    return v / (np.linalg.norm(v, axis=-1, keepdims=True) + softening)
+
+
 def approach_distance(goal_vec: np.ndarray, e_p: np.ndarray, d_cap: float) -> np.ndarray:
     """The capped shaping distance ``d_a = min(|approach_vector|, d_cap)`` (m), vectorised."""
     return np.minimum(np.linalg.norm(approach_vector(goal_vec, e_p), axis=-1), d_cap)
