@@ -4,7 +4,9 @@ The shipped file ``cfsr_gym/assets/cfsr.urdf`` is the output of :func:`generate_
 parameters (regenerate with ``python -m cfsr_gym.urdf``); a test fails if the two disagree.
 
 Link names: ``base``, ``link1`` .. ``link5`` (with a massless ``wrist`` body between J5 and J6) and a
-massless ``ee`` frame at the tip of link 5. Joint names: ``joint1`` .. ``joint6``, ``ee_fixed``.
+massless ``ee`` frame at the tip of link 5. The file loads unmodified in MuJoCo too
+(:data:`MUJOCO_EXTENSION`: the wrist's mass is bounded at 1e-9 kg there; Pinocchio keeps it massless).
+Joint names: ``joint1`` .. ``joint6``, ``ee_fixed``.
 The floating root joint is *not* in the URDF: :mod:`cfsr_gym.dynamics` adds the composite
 Translation + SphericalZYX root (see :mod:`cfsr_gym.conventions`).
 """
@@ -23,6 +25,17 @@ from cfsr_gym.params import RobotParams
 BODY_NAMES: tuple[str, ...] = ("base", "link1", "link2", "link3", "link4", "link5")
 JOINT_NAMES: tuple[str, ...] = tuple(f"joint{i}" for i in range(1, 7))
 EE_FRAME = "ee"
+
+
+#: MuJoCo's own URDF extension element (ignored by urdfdom/Pinocchio, which skip unknown elements).
+#: The wrist is the massless cross between J5 and J6 (the paper's arm has five masses for six joints);
+#: MuJoCo refuses a massless moving body, so its compiler bounds every body mass at 1e-9 kg and every
+#: principal inertia at 1e-12 kg m^2 -- in MuJoCo only, nine orders below the lightest link. Static
+#: bodies are kept (``fusestatic="false"``) so that the ``ee`` frame exists as a body there too.
+MUJOCO_EXTENSION = (
+    '  <mujoco><compiler boundmass="1e-9" boundinertia="1e-12" fusestatic="false" '
+    'discardvisual="false"/></mujoco>'
+)
 
 
 def default_urdf_path() -> Path:
@@ -74,7 +87,7 @@ def generate_urdf(params: RobotParams | None = None) -> str:
     """
     p = params or RobotParams()
     a = p.base_side
-    out = ['<?xml version="1.0"?>', '<robot name="cfsr">']
+    out = ['<?xml version="1.0"?>', '<robot name="cfsr">', MUJOCO_EXTENSION]
     m_base = p.base_mass_full
     out.append('  <link name="base">')
     out.append(_inertial(m_base, (0, 0, 0), p.base_inertia(p.fuel_mass)).rstrip("\n"))

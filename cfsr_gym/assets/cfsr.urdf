@@ -1,5 +1,6 @@
 <?xml version="1.0"?>
 <robot name="cfsr">
+  <mujoco><compiler boundmass="1e-9" boundinertia="1e-12" fusestatic="false" discardvisual="false"/></mujoco>
   <link name="base">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
