@@ -90,6 +90,17 @@ Warm start (our improvement)
     candidate exists and the best feasible f1 improved by less than ``f1_tol`` over the last ``patience``
     generations.
 
+Presets
+    ``preset="paper"`` (:data:`PAPER_PRESET`) is the paper's formulation alone: f1-f6 with its weights,
+    Table 1's rows with SPEC §8's readings (rates (8), impact, d-decrease, approach angle (9), keep-out
+    (10) in collision avoidance, ceiling (12) and progress (13)-(14) in safety) and plain exponential
+    smoothing; every addition above (f7, the funnel, the safety-rate rows, prefer-progress, the
+    smoothing fallback) and the limit, tool-clearance and safety-segment keep-out rows of
+    :mod:`planners.problem` are off. ``preset="default"`` keeps them. Measured with ``cfsr-plan
+    --compare-tracking`` at nu = 1 mm on Reach-v0 (seed 0): paper DT 0.34 mm in 149 steps, 0.0230 kg, DCT
+    0.91 mm in 139 steps, 0.0225 kg; default DT 0.98 mm in 246 steps, 0.0142 kg, DCT 0.37 mm in 278
+    steps, 0.0156 kg (docs/planner_results.md).
+
 Determinism
     Each step's pymoo seed and initial-population draws come from ``SeedSequence((seed, episode, step))``,
     so the same seed on the same observations gives identical actions, independent of wall time.
@@ -100,6 +111,7 @@ parameters), never the plant truth.
 
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -125,6 +137,21 @@ from planners.problem import (
 )
 
 SELECTIONS = ("weighted_sum", "asf")
+#: What ``preset="paper"`` switches off: every addition of ours to the paper's formulation (module
+#: docstring), leaving f1-f6 with the paper's weights, Table 1's constraint rows (SPEC §8's readings)
+#: and plain exponential smoothing. Solver details (warm start, early stop) stay: they change how
+#: well each step's problem is solved, not which problem.
+PAPER_PRESET: dict[str, Any] = {
+    "fuel_weight": 0.0,
+    "align_funnel": None,
+    "safety_rate": None,
+    "prefer_progress": False,
+    "limit_rows": False,
+    "tool_clearance": False,
+    "safety_keepout": False,
+    "smoothing_fallback": False,
+}
+PRESETS = ("default", "paper")
 #: Blend factors from the smoothed command (0) to the selected one (1) tried when smoothing breaks a row.
 BLEND_GRID = np.linspace(0.0, 1.0, 11)
 
@@ -213,6 +240,14 @@ class NSGA2Planner:
             the ablation of paper Figs. 18-19.
         align_funnel: ``(d_funnel, tilt_near, tilt_far, cone_near)`` (m, rad) of the approach funnel, or
             None.
+        prefer_progress: in collision avoidance, choose among the candidates that decrease d (addition).
+        limit_rows, tool_clearance, safety_keepout: constraint rows of ours
+            (:class:`~planners.problem.StepEvaluator`).
+        smoothing_fallback: blend towards the selection where the smoothed command breaks a row
+            (addition; False sends the smoothed command as it is).
+        preset: ``"default"`` (with our additions) or ``"paper"`` (:data:`PAPER_PRESET`: exactly f1-f6
+            and Table 1). With ``"paper"`` an addition's argument must be left at its default or
+            given its paper value; anything else raises ``ValueError``.
     """
 
     def __init__(
@@ -242,7 +277,39 @@ class NSGA2Planner:
             np.radians(15.0),
             np.radians(30.0),
         ),
+        prefer_progress: bool = True,
+        limit_rows: bool = True,
+        tool_clearance: bool = True,
+        safety_keepout: bool = True,
+        smoothing_fallback: bool = True,
+        preset: str = "default",
     ) -> None:
+        if preset not in PRESETS:
+            raise ValueError(f"preset must be one of {PRESETS}, got {preset!r}")
+        self.preset = preset
+        if preset == "paper":
+            given = dict(locals())
+            defaults = {k: v.default for k, v in inspect.signature(NSGA2Planner.__init__).parameters.items()}
+            for name, paper_value in PAPER_PRESET.items():
+                value = given[name]
+                same = value is defaults[name] or (
+                    value is not None and defaults[name] is not None and np.array_equal(value, defaults[name])
+                )
+                if same:
+                    given[name] = paper_value
+                elif not (value is paper_value or value == paper_value):
+                    raise ValueError(
+                        f"preset='paper' has no {name} (the paper's value is {paper_value!r}, got {value!r});"
+                        " drop the argument or use preset='default'"
+                    )
+            fuel_weight, align_funnel, safety_rate = (
+                given["fuel_weight"],
+                given["align_funnel"],
+                given["safety_rate"],
+            )
+            prefer_progress, limit_rows = given["prefer_progress"], given["limit_rows"]
+            tool_clearance, safety_keepout = given["tool_clearance"], given["safety_keepout"]
+            smoothing_fallback = given["smoothing_fallback"]
         if distance_mode not in DISTANCE_MODES:
             raise ValueError(f"distance_mode must be one of {DISTANCE_MODES}, got {distance_mode!r}")
         if tracking is not None and tracking not in TRACKING_MODES:
@@ -275,6 +342,11 @@ class NSGA2Planner:
         self.fuel_modes = tuple(fuel_modes)
         self.avoid_obstacles = bool(avoid_obstacles)
         self.align_funnel = align_funnel
+        self.prefer_progress = bool(prefer_progress)
+        self.limit_rows = bool(limit_rows)
+        self.tool_clearance = bool(tool_clearance)
+        self.safety_keepout = bool(safety_keepout)
+        self.smoothing_fallback = bool(smoothing_fallback)
         self.history: list[StepDiagnostics] = []
         self.last_info: StepDiagnostics | None = None
         self._state: PlannerState | None = None
@@ -333,6 +405,9 @@ class NSGA2Planner:
             velocity_limits=self.vmax,
             thrust_objective=self.fuel_weight > 0 and self.tracking in self.fuel_modes,
             align_funnel=self.align_funnel,
+            limit_rows=self.limit_rows,
+            tool_clearance=self.tool_clearance,
+            safety_keepout=self.safety_keepout,
         )
         self._episode += 1
         q0 = np.zeros(NQ) if qdot0 is None else np.asarray(qdot0, dtype=float)
@@ -484,7 +559,7 @@ class NSGA2Planner:
         state.pareto_x = np.clip(
             (X - 0.5 * (problem.xl + problem.xu)) / (0.5 * (problem.xu - problem.xl)), -1, 1
         )
-        if feasible and ctx.segment == SEGMENT_AVOID:
+        if feasible and ctx.segment == SEGMENT_AVOID and self.prefer_progress:
             X, F = self._prefer_progress(algo.pop, ctx, X, F)
         i = self._choose(F) if feasible else int(np.argmin(CV))
         x_sel = X[i]
@@ -498,7 +573,7 @@ class NSGA2Planner:
         blend[-1] = x_sel
         ev = self.evaluator.evaluate(ctx, blend)
         cv = np.maximum(ev.G, 0.0).sum(axis=1)
-        k = int(np.flatnonzero(cv <= cv[-1] + 1e-12)[0])
+        k = int(np.flatnonzero(cv <= cv[-1] + 1e-12)[0]) if self.smoothing_fallback else 0
         smoothed = k == 0
         x_cmd = blend[k]
         action = np.clip(x_cmd / self.vmax, -1.0, 1.0).astype(np.float32)

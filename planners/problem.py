@@ -237,6 +237,10 @@ class StepEvaluator:
         velocity_limits: per-coordinate |qdot| limits (12,); default from ``robot_params``.
         thrust_objective: add f7 (fuel of the base-command change).
         align_funnel: ``(d_funnel, tilt_near, tilt_far, cone_near)`` (m, rad) or None (no funnel rows).
+        limit_rows: the joint/attitude-limit rows (our addition; the paper relies on f3 alone).
+        tool_clearance: the safety segment's tool-clearance row (our addition).
+        safety_keepout: keep-out rows (10) in the safety segment when an obstacle is near (our
+            addition; the paper's safety segment ignores obstacles).
     """
 
     def __init__(
@@ -254,8 +258,15 @@ class StepEvaluator:
         velocity_limits: np.ndarray | None = None,
         thrust_objective: bool = False,
         align_funnel: tuple[float, float, float, float] | None = None,
+        limit_rows: bool = True,
+        tool_clearance: bool = True,
+        safety_keepout: bool = True,
     ) -> None:
         self.kin = kin
+
+        self.limit_rows = bool(limit_rows)
+        self.tool_clearance_row = bool(tool_clearance)
+        self.safety_keepout = bool(safety_keepout)
         self.thrust_objective = bool(thrust_objective)
         self.align_funnel = align_funnel
         m_b = robot_params.base_dry_mass + robot_params.fuel_mass
@@ -392,12 +403,13 @@ class StepEvaluator:
         if ctx.segment == SEGMENT_SAFETY:
             names.append("progress")
         names.append("approach_angle")
-        names += [f"limit[{i}]" for i in range(3, NQ)]
+        if self.limit_rows:
+            names += [f"limit[{i}]" for i in range(3, NQ)]
         if self.align_funnel is not None:
             names += ["funnel_tilt", "funnel_cone"]
         if self._keepout_active(ctx):
             names += [f"keepout[{b},{k}]" for b in range(self._n_bodies()) for k in range(ctx.n_obstacles)]
-        if ctx.segment == SEGMENT_SAFETY:
+        if ctx.segment == SEGMENT_SAFETY and self.tool_clearance_row:
             names.append("tool_clearance")
         return names
 
@@ -408,7 +420,7 @@ class StepEvaluator:
         return (
             self.distance_fn is not None
             and ctx.n_obstacles > 0
-            and (ctx.segment == SEGMENT_AVOID or ctx.obstacles_near)
+            and (ctx.segment == SEGMENT_AVOID or (self.safety_keepout and ctx.obstacles_near))
         )
 
     def f6_active(self, ctx: StepContext) -> bool:
@@ -467,7 +479,8 @@ class StepEvaluator:
             g.append(((np.abs(progress - sc.eps2) - sc.eps2) / LENGTH_SCALE)[:, None])
         cos_term = np.cos(sc.approach_angle) * d1 - r_d @ self.e_p
         g.append(((cos_term - self.angle_tolerance) / LENGTH_SCALE)[:, None])
-        g.append((np.abs(q1[:, 3:]) - self.qmax[None, :]) / ANGLE_SCALE)
+        if self.limit_rows:
+            g.append((np.abs(q1[:, 3:]) - self.qmax[None, :]) / ANGLE_SCALE)
         if self.align_funnel is not None:
             phi = self.funnel_excess(fk, ctx.goal)
             g.append(
@@ -475,7 +488,7 @@ class StepEvaluator:
             )
         if self._keepout_active(ctx):
             g.append((sc.d_critical - dist) / LENGTH_SCALE)
-        if ctx.segment == SEGMENT_SAFETY:
+        if ctx.segment == SEGMENT_SAFETY and self.tool_clearance_row:
             tc = self.tool_clearance(fk, ctx.goal)
             normal = -self.e_p
             axis = fk.body_placements[self.ee_body][:, :3, 2]

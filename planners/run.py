@@ -31,6 +31,10 @@ from planners.nsga2 import NSGA2Planner
 
 log = logging.getLogger("cfsr-plan")
 
+#: The accuracy the paper asks for (nu = 1 mm; it reports 2.5 mm reached).
+PAPER_NU = 0.001
+PAPER_REACHED_D = 0.0025
+
 #: info keys copied into the log when present (per step).
 INFO_KEYS = (
     "d",
@@ -145,6 +149,18 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--env-kwargs", default=None, help='extra gym.make kwargs as YAML, e.g. "{inner_dt: 0.005}"'
     )
+    p.add_argument(
+        "--success-threshold",
+        type=float,
+        default=PAPER_NU,
+        help="the env's success_threshold: the paper's accuracy nu (default: %(default)s m = 1 mm)",
+    )
+    p.add_argument(
+        "--preset",
+        choices=("default", "paper"),
+        default="default",
+        help="planner formulation: 'paper' is f1-f6 and Table 1 only, 'default' adds ours",
+    )
     p.add_argument("--pop-size", type=int, default=40)
     p.add_argument("--n-gen", type=int, default=10, help="most generations per step")
     p.add_argument("--distance-mode", choices=("mesh", "com", "capsule"), default="mesh")
@@ -179,6 +195,9 @@ def _run(args, tracking: str, weights=None, avoid: bool | None = None) -> dict[s
     env_kwargs = yaml.safe_load(args.env_kwargs) if args.env_kwargs else {}
     if not isinstance(env_kwargs, dict):
         raise SystemExit(f"--env-kwargs must be a YAML mapping, got {args.env_kwargs!r}")
+    if not (math.isfinite(args.success_threshold) and args.success_threshold > 0):
+        raise SystemExit(f"--success-threshold must be a positive length (m), got {args.success_threshold}")
+    env_kwargs.setdefault("success_threshold", args.success_threshold)
     env = gym.make(args.env, tracking=tracking, **env_kwargs)
     config = dict(
         pop_size=args.pop_size,
@@ -190,6 +209,7 @@ def _run(args, tracking: str, weights=None, avoid: bool | None = None) -> dict[s
         warm_start=not args.cold_start,
         weights=weights,
         avoid_obstacles=(not args.no_obstacle_constraint) if avoid is None else avoid,
+        preset=args.preset,
     )
     planner = NSGA2Planner(env, **config)
     t0 = time.perf_counter()
@@ -198,6 +218,14 @@ def _run(args, tracking: str, weights=None, avoid: bool | None = None) -> dict[s
     data["config"] = {"env": args.env, "tracking": tracking, "env_kwargs": env_kwargs, **config}
     data["summary"]["wall_s"] = time.perf_counter() - t0
     return data
+
+
+def _summary_line(tracking: str, seed: int, s: dict, path: Path) -> str:
+    return (
+        f"  {tracking} seed {seed}: success={s['success']} collision={s['collision']} steps={s['steps']} "
+        f"final_d={1e3 * s['final_d']:.3g} mm fuel={s['fuel_used']:.4g} kg "
+        f"plan {s['plan_time_mean_ms']:.1f} ms mean / {s['plan_time_p95_ms']:.1f} ms p95 -> {path}"
+    )
 
 
 def _write_log(path: Path, data: dict) -> Path:
@@ -215,17 +243,20 @@ def main(argv: list[str] | None = None) -> int:
     slug = args.env.replace("/", "_")
     data = _run(args, args.tracking)
     path = _write_log(out / f"{slug}_{args.tracking}_seed{args.seed}.json", data)
-    s = data["summary"]
     print(
-        f"{args.env} {args.tracking} seed {args.seed}: success={s['success']} collision={s['collision']} "
-        f"steps={s['steps']} final_d={s['final_d']:.4g} m fuel={s['fuel_used']:.4g} kg "
-        f"plan {s['plan_time_mean_ms']:.1f} ms mean / {s['plan_time_p95_ms']:.1f} ms p95 -> {path}"
+        f"{args.env}, preset {args.preset}, asked for nu = {1e3 * args.success_threshold:.3g} mm "
+        f"(the paper asks 1 mm and reports {1e3 * PAPER_REACHED_D:.3g} mm reached):"
     )
+    print(_summary_line(args.tracking, args.seed, data["summary"], path))
     other = no_f2 = no_avoid = None
     if args.compare_tracking:
         other_mode = "DCT" if args.tracking == "DT" else "DT"
         other = _run(args, other_mode)
-        _write_log(out / f"{slug}_{other_mode}_seed{args.seed}.json", other)
+        other_path = _write_log(out / f"{slug}_{other_mode}_seed{args.seed}.json", other)
+        print(_summary_line(other_mode, args.seed, other["summary"], other_path))
+        by_mode = {args.tracking: data["summary"], other_mode: other["summary"]}
+        ratio = by_mode["DCT"]["fuel_used"] / by_mode["DT"]["fuel_used"]
+        print(f"  DCT / DT fuel = {100 * ratio:.1f} % (paper Table 2: ~1 %)")
     if args.compare_f2:
         from cfsr_gym.params import ScenarioParams
 

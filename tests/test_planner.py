@@ -409,3 +409,51 @@ def test_planner_benchmark_lines():
     assert len(rows) == 4 and {"warm", "cold"} == {r.split("|")[2].strip() for r in rows}
     with pytest.raises(ValueError, match="n_steps"):
         planner_benchmark_lines(0)
+
+
+def test_paper_preset_is_the_paper_formulation_only(kin):
+    """preset='paper': f1-f6 and Table 1's rows, none of ours (no f7, funnel, limits, tool clearance,
+    safety-segment rate or keep-out rows, no prefer-progress or smoothing fallback)."""
+    env = gym.make("CFSR/ReachObstacle-v0")
+    planner = NSGA2Planner(env, preset="paper")
+    planner.reset()
+    ev = planner.evaluator
+    assert not ev.thrust_objective and ev.align_funnel is None and ev.safety_rate is None
+    assert not (planner.prefer_progress or planner.smoothing_fallback)
+    q = SC.q0.copy()
+    q[0] -= 0.058
+    q[2] -= 0.2
+    safety = _ctx(SEGMENT_SAFETY, q=q, entry=np.full(12, 0.01), n_obs=1)
+    names = ev.constraint_names(safety)
+    assert names == [f"ceiling[{i}]" for i in range(12)] + ["impact", "progress", "approach_angle"]
+    free = ev.constraint_names(_ctx(SEGMENT_FREE))
+    assert free == [f"rate_base[{i}]" for i in range(6)] + [f"rate_arm[{i}]" for i in range(6)] + [
+        "impact",
+        "d_decrease",
+        "approach_angle",
+    ]
+    assert ev.evaluate(_ctx(SEGMENT_FREE), np.zeros((2, 12))).F.shape == (2, 5)
+    # the default preset keeps every addition
+    default = NSGA2Planner(env)
+    default.reset()
+    assert "tool_clearance" in default.evaluator.constraint_names(safety)
+    assert "funnel_tilt" in default.evaluator.constraint_names(safety)
+    assert any(n.startswith("keepout") for n in default.evaluator.constraint_names(safety))
+    # an addition asked for explicitly contradicts the paper preset
+    with pytest.raises(ValueError, match="preset='paper' has no fuel_weight"):
+        NSGA2Planner(env, preset="paper", fuel_weight=0.3)
+    with pytest.raises(ValueError, match="preset must be one of"):
+        NSGA2Planner(env, preset="ours")
+    env.close()
+
+
+def test_cli_asks_for_nu_and_compares_tracking(tmp_path):
+    cmd = [sys.executable, "-m", "planners.run", "--env", "CFSR/Reach-v0", "--preset", "paper"]
+    cmd += ["-o", str(tmp_path), "--max-steps", "4", "--n-gen", "2", "--compare-tracking", "--no-figures"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr
+    assert "preset paper, asked for nu = 1 mm" in res.stdout and "DCT / DT fuel" in res.stdout
+    for mode in ("DT", "DCT"):
+        data = json.loads((tmp_path / f"CFSR_Reach-v0_{mode}_seed0.json").read_text())
+        assert data["config"]["env_kwargs"]["success_threshold"] == 0.001
+        assert data["config"]["preset"] == "paper"
