@@ -27,14 +27,23 @@ saved with it).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from cfsr_gym.controller import HInfController
-from cfsr_gym.conventions import ARM, NQ
-from cfsr_gym.disturbance import Disturbance, ModelMismatch, make_plant
+from cfsr_gym.controller import _NO_SAT, HInfController
+from cfsr_gym.conventions import ARM, G0, NQ
+from cfsr_gym.disturbance import (
+    CompositeDisturbance,
+    ConstantDisturbance,
+    Disturbance,
+    ModelMismatch,
+    RandomDisturbance,
+    SinusoidalDisturbance,
+    make_plant,
+)
 from cfsr_gym.dynamics import RobotModel, check_vector
 from cfsr_gym.fuel import FuelTank
 from cfsr_gym.params import RobotParams, ScenarioParams
@@ -43,6 +52,46 @@ from cfsr_gym.reference import ReferenceGenerator
 TRACKING_MODES = ("DT", "DCT")
 _ZERO = np.zeros(NQ)
 _ZERO.flags.writeable = False
+_NO_DIST = np.zeros((0, NQ))
+#: Disturbances the compiled path takes (their values depend on t only, so they are sampled up front).
+_FAST_DISTURBANCES = (Disturbance, ConstantDisturbance, SinusoidalDisturbance, RandomDisturbance)
+#: Environment variable: ``CFSR_FAST=0`` makes every ClosedLoop use the Python reference path.
+FAST_ENV = "CFSR_FAST"
+_JOINT_KINDS = {"JointModelRX": 1, "JointModelRY": 2, "JointModelRZ": 3, "JointModelRevoluteUnaligned": 4}
+
+
+def fast_path_available() -> bool:
+    """True if the compiled inner loop (``cfsr_gym._fastloop``) imports and matches this Pinocchio."""
+    return _fast_module() is not None
+
+
+_FAST_MODULE: list = []
+
+
+def _fast_module():
+    if not _FAST_MODULE:
+        try:
+            from cfsr_gym import _fastloop  # built by pip from cfsr_gym/_ext/fastloop.cpp
+        except ImportError:
+            _fastloop = None
+        if _fastloop is not None and _fastloop.PINOCCHIO_VERSION != pin.__version__:
+            _fastloop = None  # built against other Pinocchio headers: its ABI is not this library's
+        _FAST_MODULE.append(_fastloop)
+    return _FAST_MODULE[0]
+
+
+def _dist_mode(dist: Disturbance) -> int | None:
+    """0: no disturbance, 1: physical, 2: generalized, None: not supported by the compiled path."""
+    t = type(dist)
+    if t is Disturbance:
+        return 0
+    if t is CompositeDisturbance:
+        if all(type(p) in _FAST_DISTURBANCES for p in dist.parts):
+            return 2 if dist.generalized else 1
+        return None
+    if t in _FAST_DISTURBANCES:
+        return 2 if dist.generalized else 1
+    return None
 
 
 @dataclass
@@ -104,6 +153,10 @@ class ClosedLoop:
         controller_kwargs: passed to :class:`~cfsr_gym.controller.HInfController`.
         fuel_update_tol: fuel (kg) burnt before the plant's base inertia is updated (see module docstring).
         seed: seed for the random disturbances.
+        fast: run the inner loop compiled (``cfsr_gym._fastloop``, the same operations as the Python
+            path, see "Compiled inner loop" in the module docstring). ``None`` (default): compiled when
+            it is built and the environment variable ``CFSR_FAST`` is not ``0``; ``False``: the Python
+            reference path; ``True``: compiled or ``RuntimeError``.
     """
 
     def __init__(
@@ -120,6 +173,7 @@ class ClosedLoop:
         controller_kwargs: dict | None = None,
         fuel_update_tol: float = 1e-4,
         seed: int | None = None,
+        fast: bool | None = None,
     ) -> None:
         if tracking not in TRACKING_MODES:
             raise ValueError(f"tracking must be one of {TRACKING_MODES}, got {tracking!r}")
@@ -139,7 +193,46 @@ class ClosedLoop:
         )
         self.fuel_update_tol = float(fuel_update_tol)
         self.seed = seed
+        self.fast = fast
+        self._fast = self._make_fast()
         self.reset()
+
+    # ------------------------------------------------------------------------------------ compiled path
+    def _make_fast(self):
+        """The compiled loop on copies of the plant and nominal models, or None (Python path)."""
+        want = self.fast
+        if want is None:
+            want = os.environ.get(FAST_ENV, "1") != "0"
+        if not want:
+            return None
+        mod = _fast_module()
+        why = None
+        if mod is None:
+            why = "cfsr_gym._fastloop is not built for this Pinocchio (reinstall: pip install -e .)"
+        elif type(self.controller) is not HInfController or type(self.reference) is not ReferenceGenerator:
+            why = "a custom controller or reference generator"
+        else:
+            fast = _build_fast(mod, self.nominal, self.plant)
+            if fast is None:
+                why = "the robot model has joints the compiled loop does not know"
+            else:
+                return fast
+        if self.fast:
+            raise RuntimeError(f"fast=True but the compiled inner loop cannot run: {why}")
+        return None
+
+    def _sync_fast(self) -> None:
+        """Copy every body inertia of the plant and the nominal model into the compiled loop."""
+        for flag, mdl in ((True, self.plant.model), (False, self.nominal.model)):
+            ys = list(mdl.inertias)
+            self._fast.set_inertias(
+                flag, [float(y.mass) for y in ys], [np.array(y.lever) for y in ys], [y.inertia for y in ys]
+            )
+
+    @property
+    def uses_fast_path(self) -> bool:
+        """True if :meth:`step` runs compiled (``log=False`` and a supported disturbance)."""
+        return self._fast is not None and _dist_mode(self.disturbance) is not None
 
     # ------------------------------------------------------------------------------------ state
     def reset(
@@ -165,6 +258,8 @@ class ClosedLoop:
         self.nominal.set_fuel(self.tank.remaining)
         self._plant_fuel = self.tank.remaining
         self.controller.reset()
+        if self._fast is not None:
+            self._sync_fast()
         self.reference.reset(self.q, self.v)
         if seed is not None:
             self.seed = seed
@@ -186,6 +281,10 @@ class ClosedLoop:
     # ------------------------------------------------------------------------------------ stepping
     def step(self, qdot_cmd: np.ndarray, log: bool = False) -> StepResult:
         """Advance one agent step towards the velocity command ``qdot_cmd`` (12,) (module docstring)."""
+        if self._fast is not None and not log:
+            mode = _dist_mode(self.disturbance)
+            if mode is not None:
+                return self._step_fast(qdot_cmd, mode)
         self.reference.set_command(qdot_cmd)
         ctrl, plant, ref, tank = self.controller, self.plant, self.reference, self.tank
         dt, n = self.inner_dt, self.n_inner
@@ -277,9 +376,98 @@ class ClosedLoop:
             log=rec if log else None,
         )
 
+    def _step_fast(self, qdot_cmd: np.ndarray, mode: int) -> StepResult:
+        """:meth:`step` through the compiled loop (same state updates, same result)."""
+        ref, ctrl, tank, plant = self.reference, self.controller, self.tank, self.plant
+        ref.set_command(qdot_cmd)
+        n, dt = self.n_inner, self.inner_dt
+        if mode:
+            dist, q0, k0 = self.disturbance, self.q, self._n_step
+            w = np.array([dist(self.t if k == 0 else (k0 + k) * dt, q0) for k in range(n)], dtype=float)
+        else:
+            w = _NO_DIST
+        lo, hi = ctrl.base_mass_bounds
+        com = plant._base_com
+        prm = np.array(
+            [
+                ctrl.base_mass_estimate,
+                ctrl.m0,
+                lo,
+                hi,
+                ctrl.adaptation_gain,
+                1.0 if ctrl.anti_windup else 0.0,
+                ctrl._c,
+                ctrl._fmax,
+                ctrl._nmax,
+                ctrl._tmax,
+                tank.remaining,
+                tank.used,
+                self._plant_fuel,
+                self.fuel_update_tol,
+                tank.isp,
+                tank.lever_arm,
+                G0,
+                plant.params.base_dry_mass,
+                plant._unit_cube_inertia[0, 0],
+                com[0],
+                com[1],
+                com[2],
+                dt,
+                n,
+                1.0 if self.tracking == "DCT" else 0.0,
+            ]
+        )
+        fuel0 = tank.used
+        out = self._fast.step(
+            self.q, self.v, ref._Q, ref._V, ref._A, ref._offset, ctrl.integral, ctrl._W, prm, w, mode
+        )
+        status, q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, sat = out[:13]
+        q_d, qd_d, cw, cv, saturated = out[13:]
+        (m_hat, remaining, used, plant_fuel, _, k_done, f0, f1, f2, n0, n1, n2) = scal.tolist()
+        ctrl.base_mass_estimate = m_hat
+        ctrl.integral, ctrl.e, ctrl.s, ctrl.tau_unsat = integral, e, s, tau_unsat
+        ctrl.saturated = sat if sat.any() else _NO_SAT
+        ctrl.force, ctrl.torque = [f0, f1, f2], [n0, n1, n2]
+        ctrl._q = None
+        tank.remaining, tank.used = remaining, used
+        if plant_fuel != self._plant_fuel:
+            plant.set_fuel(plant_fuel)
+            self._plant_fuel = plant_fuel
+        k_done = int(k_done)
+        ref._offset = offset
+        ref._k = k_done
+        self._n_step += k_done
+        self.t = self._n_step * dt
+        if status == 1:
+            raise np.linalg.LinAlgError("nominal base inertia D_sc is not positive definite")
+        if status == 2:
+            raise FloatingPointError(f"closed loop diverged: q={q}, v={v}")
+        self.q, self.v, self.tau = q, v, tau
+        return StepResult(
+            q=q.copy(),
+            v=v.copy(),
+            q_d=q_d,
+            qdot_d=qd_d,
+            tracking_error=q - q_d,
+            fuel_used_step=used - fuel0,
+            fuel_used=used,
+            fuel_remaining=remaining,
+            tau=tau.copy(),
+            effort=effort,
+            effort_max=effort_max,
+            saturated=bool(saturated),
+            coupling_wrench=cw,
+            coupling_velocity=cv,
+            base_mass_estimate=m_hat,
+            base_mass=plant.base_mass,
+            t=self.t,
+            log=None,
+        )
+
     # ------------------------------------------------------------------------------------ pickling
     def __getstate__(self):
         state = self.__dict__.copy()
+        state["_fast"] = None
         mdl = self.plant.model
         state["_plant_inertias"] = [(float(y.mass), y.lever.copy(), y.inertia.copy()) for y in mdl.inertias]
         return state
@@ -291,6 +479,62 @@ class ClosedLoop:
             mdl = self.plant.model
             for j, (m, c, i) in enumerate(inertias):
                 mdl.inertias[j] = pin.Inertia(m, c, i)
+        self.__dict__.setdefault("fast", None)
+        self._fast = self._make_fast()
+        if self._fast is not None:
+            self._sync_fast()
+
+
+def _build_fast(mod, nominal: RobotModel, plant: RobotModel):
+    """A ``_fastloop.FastLoop`` with the joints of ``nominal``, or None for an unsupported structure.
+
+    The compiled models are checked against Pinocchio's Python bindings at a random state (CRBA, RNEA and
+    ABA of both models, once the inertias are copied), so a model the transcription gets wrong is never
+    used.
+    """
+    mdl = nominal.model
+    pm = plant.model
+    if pm.njoints != mdl.njoints or list(pm.parents) != list(mdl.parents):
+        return None
+    kinds, parents, placements, axes = [], [], [], []
+    for i in range(1, mdl.njoints):
+        j = mdl.joints[i]
+        name = j.shortname()
+        if i == 1:
+            if name != "JointModelComposite" or j.nq != 6:
+                return None
+            kind, axis = 0, np.zeros(3)
+        elif name in _JOINT_KINDS:
+            kind = _JOINT_KINDS[name]
+            axis = np.array(j.extract().axis, dtype=float) if kind == 4 else np.zeros(3)
+        else:
+            return None
+        if not np.array_equal(mdl.jointPlacements[i].homogeneous, pm.jointPlacements[i].homogeneous):
+            return None
+        kinds.append(kind)
+        parents.append(int(mdl.parents[i]))
+        placements.append(np.array(mdl.jointPlacements[i].homogeneous))
+        axes.append(axis)
+    try:
+        fast = mod.FastLoop(kinds, parents, placements, axes)
+    except (ValueError, RuntimeError):
+        return None
+    rng = np.random.default_rng(0)
+    q, v, tau = rng.uniform(-0.5, 0.5, (3, NQ))
+    for flag, m in ((True, plant), (False, nominal)):
+        ys = list(m.model.inertias)
+        fast.set_inertias(
+            flag, [float(y.mass) for y in ys], [np.array(y.lever) for y in ys], [y.inertia for y in ys]
+        )
+        checks = (
+            (fast.aba(flag, q, v, tau), pin.aba(m.model, m.data, q, v, tau)),
+            (fast.crba(flag, q), pin.crba(m.model, m.data, q)),
+            (fast.nle(flag, q, v), pin.nonLinearEffects(m.model, m.data, q, v)),
+        )
+        for got, want in checks:
+            if not np.allclose(got, want, rtol=1e-12, atol=1e-12):
+                return None
+    return fast
 
 
 def _phys_to_generalized(w: np.ndarray, q: np.ndarray) -> np.ndarray:

@@ -1,0 +1,649 @@
+// Compiled inner loop of cfsr_gym.simulation.ClosedLoop.step (issue 10: env speed).
+//
+// One call runs the n inner steps of one agent step: reference sample, DCT coupling reference,
+// adaptive H-infinity controller (cfsr_gym/controller.py HInfController.compute, saturation,
+// anti-windup, adaptation, empty-tank branch), fuel burn (cfsr_gym/fuel.py), plant base inertia
+// following the fuel (RobotModel.set_fuel), disturbance mapping and RK4 with Pinocchio's ABA.
+// It is a transcription of the Python reference path, operation by operation; the Python path stays
+// the reference and tests/test_fastpath.py proves the two equal.
+//
+// The Pinocchio models are rebuilt here from the Python models (joint types, placements, inertias), and
+// every call goes to the explicit template instantiations of libpinocchio_default.so (the library the
+// Python bindings use), through Eigen::Ref<const VectorXd> arguments.
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include "pinocchio/algorithm/aba.hpp"
+#include "pinocchio/algorithm/crba.hpp"
+#include "pinocchio/algorithm/rnea.hpp"
+#include "pinocchio/multibody.hpp"
+
+namespace py = pybind11;
+namespace pin = pinocchio;
+
+using Eigen::Matrix3d;
+using Eigen::MatrixXd;
+using Eigen::Vector3d;
+using Eigen::VectorXd;
+using RefV = Eigen::Ref<const VectorXd>;
+using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+using Model = pin::Model;
+using Data = pin::Data;
+
+namespace {
+
+constexpr int NQ = 12;
+
+const VectorXd & call_aba(const Model & m, Data & d, const RefV & q, const RefV & v, const RefV & tau)
+{
+  return pin::aba<double, 0, pin::JointCollectionDefaultTpl, RefV, RefV, RefV>(
+    m, d, q, v, tau, pin::Convention::LOCAL);
+}
+
+const VectorXd & call_nle(const Model & m, Data & d, const RefV & q, const RefV & v)
+{
+  return pin::nonLinearEffects<double, 0, pin::JointCollectionDefaultTpl, RefV, RefV>(m, d, q, v);
+}
+
+const VectorXd & call_rnea(const Model & m, Data & d, const RefV & q, const RefV & v, const RefV & a)
+{
+  return pin::rnea<double, 0, pin::JointCollectionDefaultTpl, RefV, RefV, RefV>(m, d, q, v, a);
+}
+
+// (The wrappers have their own names: with a VectorXd argument, argument-dependent lookup would prefer
+// Pinocchio's templates to the Eigen::Ref overloads and instantiate them here.)
+// pin.crba as the Python binding returns it: both triangles filled.
+MatrixXd call_crba(const Model & m, Data & d, const RefV & q)
+{
+  pin::crba<double, 0, pin::JointCollectionDefaultTpl, RefV>(m, d, q, pin::Convention::LOCAL);
+  MatrixXd out = d.M;
+  out.triangularView<Eigen::StrictlyLower>() = out.transpose().triangularView<Eigen::StrictlyLower>();
+  return out;
+}
+
+// Lower Cholesky of an SPD 6x6 (false, like LAPACK's info != 0, on a non-positive or NaN pivot).
+bool cholesky(const Eigen::Matrix<double, 6, 6> & a, Eigen::Matrix<double, 6, 6> & l)
+{
+  l.setZero();
+  for (int j = 0; j < 6; ++j)
+  {
+    double s = a(j, j);
+    for (int k = 0; k < j; ++k)
+      s -= l(j, k) * l(j, k);
+    if (!(s > 0.0))
+      return false;
+    const double ljj = std::sqrt(s);
+    l(j, j) = ljj;
+    for (int i = j + 1; i < 6; ++i)
+    {
+      double t = a(i, j);
+      for (int k = 0; k < j; ++k)
+        t -= l(i, k) * l(j, k);
+      l(i, j) = t / ljj;
+    }
+  }
+  return true;
+}
+
+Eigen::Matrix<double, 6, 1>
+chol_solve(const Eigen::Matrix<double, 6, 6> & l, const Eigen::Matrix<double, 6, 1> & b)
+{
+  Eigen::Matrix<double, 6, 1> y;
+  for (int i = 0; i < 6; ++i)
+  {
+    double t = b(i);
+    for (int k = 0; k < i; ++k)
+      t -= l(i, k) * y(k);
+    y(i) = t / l(i, i);
+  }
+  Eigen::Matrix<double, 6, 1> x;
+  for (int i = 5; i >= 0; --i)
+  {
+    double t = y(i);
+    for (int k = i + 1; k < 6; ++k)
+      t -= l(k, i) * x(k);
+    x(i) = t / l(i, i);
+  }
+  return x;
+}
+
+// E(phi) of conventions.euler_zyx_rate_matrix (phi = [z, y, x]) and its derivative along rates w.
+Matrix3d euler_e(double sz, double cz, double sy, double cy)
+{
+  Matrix3d e;
+  e << 0.0, -sz, cz * cy, 0.0, cz, sz * cy, 1.0, 0.0, -sy;
+  return e;
+}
+
+struct Trig
+{
+  double sz, cz, sy, cy, wz, wy, vx;
+};
+
+// Joint description from Python: kind 0 = root (Translation + SphericalZYX composite), 1/2/3 = RX/RY/RZ,
+// 4 = RevoluteUnaligned(axis).
+Model build_model(
+  const std::vector<int> & kinds,
+  const std::vector<int> & parents,
+  const std::vector<Eigen::Matrix4d> & placements,
+  const std::vector<Vector3d> & axes)
+{
+  Model model;
+  for (std::size_t i = 0; i < kinds.size(); ++i)
+  {
+    const Eigen::Matrix4d & h = placements[i];
+    pin::SE3 m(Matrix3d(h.block<3, 3>(0, 0)), Vector3d(h.block<3, 1>(0, 3)));
+    const std::string name = "j" + std::to_string(i + 1);
+    const pin::JointIndex parent = static_cast<pin::JointIndex>(parents[i]);
+    switch (kinds[i])
+    {
+    case 0: {
+      pin::JointModelComposite root(2);
+      root.addJoint(pin::JointModelTranslation());
+      root.addJoint(pin::JointModelSphericalZYX());
+      model.addJoint(parent, root, m, name);
+      break;
+    }
+    case 1:
+      model.addJoint(parent, pin::JointModelRX(), m, name);
+      break;
+    case 2:
+      model.addJoint(parent, pin::JointModelRY(), m, name);
+      break;
+    case 3:
+      model.addJoint(parent, pin::JointModelRZ(), m, name);
+      break;
+    case 4:
+      model.addJoint(parent, pin::JointModelRevoluteUnaligned(axes[i]), m, name);
+      break;
+    default:
+      throw std::invalid_argument("unsupported joint kind");
+    }
+  }
+  model.gravity.setZero();
+  return model;
+}
+
+class FastLoop
+{
+public:
+  Model plant, nom;
+  Data pd, nd;
+
+  FastLoop(
+    const std::vector<int> & kinds,
+    const std::vector<int> & parents,
+    const std::vector<Eigen::Matrix4d> & placements,
+    const std::vector<Vector3d> & axes)
+  : plant(build_model(kinds, parents, placements, axes))
+  , nom(plant)
+  , pd(plant)
+  , nd(nom)
+  {
+    if (plant.nq != NQ || plant.nv != NQ)
+      throw std::invalid_argument("the fast path needs nq = nv = 12");
+  }
+
+  // Copy every body inertia (mass, lever, 3x3 rotational inertia about the CoM) of one model.
+  void set_inertias(bool which_plant, const std::vector<double> & mass,
+                    const std::vector<Vector3d> & lever, const std::vector<Matrix3d> & inertia)
+  {
+    Model & m = which_plant ? plant : nom;
+    if (mass.size() != m.inertias.size())
+      throw std::invalid_argument("wrong number of inertias");
+    for (std::size_t j = 0; j < mass.size(); ++j)
+      m.inertias[j] = pin::Inertia(mass[j], lever[j], pin::Symmetric3(inertia[j]));
+  }
+
+  // Dynamics probes, for the equality checks against the Python bindings.
+  VectorXd py_aba(bool which_plant, const RefV & q, const RefV & v, const RefV & tau)
+  {
+    return which_plant ? call_aba(plant, pd, q, v, tau) : call_aba(nom, nd, q, v, tau);
+  }
+  MatrixXd py_crba(bool which_plant, const RefV & q)
+  {
+    return which_plant ? call_crba(plant, pd, q) : call_crba(nom, nd, q);
+  }
+  VectorXd py_nle(bool which_plant, const RefV & q, const RefV & v)
+  {
+    return which_plant ? call_nle(plant, pd, q, v) : call_nle(nom, nd, q, v);
+  }
+
+  // One agent step; see the Python driver (cfsr_gym.simulation.ClosedLoop._step_fast) for the argument
+  // layout. Returns (status, q, v, offset, integral, scalars, tau, effort, effort_max, e, s, tau_unsat,
+  // saturated_mask, q_d_end, qd_d_end, coupling_wrench, coupling_velocity, saturated_any).
+  py::tuple step(
+    const RefV & q_in,
+    const RefV & v_in,
+    const Eigen::Ref<const RowMat> & Qr,
+    const Eigen::Ref<const RowMat> & Vr,
+    const Eigen::Ref<const RowMat> & Ar,
+    const RefV & offset_in,
+    const RefV & integral_in,
+    const Eigen::Ref<const RowMat> & W,
+    const RefV & prm,
+    const Eigen::Ref<const RowMat> & dist,
+    int dist_mode)
+  {
+    // prm: 0 m_hat, 1 m0, 2 lo, 3 hi, 4 gain, 5 anti_windup, 6 c, 7 fmax, 8 nmax, 9 tmax,
+    //      10 remaining, 11 used, 12 plant_fuel, 13 fuel_tol, 14 isp, 15 lever_arm, 16 g0,
+    //      17 plant_dry_mass, 18 plant_unit_inertia, 19-21 plant_base_com, 22 dt, 23 n, 24 dct
+    double mhat = prm[0];
+    const double m0 = prm[1], lo = prm[2], hi = prm[3], gain = prm[4];
+    const bool anti_windup = prm[5] != 0.0;
+    const double c = prm[6], fmax = prm[7], nmax = prm[8], tmax = prm[9];
+    double remaining = prm[10], used = prm[11], plant_fuel = prm[12];
+    const double fuel_tol = prm[13], isp = prm[14], lever_arm = prm[15], g0 = prm[16];
+    const double dry = prm[17], unit = prm[18];
+    const Vector3d base_com(prm[19], prm[20], prm[21]);
+    const double dt = prm[22];
+    const int n = static_cast<int>(prm[23]);
+    const bool dct = prm[24] != 0.0;
+    const double lever_h = 1e-7;
+    const int base_joint = 1;
+
+    auto set_plant_base = [&](double fuel) {
+      const double mass = dry + std::max(fuel, 0.0);
+      const Matrix3d rot = Matrix3d::Identity() * unit * mass;
+      plant.inertias[base_joint] = pin::Inertia(mass, base_com, pin::Symmetric3(rot));
+    };
+    set_plant_base(plant_fuel);
+
+    VectorXd q = q_in, v = v_in;
+    Eigen::Matrix<double, 6, 1> offset = offset_in;
+    VectorXd integral = integral_in;
+    VectorXd tau = VectorXd::Zero(NQ), tau_unsat = VectorXd::Zero(NQ), e = VectorXd::Zero(NQ),
+             s = VectorXd::Zero(NQ), effort = VectorXd::Zero(NQ), effort_max = VectorXd::Zero(NQ);
+    Eigen::Array<bool, NQ, 1> sat_mask = Eigen::Array<bool, NQ, 1>::Constant(false);
+    bool saturated_any = false;
+    int status = 0, k_done = 0;
+    double ctrl_force[3] = {0.0, 0.0, 0.0}, ctrl_torque[3] = {0.0, 0.0, 0.0};
+    VectorXd x36(3 * NQ), r(3 * NQ), wgen(NQ), ttot(NQ);
+    VectorXd k1v(NQ), k2v(NQ), k3v(NQ), k4v(NQ), k2q(NQ), k3q(NQ), k4q(NQ), qq(NQ);
+
+    for (int k = 0; k < n; ++k)
+    {
+      // --- reference
+      VectorXd q_d = Qr.row(k).transpose();
+      q_d.head<6>() += offset;
+      VectorXd qd_d = Vr.row(k).transpose();
+      VectorXd qdd_d = Ar.row(k).transpose();
+      // --- prepare (nominal model at the measured state)
+      const MatrixXd D0 = call_crba(nom, nd, q);
+      Trig tr{std::sin(q[3]), std::cos(q[3]), std::sin(q[4]), std::cos(q[4]), v[3], v[4], v[5]};
+      Eigen::Matrix<double, 6, 1> off = Eigen::Matrix<double, 6, 1>::Zero();
+      if (dct)
+      {
+        Eigen::Matrix<double, 6, 1> acc;
+        if (!coupling_reference(D0, q, v, tr, mhat, m0, c, qd_d.tail<6>(), qdd_d.tail<6>(), off, acc))
+        {
+          status = 1;
+          break;
+        }
+        qd_d.head<6>() += off;
+        qdd_d.head<6>() += acc;
+      }
+      // --- controller
+      const bool base_actuated = !(remaining <= 0.0);
+      e = q - q_d;
+      const VectorXd edot = v - qd_d;
+      x36 << edot, e, integral;
+      r.noalias() = W * x36;
+      const VectorXd a = qdd_d - r.head<NQ>();
+      const VectorXd pe = r.segment<NQ>(NQ);
+      const VectorXd qd_r = qd_d - pe;
+      s = edot + pe;
+      VectorXd hp = call_nle(nom, nd, q, v + qd_r);
+      VectorXd cor = (hp - call_nle(nom, nd, q, v - qd_r)) * 0.25;
+      tau.noalias() = D0 * a;
+      tau += cor;
+      const double dm = mhat - m0;
+      if (dm != 0.0)
+      {
+        double bt[6];
+        base_term(tr, c, a, qd_r, bt);
+        for (int i = 0; i < 6; ++i)
+          tau[i] += dm * bt[i];
+      }
+      if (!base_actuated)
+      {
+        const MatrixXd d = mass_matrix(D0, tr, dm, c);
+        const Eigen::Matrix<double, 6, 6> dsc = d.topLeftCorner<6, 6>();
+        const Eigen::Matrix<double, 6, 1> sol = dsc.partialPivLu().solve(tau.head<6>());
+        tau.tail<6>() -= d.topRightCorner<6, 6>().transpose() * sol;
+        tau.head<6>().setZero();
+      }
+      tau_unsat = tau;
+      VectorXd out = tau;
+      bool sat_base = false, sat_joint = false;
+      double f0 = tau[0], f1 = tau[1], f2 = tau[2];
+      if (std::abs(f0) > fmax || std::abs(f1) > fmax || std::abs(f2) > fmax)
+      {
+        sat_base = true;
+        f0 = std::min(std::max(f0, -fmax), fmax);
+        f1 = std::min(std::max(f1, -fmax), fmax);
+        f2 = std::min(std::max(f2, -fmax), fmax);
+        out[0] = f0;
+        out[1] = f1;
+        out[2] = f2;
+      }
+      const double sz = tr.sz, cz = tr.cz, sy = tr.sy, cy = tr.cy;
+      const double tz = tau[3], ty = tau[4], tx = tau[5];
+      double nx = (sy * cz * tz + cz * tx) / cy - sz * ty;
+      double ny = (sy * sz * tz + sz * tx) / cy + cz * ty;
+      double nz = tz;
+      if (std::abs(nx) > nmax || std::abs(ny) > nmax || std::abs(nz) > nmax)
+      {
+        sat_base = true;
+        nx = std::min(std::max(nx, -nmax), nmax);
+        ny = std::min(std::max(ny, -nmax), nmax);
+        nz = std::min(std::max(nz, -nmax), nmax);
+        out[3] = nz;
+        out[4] = -sz * nx + cz * ny;
+        out[5] = cz * cy * nx + sz * cy * ny - sy * nz;
+      }
+      double jmax = tau[6], jmin = tau[6];
+      for (int i = 7; i < NQ; ++i)
+      {
+        // Python's max()/min() over the list: NaN-propagation follows the comparison order.
+        if (tau[i] > jmax)
+          jmax = tau[i];
+        if (tau[i] < jmin)
+          jmin = tau[i];
+      }
+      if (jmax > tmax || jmin < -tmax)
+      {
+        sat_joint = true;
+        for (int i = 6; i < NQ; ++i)
+          out[i] = std::min(std::max(out[i], -tmax), tmax);
+      }
+      double force[3] = {f0, f1, f2};
+      double torque[3] = {nx, ny, nz};
+      if (!base_actuated)
+      {
+        sat_base = true;
+        for (int i = 0; i < 3; ++i)
+          force[i] = torque[i] = 0.0;
+      }
+      sat_mask.setConstant(false);
+      if (sat_base)
+      {
+        for (int i = 0; i < 3; ++i)
+          sat_mask[i] = base_actuated ? (std::abs(tau[i]) > fmax) : true;
+        for (int i = 3; i < 6; ++i)
+          sat_mask[i] = true;
+      }
+      if (sat_joint)
+        for (int i = 6; i < NQ; ++i)
+          sat_mask[i] = std::abs(tau[i]) > tmax;
+      // adaptation and integral
+      if (gain > 0 && !(anti_windup && sat_base))
+      {
+        const VectorXd qdd_r = qdd_d - r.tail<NQ>();
+        double y[6];
+        base_term(tr, c, qdd_r, qd_r, y);
+        const double ys = y[0] * s[0] + y[1] * s[1] + y[2] * s[2] + y[3] * s[3] + y[4] * s[4] + y[5] * s[5];
+        const double m = mhat - gain * ys * dt;
+        mhat = std::min(std::max(m, lo), hi);
+      }
+      if (anti_windup && (sat_base || sat_joint))
+      {
+        for (int i = 0; i < NQ; ++i)
+          integral[i] = integral[i] + (sat_mask[i] ? 0.0 : e[i]) * dt;
+      }
+      else
+        integral = integral + e * dt;
+      tau = out;
+      for (int i = 0; i < 3; ++i)
+      {
+        ctrl_force[i] = force[i];
+        ctrl_torque[i] = torque[i];
+      }
+      // --- fuel
+      const double ff = std::abs(force[0]) + std::abs(force[1]) + std::abs(force[2]);
+      const double fn = std::abs(torque[0]) + std::abs(torque[1]) + std::abs(torque[2]);
+      const double demand = (ff + fn / lever_arm) / (isp * g0) * dt;
+      double scale = 1.0;
+      if (demand > 0.0)
+      {
+        if (demand <= remaining)
+        {
+          remaining -= demand;
+          used += demand;
+        }
+        else
+        {
+          scale = remaining / demand;
+          used += remaining;
+          remaining = 0.0;
+        }
+      }
+      if (scale < 1.0)
+      {
+        for (int i = 0; i < 6; ++i)
+          tau[i] *= scale;
+        for (int i = 0; i < 3; ++i)
+        {
+          force[i] *= scale;
+          torque[i] *= scale;
+        }
+      }
+      if (plant_fuel - remaining >= fuel_tol)
+      {
+        set_plant_base(remaining);
+        plant_fuel = remaining;
+      }
+      // --- disturbance (precomputed physical or generalized values, held over the inner step)
+      if (dist_mode != 0)
+      {
+        wgen = dist.row(k).transpose();
+        if (dist_mode == 1)
+        {
+          const double dsz = std::sin(q[3]), dcz = std::cos(q[3]);
+          const double dsy = std::sin(q[4]), dcy = std::cos(q[4]);
+          const double wx = wgen[3], wy = wgen[4], wzz = wgen[5];
+          wgen[3] = wzz;
+          wgen[4] = -dsz * wx + dcz * wy;
+          wgen[5] = dcz * dcy * wx + dsz * dcy * wy - dsy * wzz;
+        }
+      }
+      for (int i = 0; i < 3; ++i)
+      {
+        effort[i] = force[i];
+        effort[3 + i] = torque[i];
+      }
+      effort.tail<6>() = tau.tail<6>();
+      for (int i = 0; i < NQ; ++i)
+      {
+        const double ax = std::abs(effort[i]);
+        // np.maximum: NaN propagates from either side
+        if (std::isnan(ax) || ax > effort_max[i])
+          effort_max[i] = ax;
+      }
+      saturated_any = saturated_any || sat_mask.any();
+      // --- plant RK4 (dynamics.RobotModel.rk4_step)
+      if (dist_mode != 0)
+        ttot = tau + wgen;
+      else
+        ttot = tau;
+      k1v = call_aba(plant, pd, q, v, ttot);
+      const VectorXd & k1q = v;
+      k2q = v + 0.5 * dt * k1v;
+      qq = q + 0.5 * dt * k1q;
+      k2v = call_aba(plant, pd, qq, k2q, ttot);
+      k3q = v + 0.5 * dt * k2v;
+      qq = q + 0.5 * dt * k2q;
+      k3v = call_aba(plant, pd, qq, k3q, ttot);
+      k4q = v + dt * k3v;
+      qq = q + dt * k3q;
+      k4v = call_aba(plant, pd, qq, k4q, ttot);
+      VectorXd q_new = q + dt / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q);
+      VectorXd v_new = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+      q = q_new;
+      v = v_new;
+      // --- reference advance
+      if (dct)
+        offset += dt * off;
+      k_done = k + 1;
+    }
+
+    // --- end of the agent step: plant inertia, reference and coupling outputs at the final state
+    VectorXd q_d_end = Qr.row(n).transpose();
+    VectorXd qd_d_end = Vr.row(n).transpose();
+    VectorXd cw = VectorXd::Zero(6), cv = VectorXd::Zero(6);
+    if (status == 0)
+    {
+      if (plant_fuel != remaining)
+      {
+        set_plant_base(remaining);
+        plant_fuel = remaining;
+      }
+      q_d_end.head<6>() += offset;
+      const bool finite = q.allFinite() && v.allFinite();
+      if (!finite)
+        status = 2;
+      else
+      {
+        if (dct)
+        {
+          const MatrixXd D0 = call_crba(nom, nd, q);
+          Trig tr{std::sin(q[3]), std::cos(q[3]), std::sin(q[4]), std::cos(q[4]), v[3], v[4], v[5]};
+          Eigen::Matrix<double, 6, 1> vel, acc;
+          const VectorXd th = qd_d_end.tail<6>();
+          if (!coupling_reference(D0, q, v, tr, mhat, m0, c, th, th, vel, acc))
+            status = 1;
+          else
+            qd_d_end.head<6>() += vel;
+        }
+        if (status == 0)
+        {
+          const VectorXd acc = call_aba(plant, pd, q, v, tau);
+          VectorXd a = VectorXd::Zero(NQ);
+          a.tail<6>() = acc.tail<6>();
+          cw = -call_rnea(plant, pd, q, v, a).head<6>();
+          const MatrixXd d = call_crba(plant, pd, q);
+          const Eigen::Matrix<double, 6, 6> dsc = d.topLeftCorner<6, 6>();
+          const Eigen::Matrix<double, 6, 1> rhs = d.topRightCorner<6, 6>() * v.tail<6>();
+          cv = -dsc.partialPivLu().solve(rhs);
+        }
+      }
+    }
+    VectorXd scal(12);
+    scal << mhat, remaining, used, plant_fuel, plant.inertias[base_joint].mass(), double(k_done),
+      ctrl_force[0], ctrl_force[1], ctrl_force[2], ctrl_torque[0], ctrl_torque[1], ctrl_torque[2];
+    py::array_t<bool> sat_out(NQ);
+    for (int i = 0; i < NQ; ++i)
+      sat_out.mutable_at(i) = sat_mask[i];
+    return py::make_tuple(
+      status, q, v, VectorXd(offset), integral, scal, tau, effort, effort_max, e, s, tau_unsat, sat_out,
+      q_d_end, qd_d_end, cw, cv, saturated_any);
+  }
+
+private:
+  // controller.HInfController._base_term: D_u x + C_u y (6 base entries, unit base mass).
+  static void base_term(const Trig & t, double c, const VectorXd & x, const VectorXd & y, double out[6])
+  {
+    const double sz = t.sz, cz = t.cz, sy = t.sy, cy = t.cy, wz = t.wz, wy = t.wy, vx = t.vx;
+    const double xz = x[3], xy = x[4], xx = x[5];
+    const double yz = y[3], yy = y[4], yx = y[5];
+    double w0 = -sz * xy + cz * cy * xx;
+    double w1 = cz * xy + sz * cy * xx;
+    double w2 = xz - sy * xx;
+    w0 += 0.5 * (-cz * wz * yy + (-sz * wz * cy - cz * sy * wy) * yx);
+    w1 += 0.5 * (-sz * wz * yy + (cz * wz * cy - sz * sy * wy) * yx);
+    w2 += 0.5 * (-cy * wy * yx);
+    w0 += 0.5 * (-cz * yz * wy + (-sz * yz * cy - cz * sy * yy) * vx);
+    w1 += 0.5 * (-sz * yz * wy + (cz * yz * cy - sz * sy * yy) * vx);
+    w2 += 0.5 * (-cy * yy * vx);
+    out[0] = x[0];
+    out[1] = x[1];
+    out[2] = x[2];
+    out[3] = c * w2;
+    out[4] = c * (-sz * w0 + cz * w1);
+    out[5] = c * (cz * cy * w0 + sz * cy * w1 - sy * w2);
+  }
+
+  // controller.HInfController.mass_matrix
+  static MatrixXd mass_matrix(const MatrixXd & D0, const Trig & t, double dm, double c)
+  {
+    MatrixXd d = D0;
+    if (dm != 0.0)
+    {
+      const Matrix3d e = euler_e(t.sz, t.cz, t.sy, t.cy);
+      for (int i = 0; i < 3; ++i)
+        d(i, i) += dm;
+      const Matrix3d ete = e.transpose() * e;
+      d.block<3, 3>(3, 3) += (dm * c) * ete;
+    }
+    return d;
+  }
+
+  // controller.HInfController.coupling_reference: (K theta_dot, d/dt(K theta_dot)); false if D_sc is not
+  // positive definite.
+  bool coupling_reference(
+    const MatrixXd & D0, const VectorXd & q, const VectorXd & v, const Trig & t, double mhat, double m0,
+    double c, const VectorXd & theta_dot, const VectorXd & theta_ddot, Eigen::Matrix<double, 6, 1> & vel,
+    Eigen::Matrix<double, 6, 1> & acc)
+  {
+    const double h = 1e-7;
+    Eigen::Matrix<double, 6, 6> d_sc = D0.topLeftCorner<6, 6>();
+    const Eigen::Matrix<double, 6, 6> d_scm = D0.topRightCorner<6, 6>();
+    const VectorXd qh = q + h * v;
+    const MatrixXd Dh = call_crba(nom, nd, qh);
+    Eigen::Matrix<double, 6, NQ> ddot = (Dh.topRows<6>() - D0.topRows<6>()) * (1.0 / h);
+    const double dm = mhat - m0;
+    if (dm != 0.0)
+    {
+      const double sz = t.sz, cz = t.cz, sy = t.sy, cy = t.cy, wz = t.wz, wy = t.wy;
+      const Matrix3d e = euler_e(sz, cz, sy, cy);
+      Matrix3d edot;
+      edot << 0.0, -cz * wz, -sz * wz * cy - cz * sy * wy, 0.0, -sz * wz, cz * wz * cy - sz * sy * wy, 0.0,
+        0.0, -cy * wy;
+      d_sc(0, 0) += dm;
+      d_sc(1, 1) += dm;
+      d_sc(2, 2) += dm;
+      const Matrix3d ete0 = e.transpose() * e;
+      d_sc.block<3, 3>(3, 3) += (dm * c) * ete0;
+      const Matrix3d eted = e.transpose() * edot;
+      const Matrix3d ete = (dm * c) * eted;
+      const Matrix3d sym = ete + ete.transpose();
+      ddot.block<3, 3>(3, 3) += sym;
+    }
+    Eigen::Matrix<double, 6, 6> l;
+    if (!cholesky(d_sc, l))
+      return false;
+    const Eigen::Matrix<double, 6, 1> b1 = d_scm * theta_dot;
+    vel = -chol_solve(l, b1);
+    const Eigen::Matrix<double, 6, 1> b2 =
+      d_scm * theta_ddot + ddot.leftCols<6>() * vel + ddot.rightCols<6>() * theta_dot;
+    acc = -chol_solve(l, b2);
+    return true;
+  }
+};
+
+} // namespace
+
+PYBIND11_MODULE(_fastloop, m)
+{
+  m.doc() = "Compiled inner loop of cfsr_gym.simulation.ClosedLoop (see fastloop.cpp)";
+  m.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;
+  py::class_<FastLoop>(m, "FastLoop")
+    .def(
+      py::init<
+        const std::vector<int> &, const std::vector<int> &, const std::vector<Eigen::Matrix4d> &,
+        const std::vector<Vector3d> &>(),
+      py::arg("kinds"), py::arg("parents"), py::arg("placements"), py::arg("axes"))
+    .def("set_inertias", &FastLoop::set_inertias)
+    .def("aba", &FastLoop::py_aba)
+    .def("crba", &FastLoop::py_crba)
+    .def("nle", &FastLoop::py_nle)
+    .def("step", &FastLoop::step);
+}

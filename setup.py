@@ -1,0 +1,69 @@
+"""Build of the optional compiled inner loop ``cfsr_gym._fastloop`` (cfsr_gym/_ext/fastloop.cpp).
+
+Everything else is configured in pyproject.toml. The extension compiles against the Pinocchio and Eigen
+headers of the ``pin`` and ``cmeel-eigen`` wheels (build requirements, installed by pip in the build
+environment under ``site-packages/cmeel.prefix``) and links ``libpinocchio_default.so``, which the
+``pinocchio`` package loads at import (``cfsr_gym.simulation`` imports it first). If the build fails
+(no C++ compiler, headers missing) the package still installs and runs the Python path
+(``optional=True``; ``cfsr_gym.simulation.fast_path_available()`` says which).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from setuptools import Extension, setup
+
+
+def _cmeel_dir(*parts: str) -> Path | None:
+    """First ``<sys.path entry>/cmeel.prefix/<parts>`` that exists (build env first, then the user's)."""
+    for p in sys.path:
+        d = Path(p, "cmeel.prefix", *parts)
+        if d.exists():
+            return d
+    return None
+
+
+def _extensions() -> list[Extension]:
+    try:
+        import pybind11
+    except ImportError:
+        print("cfsr-gym: pybind11 missing, building without the compiled inner loop", file=sys.stderr)
+        return []
+    pin_inc = _cmeel_dir("include", "pinocchio")
+    eigen_inc = _cmeel_dir("include", "eigen3", "Eigen")
+    lib = _cmeel_dir("lib", "libpinocchio_default.so")
+    if pin_inc is None or eigen_inc is None or lib is None:
+        print(
+            "cfsr-gym: Pinocchio or Eigen headers not found (build requirements pin, cmeel-eigen); "
+            "building without the compiled inner loop",
+            file=sys.stderr,
+        )
+        return []
+    return [
+        Extension(
+            "cfsr_gym._fastloop",
+            sources=["cfsr_gym/_ext/fastloop.cpp"],
+            include_dirs=[pybind11.get_include(), str(pin_inc.parent), str(eigen_inc.parent)],
+            library_dirs=[str(lib.parent)],
+            libraries=["pinocchio_default"],
+            define_macros=[
+                # the compile definitions of Pinocchio's CMake target (pinocchioTargets.cmake)
+                ("BOOST_MPL_LIMIT_LIST_SIZE", "30"),
+                ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
+                ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None),
+                ("BOOST_FUSION_INVOKE_MAX_ARITY", "12"),
+                # use the explicit template instantiations of libpinocchio_default.so
+                ("PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION", None),
+                ("NDEBUG", None),
+            ],
+            # -O2 and no debug info keep the one heavy translation unit to about a minute
+            extra_compile_args=["-std=c++17", "-O2", "-g0", "-fvisibility=hidden"],
+            language="c++",
+            optional=True,
+        )
+    ]
+
+
+setup(ext_modules=_extensions())
