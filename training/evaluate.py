@@ -8,7 +8,11 @@ Usage::
 
 Every agent runs through the one function :func:`run_episode` (``agent.predict(obs, state,
 episode_start, deterministic=True)``), on ``gym.make(env_id, tracking=..., **env_kwargs)`` reset with the
-same seed. Episodes run in a process pool (``--workers``); each worker builds its own env and agent.
+same seed. Episodes run in a process pool (``--workers``) or, with ``--backend ray [--address ADDR]``, as one
+Ray task each on a local Ray instance or a cluster (:func:`run_tasks`); either way each worker builds its own
+env and agent in :func:`run_job`, so the outputs are the same for the same arguments. A job that fails (after
+Ray's ``--max-retries`` when its worker died) is reported on stderr and in ``failures.json``, the others are
+still written and the exit status is 1.
 
 Outputs in ``--output-dir``:
 
@@ -18,6 +22,7 @@ Outputs in ``--output-dir``:
 ``summary.md``           Markdown table per agent × env × tracking (:func:`summarize`); ``summary.csv``
 ``plots/``               d vs time per task, success and fuel bars, EE paths in 3-D, and per-agent
                          episode figures (paper Figs. 6–20 style) for the first task
+``failures.json``        only when jobs failed: each failed job and why
 =======================  ===========================================================================
 
 Metric definitions (per episode; the table averages them over episodes unless stated):
@@ -44,9 +49,13 @@ import json
 import math
 import os
 import re
+import socket
 import sys
 import time
+import traceback
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import ExitStack, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -378,6 +387,204 @@ def summary_markdown(summary: list[dict[str, Any]], title: str = "cfsr-gym evalu
 
 
 # --------------------------------------------------------------------------------------------------
+# Backends: this process, a local process pool, or Ray tasks (training.sweep uses them too)
+# --------------------------------------------------------------------------------------------------
+BACKENDS = ("local", "ray")
+#: Ray re-runs a task this many times when its worker process or node dies. A task that raises is not
+#: re-run: with its fixed seeds it would raise again.
+RAY_MAX_RETRIES = 3
+RAY_INSTALL = 'pip install -e ".[ray]"'
+
+
+@dataclass(frozen=True)
+class TaskFailure:
+    """A task that returned nothing: its index in the task list, the reason in one line, the full text."""
+
+    index: int
+    error: str
+    detail: str = ""
+
+
+def import_ray() -> Any:
+    """``ray``, imported only when the Ray backend is asked for; else a :class:`CLIError` saying how to get
+    it."""
+    try:
+        import ray
+    except ImportError:
+        raise CLIError(f"--backend ray needs Ray, which is not installed here: {RAY_INSTALL}") from None
+    return ray
+
+
+def _host_port(address: str) -> tuple[str, int] | None:
+    """(host, port) of a Ray address (``ray://`` client addresses too), or None when it names no port."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return None
+    return host.strip("[]") or "127.0.0.1", int(port)
+
+
+def check_ray_address(address: str, timeout: float = 5.0) -> None:
+    """A :class:`CLIError` unless something listens at ``address`` (``ray.init`` retries a dead address for
+    minutes before it gives up)."""
+    host_port = _host_port(address)
+    if host_port is None:
+        return
+    try:
+        with socket.create_connection(host_port, timeout=timeout):
+            pass
+    except OSError as exc:
+        raise CLIError(
+            f"--address {address}: no Ray cluster reachable there ({exc.strerror or exc}); start one with "
+            "`ray start --head` and pass its address (or --address auto on one of its nodes), or leave "
+            "--address out to start a local Ray instance"
+        ) from None
+
+
+#: On Linux Ray swaps a 127.0.0.1 node address for the machine's network address, and its servers listen
+#: on every interface; in its single-machine mode (its default on macOS and Windows) they listen on 127.0.0.1.
+RAY_SINGLE_MACHINE_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+@contextmanager
+def _loopback_only() -> Iterator[None]:
+    """Ray's single-machine mode while a local instance starts and runs (its processes inherit it), so no
+    other machine can reach it; restored afterwards. A Ray without that switch runs in its default mode."""
+    try:
+        from ray._private import ray_constants
+    except ImportError:  # pragma: no cover - a Ray that moved its constants
+        yield
+        return
+    old_env, old_flag = os.environ.get(RAY_SINGLE_MACHINE_ENV), ray_constants.ENABLE_RAY_CLUSTER
+    os.environ[RAY_SINGLE_MACHINE_ENV] = "0"
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = old_flag
+        if old_env is None:
+            os.environ.pop(RAY_SINGLE_MACHINE_ENV, None)
+        else:
+            os.environ[RAY_SINGLE_MACHINE_ENV] = old_env
+
+
+@contextmanager
+def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iterator[Any]:
+    """Ray, connected for the ``with`` block: to the cluster at ``address`` (``auto``: the cluster this node
+    joined with ``ray start``, or ``RAY_ADDRESS``) or, with no address, to a new local instance of
+    ``num_cpus`` CPUs (default: all) on 127.0.0.1 only, without the dashboard, shut down afterwards. A
+    process already connected (a test fixture, a notebook) keeps its connection, open."""
+    ray = import_ray()
+    if ray.is_initialized():
+        yield ray
+        return
+    with ExitStack() as stack:
+        if address in (None, "local"):
+            stack.enter_context(_loopback_only())
+            kwargs: dict[str, Any] = dict(
+                address="local", num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1"
+            )
+        else:
+            check_ray_address(address)
+            kwargs = dict(address=address)
+        try:
+            ray.init(**kwargs)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            where = f"--address {address}: cannot connect to Ray" if address else "cannot start Ray locally"
+            raise CLIError(f"{where} ({exc})") from None
+        try:
+            yield ray
+        finally:
+            ray.shutdown()
+
+
+def _describe(exc: BaseException) -> tuple[str, str]:
+    """(one line, full text) of a task's exception; Ray's RayTaskError carries the worker's as ``cause``."""
+    cause = getattr(exc, "cause", None)
+    head = cause if isinstance(cause, BaseException) else exc
+    first = (str(head).strip().splitlines() or [""])[0]
+    if type(exc).__module__.startswith("ray."):  # Ray's text holds the worker's traceback (in colour)
+        detail = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))
+    else:
+        detail = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+    return f"{type(head).__name__}: {first}", detail
+
+
+def _call(initializer: Callable[[], None] | None, fn: Callable[[Any], Any], item: Any) -> Any:
+    if initializer is not None:
+        initializer()
+    return fn(item)
+
+
+def run_tasks(
+    fn: Callable[[Any], Any],
+    items: Sequence[Any],
+    workers: int | None = 1,
+    backend: str = "local",
+    order: Sequence[int] | None = None,
+    progress: bool = True,
+    desc: str = "tasks",
+    unit: str = "task",
+    initializer: Callable[[], None] | None = None,
+    max_retries: int = RAY_MAX_RETRIES,
+    num_cpus: float = 1,
+) -> tuple[list[Any], list[TaskFailure]]:
+    """``fn(item)`` for every item, started in ``order`` (default: as given); returns the results in item
+    order (None where it failed) and the failures, each with its reason: a failure never stops the others.
+
+    ``local``: in this process when ``workers == 1`` or there is one item, else in a pool of ``workers``
+    spawned processes (each runs ``initializer`` first). ``ray``: one Ray task of ``num_cpus`` CPUs per item
+    (``initializer`` first), re-run up to ``max_retries`` times when its worker dies, at most ``workers`` in
+    flight (None: as many as the cluster's CPUs take); needs a connection (:func:`ray_session`).
+    ``fn`` and the items must be importable / picklable; a tqdm bar counts the finished ones.
+    """
+    from tqdm import tqdm
+
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    order = list(range(len(items))) if order is None else list(order)
+    results: list[Any] = [None] * len(items)
+    failures: list[TaskFailure] = []
+    bar = tqdm(total=len(items), desc=desc, unit=unit, disable=not progress)
+
+    def finish(i: int, get: Callable[[], Any]) -> None:
+        try:
+            results[i] = get()
+        except Exception as exc:  # noqa: BLE001 - reported with the task, the others go on
+            failures.append(TaskFailure(i, *_describe(exc)))
+        bar.update()
+
+    try:
+        if backend == "ray":
+            ray = import_ray()
+            remote = ray.remote(num_cpus=num_cpus, max_retries=max_retries)(_call)
+            remote = remote.options(name=getattr(fn, "__name__", "task"))
+            queue, pending = list(order), {}
+            while queue or pending:
+                while queue and (workers is None or len(pending) < workers):
+                    i = queue.pop(0)
+                    pending[remote.remote(initializer, fn, items[i])] = i
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    finish(pending.pop(ref), lambda ref=ref: ray.get(ref))
+        elif workers == 1 or len(items) <= 1:
+            if initializer is not None:
+                initializer()
+            for i in order:
+                finish(i, lambda i=i: fn(items[i]))
+        else:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn")  # a fresh interpreter: no forked torch/OpenMP state
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=initializer) as pool:
+                futures = {pool.submit(fn, items[i]): i for i in order}
+                for fut in as_completed(futures):
+                    finish(futures[fut], fut.result)
+    finally:
+        bar.close()
+    return results, sorted(failures, key=lambda f: f.index)
+
+
+# --------------------------------------------------------------------------------------------------
 # Jobs and the CLI
 # --------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -445,7 +652,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-kwargs", nargs="*", metavar="KEY:VALUE", help="extra gym.make kwargs")
     p.add_argument("--planner-kwargs", nargs="*", metavar="KEY:VALUE", help="NSGA2Planner kwargs")
     p.add_argument("--max-steps", type=int, default=None, help="cap episodes at N steps")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="parallel processes")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="episodes at a time (local: processes, default min(2, CPUs); ray: tasks in flight, default "
+        "as many as the cluster's CPUs)",
+    )
+    p.add_argument(
+        "--backend",
+        default="local",
+        choices=BACKENDS,
+        help="local: this machine's processes; ray: one Ray task per episode (pip install -e '.[ray]')",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="with --backend ray: the cluster (auto: the one this node joined; HOST:PORT: its head); "
+        "none: a local Ray instance on 127.0.0.1",
+    )
+    p.add_argument(
+        "--max-retries", type=int, default=RAY_MAX_RETRIES, help="Ray re-runs of an episode whose worker died"
+    )
     p.add_argument("-o", "--output-dir", default="eval_out", help="output folder")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -474,8 +702,12 @@ def build_jobs(args: argparse.Namespace) -> list[Job]:
         raise CLIError(f"seeds must be >= 0, got {seeds}")
     if args.max_steps is not None and args.max_steps < 1:
         raise CLIError(f"--max-steps must be >= 1, got {args.max_steps}")
-    if args.workers < 1:
+    if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
+    if args.address is not None and args.backend != "ray":
+        raise CLIError("--address needs --backend ray")
+    if args.max_retries < 0:
+        raise CLIError(f"--max-retries must be >= 0, got {args.max_retries}")
     if args.envs is None and seeds is None:
         tasks = list(DEFAULT_TASKS)
     else:
@@ -493,30 +725,53 @@ def build_jobs(args: argparse.Namespace) -> list[Job]:
     ]
 
 
-def run_jobs(jobs: list[Job], workers: int = 1, progress: bool = True) -> list[EpisodeLog]:
-    """Run the jobs (in a process pool when ``workers > 1``); logs come back in job order."""
-    from tqdm import tqdm
+@dataclass(frozen=True)
+class JobFailure:
+    """A job that produced no episode, and why (one line; ``detail``: the traceback)."""
 
-    results: list[dict | None] = [None] * len(jobs)
-    bar = tqdm(total=len(jobs), desc="episodes", unit="ep", disable=not progress)
-    if workers == 1 or len(jobs) == 1:
-        _init_worker()
-        for i, job in enumerate(jobs):
-            results[i] = run_job(job)
-            bar.update()
-    else:
-        import multiprocessing as mp
+    job: Job
+    error: str
+    detail: str = ""
 
-        # Long jobs (the planner) first, so the pool does not end waiting for one straggler.
-        order = sorted(range(len(jobs)), key=lambda i: jobs[i].agent != "planner")
-        ctx = mp.get_context("spawn")  # a fresh interpreter: no forked torch/OpenMP state
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
-            futures = {pool.submit(run_job, jobs[i]): i for i in order}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                bar.update()
-    bar.close()
-    return [EpisodeLog.from_dict(r) for r in results if r is not None]
+
+def job_label(job: Job) -> str:
+    return f"{job.agent} on {job.env_id} {job.tracking} seed {job.seed}"
+
+
+def run_jobs(
+    jobs: list[Job],
+    workers: int | None = 1,
+    progress: bool = True,
+    backend: str = "local",
+    max_retries: int = RAY_MAX_RETRIES,
+) -> tuple[list[EpisodeLog], list[JobFailure]]:
+    """Run the jobs (:func:`run_tasks`: in this process, a process pool of ``workers`` or Ray tasks); the logs
+    of the finished ones in job order, and the failed ones."""
+    # Long jobs (the planner) first, so the pool does not end waiting for one straggler.
+    order = sorted(range(len(jobs)), key=lambda i: jobs[i].agent != "planner")
+    results, failures = run_tasks(
+        run_job,
+        jobs,
+        workers,
+        backend,
+        order,
+        progress=progress,
+        desc="episodes",
+        unit="ep",
+        initializer=_init_worker,
+        max_retries=max_retries,
+    )
+    logs = [EpisodeLog.from_dict(r) for r in results if r is not None]
+    return logs, [JobFailure(jobs[f.index], f.error, f.detail) for f in failures]
+
+
+def write_failures(failures: list[JobFailure], out_dir: Path) -> Path:
+    """``failures.json``: each failed job's fields, the reason and the traceback."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "failures.json"
+    data = [{"job": asdict(f.job), "error": f.error, "detail": f.detail} for f in failures]
+    path.write_text(json.dumps(data, indent=1, default=str))
+    return path
 
 
 def write_outputs(logs: list[EpisodeLog], out_dir: Path, plots: bool = True) -> dict[str, Path]:
@@ -545,22 +800,52 @@ def write_outputs(logs: list[EpisodeLog], out_dir: Path, plots: bool = True) -> 
     return paths
 
 
+def default_workers() -> int:
+    """Processes of the local backend when ``--workers`` is not given."""
+    return min(2, os.cpu_count() or 1)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    session = ExitStack()
     try:
         jobs = build_jobs(args)
+        if args.backend == "ray":
+            ray = session.enter_context(ray_session(args.address, num_cpus=args.workers))
     except CLIError as exc:
         parser.error(str(exc))
     out_dir = Path(args.output_dir)
-    t0 = time.time()
-    print(
-        f"cfsr-evaluate: {len(jobs)} episodes ({len(args.agents)} agents) with {args.workers} worker(s)",
-        flush=True,
-    )
-    logs = run_jobs(jobs, workers=args.workers, progress=not args.no_progress)
-    paths = write_outputs(logs, out_dir, plots=not args.no_plots)
-    print(paths["summary"].read_text())
+    with session:
+        t0 = time.time()
+        if args.backend == "ray":
+            workers = args.workers
+            cpus = ray.cluster_resources().get("CPU", 0)
+            where = f"as Ray tasks ({cpus:.0f} CPUs in the cluster"
+            where += f", at most {workers} at a time)" if workers is not None else ")"
+        else:
+            workers = args.workers if args.workers is not None else default_workers()
+            where = f"with {workers} worker(s)"
+        print(f"cfsr-evaluate: {len(jobs)} episodes ({len(args.agents)} agents) {where}", flush=True)
+        logs, failures = run_jobs(
+            jobs, workers=workers, progress=not args.no_progress, backend=args.backend,
+            max_retries=args.max_retries,
+        )  # fmt: skip
+    (out_dir / "failures.json").unlink(missing_ok=True)
+    if logs:
+        paths = write_outputs(logs, out_dir, plots=not args.no_plots)
+        print(paths["summary"].read_text())
+    if failures:
+        for f in failures:
+            print(f"cfsr-evaluate: FAILED {job_label(f.job)}: {f.error}", file=sys.stderr)
+        path = write_failures(failures, out_dir)
+        print(
+            f"cfsr-evaluate: {len(failures)} of {len(jobs)} episodes failed (details in {path}); "
+            f"{len(logs)} written to {out_dir}",
+            file=sys.stderr,
+            flush=True,
+        )
+        return 1
     print(f"wrote {out_dir} in {time.time() - t0:.0f} s", flush=True)
     return 0
 
