@@ -180,6 +180,7 @@ def test_sweep_trials_are_cfsr_train_runs():
         (["--algos", "ppo", "--params", "sac.tau:0.1"], "names algorithm 'sac', which is not in --algos ppo"),
         (["--grid", "gamma:0.9"], "--grid gamma: expected a non-empty list of values"),
         (["--seed", "3"], "--seed is set per trial by cfsr-sweep"),
+        (["--hyperparams", "gamma:0.9"], "give hyperparameters with --params (every trial) or --grid"),
         (["--address", "auto"], "--address needs --backend ray"),
     ):
         a, r = sweep.build_parser().parse_known_args(argv)

@@ -143,6 +143,8 @@ def build_trials(args: argparse.Namespace, rest: list[str]) -> list[Trial]:
     for flag in ("--algo", "--seed", "-f", "--log-folder"):
         if flag in rest:
             raise CLIError(f"{flag} is set per trial by cfsr-sweep; use --algos, --seeds, -o, -n")
+    if "--hyperparams" in rest:  # a second -params would replace the sweep's in the trial's command
+        raise CLIError("give hyperparameters with --params (every trial) or --grid, not --hyperparams")
     parse_key_values(args.params, "--params")  # key:value shape
     params: list[tuple[str | None, str, str]] = []  # (algo or None, key, "key:value")
     for item in args.params or []:
