@@ -47,6 +47,13 @@ import trimesh
 from cfsr_gym.dynamics import BodyShape
 from cfsr_gym.params import ScenarioParams
 
+try:  # the compiled broad phase (cfsr_gym/_ext/fastloop.cpp); the numpy code below is the reference
+    import pinocchio as _pin  # noqa: F401  (loads libpinocchio_default.so, which _fastloop links)
+
+    from cfsr_gym._fastloop import scene_bounds as _scene_bounds
+except ImportError:  # pragma: no cover - extension not built
+    _scene_bounds = None
+
 #: Default radius (m) around the grasp point r_ef inside which the EE may touch the target (our choice:
 #: slightly more than the 0.04 m link radius, so a flat EE face centred on r_ef counts as a grasp).
 DEFAULT_GRASP_RADIUS = 0.05
@@ -382,6 +389,10 @@ def _inside(triangles: np.ndarray, p: np.ndarray) -> bool:
     return bool(w > 0.5)
 
 
+#: AABB overlap slack of the broad phase (m).
+_EPS = 1e-9
+
+
 def _aabb_distance(lo1, hi1, lo2, hi2) -> np.ndarray:
     gap = np.maximum(np.maximum(lo1 - hi2, lo2 - hi1), 0.0)
     return np.sqrt(np.sum(gap * gap, axis=-1))
@@ -483,6 +494,16 @@ class CollisionScene:
             dtype=int,
         ).reshape(-1, 2)
         self._T = np.tile(np.eye(4), (nb, 1, 1))
+        self._bound_args = (
+            self._half,
+            self._is_cyl.astype(float),
+            self._body_radius,
+            self._obj_lo,
+            self._obj_hi,
+            self._obj_center,
+            self._obj_radius.astype(float),
+            self._self_pairs.astype(np.int64),
+        )
         self._build_fcl()
         self._update_bounds()
 
@@ -514,6 +535,7 @@ class CollisionScene:
         ]
         self._body_objs = [_fcl_object(m) for m in self.body_meshes]
         self._mesh_dirty = np.ones(len(self.body_names), dtype=bool)
+        self._prim_dirty = [False] * len(self.body_names)
         self._obj_prims = [None if spec is None else _fcl_primitive(*spec) for spec in self._obj_prim_specs]
         self._obj_objs = [_fcl_object(m) for m in self.object_meshes]
 
@@ -526,15 +548,22 @@ class CollisionScene:
             self._mesh_dirty[i] = False
         return obj
 
+    def _prim(self, i: int) -> fcl.CollisionObject:
+        """Primitive object of body i, moved to the current placement only when a query needs it."""
+        if self._prim_dirty[i]:
+            self._move(i)
+        return self._body_prims[i]
+
     def _move(self, i: int) -> None:
         obj = self._body_prims[i]
         obj.setRotation(self._T[i, :3, :3])
         obj.setTranslation(self._T[i, :3, 3])
         self._mesh_dirty[i] = True
+        self._prim_dirty[i] = False
 
     def __getstate__(self) -> dict:
         # fcl objects do not pickle; everything else (meshes, specs, placements) does.
-        drop = ("_body_prims", "_body_objs", "_obj_prims", "_obj_objs", "_mesh_dirty")
+        drop = ("_body_prims", "_body_objs", "_obj_prims", "_obj_objs", "_mesh_dirty", "_prim_dirty")
         return {k: v for k, v in self.__dict__.items() if k not in drop}
 
     def __setstate__(self, state: dict) -> None:
@@ -560,8 +589,33 @@ class CollisionScene:
             raise ValueError("placements contain NaN or inf")
         self._update_bounds()
 
+    def update_array(self, placements: np.ndarray) -> None:
+        """:meth:`update` from an (n_bodies, 4, 4) array in :attr:`body_names` order (the env's hot path).
+
+        The fcl objects are moved lazily, when a query needs them.
+        """
+        t = np.asarray(placements, dtype=float)
+        if t.shape != self._T.shape:
+            raise ValueError(f"placements must have shape {self._T.shape}, got {t.shape}")
+        if not np.isfinite(t).all():
+            raise ValueError("placements contain NaN or inf")
+        self._T[:] = t
+        self._prim_dirty = [True] * len(self.body_names)
+        self._mesh_dirty[:] = True
+        self._update_bounds()
+
     def _update_bounds(self) -> None:
-        self._lo, self._hi = self._body_aabbs(self._T)
+        """Body AABBs, and (compiled) the broad-phase masks and distance bounds of check/distances."""
+        if _scene_bounds is not None:
+            nb = len(self.body_names)
+            lo, hi, ov, lower, self_ov, self_lower = _scene_bounds(
+                self._T.reshape(nb, 16), *self._bound_args, _EPS
+            )
+            self._lo, self._hi = lo, hi
+            self._pre = (ov, lower, self_ov, self_lower)
+        else:
+            self._lo, self._hi = self._body_aabbs(self._T)
+            self._pre = None
 
     def _body_aabbs(self, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World AABBs of the body meshes for placements T (..., n_bodies, 4, 4)."""
@@ -596,7 +650,7 @@ class CollisionScene:
         """Body i touches or overlaps object k (exact primitives, or meshes plus the nesting test)."""
         prim = self._obj_prims[k]
         if prim is not None:
-            return fcl.collide(self._body_prims[i], prim, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+            return fcl.collide(self._prim(i), prim, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
         hit = fcl.collide(self._mesh(i), self._obj_objs[k], fcl.CollisionRequest(), fcl.CollisionResult()) > 0
         return hit or self._nested_in_mesh(i, k)
 
@@ -615,12 +669,16 @@ class CollisionScene:
         """Boolean collision of the current placements (see the module docstring for the semantics)."""
         pairs: list[tuple[str, str]] = []
         grasp = False
-        eps = 1e-9
+        eps = _EPS
         # Broad phase: AABB overlap, vectorised over all body-object and self pairs.
-        overlap = np.all(
-            (self._lo[:, None] <= self._obj_hi[None] + eps) & (self._obj_lo[None] <= self._hi[:, None] + eps),
-            axis=2,
-        )
+        if self._pre is not None:
+            overlap = self._pre[0]
+        else:
+            overlap = np.all(
+                (self._lo[:, None] <= self._obj_hi[None] + eps)
+                & (self._obj_lo[None] <= self._hi[:, None] + eps),
+                axis=2,
+            )
         for i, k in zip(*np.nonzero(overlap), strict=True):
             if not self._touches(i, k):
                 continue
@@ -630,13 +688,14 @@ class CollisionScene:
                     continue
             pairs.append((self.body_names[i], self.object_names[k]))
         if len(self._self_pairs):
-            a, b = self._self_pairs[:, 0], self._self_pairs[:, 1]
-            ov = np.all((self._lo[a] <= self._hi[b] + eps) & (self._lo[b] <= self._hi[a] + eps), axis=1)
-            for i, j in self._self_pairs[ov]:
+            if self._pre is not None:
+                ov = self._pre[2]
+            else:
+                a, b = self._self_pairs[:, 0], self._self_pairs[:, 1]
+                ov = np.all((self._lo[a] <= self._hi[b] + eps) & (self._lo[b] <= self._hi[a] + eps), axis=1)
+            for i, j in self._self_pairs[ov].tolist():
                 # Convex primitives: fcl's GJK/EPA test is volumetric, nesting included.
-                if fcl.collide(
-                    self._body_prims[i], self._body_prims[j], fcl.CollisionRequest(), fcl.CollisionResult()
-                ):
+                if fcl.collide(self._prim(i), self._prim(j), fcl.CollisionRequest(), fcl.CollisionResult()):
                     pairs.append((self.body_names[i], self.body_names[j]))
         return CollisionReport(is_collision=bool(pairs), pairs=pairs, grasp_contact=grasp)
 
@@ -654,7 +713,7 @@ class CollisionScene:
         req = fcl.DistanceRequest(enable_nearest_points=True)
         prim = self._obj_prims[k]
         if prim is not None:
-            d = fcl.distance(self._body_prims[i], prim, req, res)
+            d = fcl.distance(self._prim(i), prim, req, res)
         else:
             d = fcl.distance(self._mesh(i), self._obj_objs[k], req, res)
             if d > 0 and self._nested_in_mesh(i, k):
@@ -666,7 +725,10 @@ class CollisionScene:
     def distances(self) -> DistanceReport:
         """Body-object surface distances of the current placements (exact within ``margin``)."""
         nb, no = len(self.body_names), len(self.object_names)
-        dist = self._lower_bounds(self._T, self._lo, self._hi)
+        if self._pre is not None:
+            dist = self._pre[1].copy()
+        else:
+            dist = self._lower_bounds(self._T, self._lo, self._hi)
         exact = dist < self.margin
         p_body = np.full((nb, no, 3), np.nan)
         p_obj = np.full((nb, no, 3), np.nan)
@@ -695,13 +757,20 @@ class CollisionScene:
         if not len(self._self_pairs):
             return out
         a, b = self._self_pairs[:, 0], self._self_pairs[:, 1]
-        c = self._T[:, :3, 3]
-        d = np.linalg.norm(c[a] - c[b], axis=1) - self._body_radius[a] - self._body_radius[b]
-        d = np.maximum(d, np.max(np.maximum(self._lo[a] - self._hi[b], self._lo[b] - self._hi[a]), axis=1))
-        d = np.maximum(d, 0.0)
+        if self._pre is not None:
+            d = self._pre[3].copy()
+        else:
+            c = self._T[:, :3, 3]
+            d = np.linalg.norm(c[a] - c[b], axis=1) - self._body_radius[a] - self._body_radius[b]
+            d = np.maximum(
+                d, np.max(np.maximum(self._lo[a] - self._hi[b], self._lo[b] - self._hi[a]), axis=1)
+            )
+            d = np.maximum(d, 0.0)
         req = fcl.DistanceRequest()
-        for n in np.nonzero(d < self.margin)[0]:
-            dist = fcl.distance(self._body_prims[a[n]], self._body_prims[b[n]], req, fcl.DistanceResult())
+        for n in np.nonzero(d < self.margin)[0].tolist():
+            # fcl.distance returns the pair's own distance; the -inf result object only stops it from
+            # converting nearest points and geometries into Python objects that nobody reads here.
+            dist = fcl.distance(self._prim(a[n]), self._prim(b[n]), req, fcl.DistanceResult(-math.inf))
             d[n] = max(float(dist), 0.0)
         np.minimum.at(out, a, d)
         np.minimum.at(out, b, d)

@@ -217,6 +217,12 @@ class RobotModel:
             self.forward(q)
         return {n: self.geom_data.oMg[i].homogeneous.copy() for n, i in self._geom_index.items()}
 
+    def body_placement_array(self) -> np.ndarray:
+        """(n_bodies, 4, 4) world placements of the collision bodies in :attr:`body_names` order, after
+        :meth:`forward` (the array form of :meth:`body_placements`)."""
+        oMg = self.geom_data.oMg
+        return np.array([oMg[i].homogeneous for i in self._geom_index.values()])
+
     def link_coms(self, q: np.ndarray) -> np.ndarray:
         """World positions of the CoM of the base and of every body with mass, shape (n_bodies, 3)."""
         pin.forwardKinematics(self.model, self.data, q)

@@ -84,6 +84,8 @@ class ReferenceGenerator:
         sig, dsig, isig = _blend(blend, tau)
         self._sig, self._dsig_T, self._isig_T = sig, dsig / agent_dt, isig * agent_dt
         self._t_k = tau * agent_dt
+        self._t_k_col, self._sig_col = self._t_k[:, None], self._sig[:, None]
+        self._isig_T_col, self._dsig_T_col = self._isig_T[:, None], self._dsig_T[:, None]
         self.reset(np.zeros(NQ))
 
     def reset(self, q0: np.ndarray, qdot0: np.ndarray | None = None) -> None:
@@ -112,10 +114,11 @@ class ReferenceGenerator:
         self._v0 = self._v1
         self._v1 = cmd.copy()
         self._dv = self._v1 - self._v0
-        # All inner-step samples of this agent step at once (rows k = 0 .. n_inner).
-        self._Q = self._q0 + np.outer(self._t_k, self._v0) + np.outer(self._isig_T, self._dv)
-        self._V = self._v0 + np.outer(self._sig, self._dv)
-        self._A = np.outer(self._dsig_T, self._dv)
+        # All inner-step samples of this agent step at once (rows k = 0 .. n_inner); the column tables
+        # times the row vectors are np.outer's products without its call overhead.
+        self._Q = self._q0 + self._t_k_col * self._v0 + self._isig_T_col * self._dv
+        self._V = self._v0 + self._sig_col * self._dv
+        self._A = self._dsig_T_col * self._dv
         self._k = 0
 
     @property

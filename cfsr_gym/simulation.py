@@ -53,6 +53,11 @@ TRACKING_MODES = ("DT", "DCT")
 _ZERO = np.zeros(NQ)
 _ZERO.flags.writeable = False
 _NO_DIST = np.zeros((0, NQ))
+# (start, stop) of each output in the compiled step's flat array (fastloop.cpp FastLoop::step): q, v,
+# reference offset, integral, scalars, tau, effort, effort_max, e, s, tau_unsat, q_d, qdot_d (12 each,
+# the offset 6), coupling wrench and velocity (6 each)
+_FLAT_SIZES = (12, 12, 6, 12, 12, 12, 12, 12, 12, 12, 12, 12, 12, 6, 6)
+_FLAT = tuple((sum(_FLAT_SIZES[:i]), sum(_FLAT_SIZES[: i + 1])) for i in range(len(_FLAT_SIZES)))
 #: Disturbances the compiled path takes (their values depend on t only, so they are sampled up front).
 _FAST_DISTURBANCES = (Disturbance, ConstantDisturbance, SinusoidalDisturbance, RandomDisturbance)
 #: Environment variable: ``CFSR_FAST=0`` makes every ClosedLoop use the Python reference path.
@@ -418,11 +423,12 @@ class ClosedLoop:
             ]
         )
         fuel0 = tank.used
-        out = self._fast.step(
+        status, saturated, sat, flat = self._fast.step(
             self.q, self.v, ref._Q, ref._V, ref._A, ref._offset, ctrl.integral, ctrl._W, prm, w, mode
         )
-        status, q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, sat = out[:13]
-        q_d, qd_d, cw, cv, saturated = out[13:]
+        q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d, qd_d, cw, cv = (
+            flat[a:b] for a, b in _FLAT
+        )
         (m_hat, remaining, used, plant_fuel, _, k_done, f0, f1, f2, n0, n1, n2) = scal.tolist()
         ctrl.base_mass_estimate = m_hat
         ctrl.integral, ctrl.e, ctrl.s, ctrl.tau_unsat = integral, e, s, tau_unsat
@@ -431,7 +437,9 @@ class ClosedLoop:
         ctrl._q = None
         tank.remaining, tank.used = remaining, used
         if plant_fuel != self._plant_fuel:
-            plant.set_fuel(plant_fuel)
+            # plant.set_fuel without its range check: the value comes from the tank
+            plant.fuel = max(plant_fuel, 0.0)
+            plant._set_base_inertia(plant.params.base_dry_mass + plant.fuel)
             self._plant_fuel = plant_fuel
         k_done = int(k_done)
         ref._offset = offset
@@ -534,6 +542,23 @@ def _build_fast(mod, nominal: RobotModel, plant: RobotModel):
         for got, want in checks:
             if not np.allclose(got, want, rtol=1e-12, atol=1e-12):
                 return None
+    # the env's kinematics (EE frame, collision bodies) on the plant
+    frame = pm.frames[plant.ee_frame]
+    geoms = [plant.geom_model.geometryObjects[i] for i in plant._geom_index.values()]
+    fast.set_kinematics(
+        int(frame.parentJoint),
+        np.array(frame.placement.homogeneous),
+        [int(g.parentJoint) for g in geoms],
+        [np.array(g.placement.homogeneous) for g in geoms],
+    )
+    k = fast.kinematics(q, v)
+    plant.forward(q)
+    jac = plant.ee_jacobian(q)
+    want = np.concatenate(
+        [plant.data.oMf[plant.ee_frame].translation, jac[:3] @ v, plant.body_placement_array().ravel()]
+    )
+    if not np.allclose(np.delete(k, 6), want, rtol=1e-12, atol=1e-12):
+        return None
     return fast
 
 

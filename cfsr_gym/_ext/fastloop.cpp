@@ -12,6 +12,7 @@
 // Python bindings use), through Eigen::Ref<const VectorXd> arguments.
 
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -23,6 +24,7 @@
 
 #include "pinocchio/algorithm/aba.hpp"
 #include "pinocchio/algorithm/crba.hpp"
+#include "pinocchio/algorithm/frames.hpp"
 #include "pinocchio/algorithm/rnea.hpp"
 #include "pinocchio/multibody.hpp"
 
@@ -174,6 +176,10 @@ Model build_model(
 
 class FastLoop
 {
+  pin::FrameIndex ee_frame_ = 0;
+  std::vector<pin::JointIndex> geom_joint_;
+  std::vector<pin::SE3> geom_place_;
+
 public:
   Model plant, nom;
   Data pd, nd;
@@ -203,6 +209,59 @@ public:
       m.inertias[j] = pin::Inertia(mass[j], lever[j], pin::Symmetric3(inertia[j]));
   }
 
+  // Env kinematics on the plant (cfsr_env._update_geometry): the EE frame (parent joint, placement) and
+  // the collision bodies' geometry frames (parent joint, placement), in the scene's body order.
+  void set_kinematics(
+    int ee_joint, const Eigen::Matrix4d & ee_placement, const std::vector<int> & geom_joints,
+    const std::vector<Eigen::Matrix4d> & geom_placements)
+  {
+    auto se3 = [](const Eigen::Matrix4d & h) {
+      return pin::SE3(Matrix3d(h.block<3, 3>(0, 0)), Vector3d(h.block<3, 1>(0, 3)));
+    };
+    if (ee_frame_ == 0)
+    {
+      ee_frame_ = plant.addFrame(pin::Frame(
+        "cfsr_fast_ee", static_cast<pin::JointIndex>(ee_joint), 0, se3(ee_placement), pin::OP_FRAME));
+      pd = Data(plant);
+    }
+    geom_joint_.clear();
+    geom_place_.clear();
+    for (std::size_t i = 0; i < geom_joints.size(); ++i)
+    {
+      geom_joint_.push_back(static_cast<pin::JointIndex>(geom_joints[i]));
+      geom_place_.push_back(se3(geom_placements[i]));
+    }
+  }
+
+  // [ee (3), ee_vel (3), manipulability, body placements (n_bodies x 16, row-major 4x4)] at (q, v):
+  // pin.computeFrameJacobian (LOCAL_WORLD_ALIGNED), J[:3] v, sqrt(max(det(J_rot J_rot^T), 0)), oMi * placement.
+  VectorXd kinematics(const VectorXd & q, const VectorXd & v)
+  {
+    if (ee_frame_ == 0)
+      throw std::runtime_error("set_kinematics first");
+    pin::Data::Matrix6x J = pin::Data::Matrix6x::Zero(6, plant.nv);
+    pin::computeFrameJacobian<double, 0, pin::JointCollectionDefaultTpl, VectorXd, pin::Data::Matrix6x>(
+      plant, pd, q, ee_frame_, pin::LOCAL_WORLD_ALIGNED, J);
+    const pin::Frame & f = plant.frames[ee_frame_];
+    const pin::SE3 oMf = pd.oMi[f.parentJoint] * f.placement;
+    const long nb = static_cast<long>(geom_joint_.size());
+    VectorXd out(7 + 16 * nb);
+    out.head<3>() = oMf.translation();
+    out.segment<3>(3) = J.topRows<3>() * v;
+    const Eigen::Matrix<double, 6, Eigen::Dynamic> jr = J.rightCols(plant.nv - 3);
+    const Eigen::Matrix<double, 6, 6> jj = jr * jr.transpose();
+    out[6] = std::sqrt(std::max(jj.partialPivLu().determinant(), 0.0));
+    for (long i = 0; i < nb; ++i)
+    {
+      const pin::SE3 m = pd.oMi[geom_joint_[i]] * geom_place_[i];
+      const Eigen::Matrix4d h = m.toHomogeneousMatrix();
+      for (int r = 0; r < 4; ++r)
+        for (int c = 0; c < 4; ++c)
+          out[7 + 16 * i + 4 * r + c] = h(r, c);
+    }
+    return out;
+  }
+
   // Dynamics probes, for the equality checks against the Python bindings.
   VectorXd py_aba(bool which_plant, const RefV & q, const RefV & v, const RefV & tau)
   {
@@ -218,8 +277,7 @@ public:
   }
 
   // One agent step; see the Python driver (cfsr_gym.simulation.ClosedLoop._step_fast) for the argument
-  // layout. Returns (status, q, v, offset, integral, scalars, tau, effort, effort_max, e, s, tau_unsat,
-  // saturated_mask, q_d_end, qd_d_end, coupling_wrench, coupling_velocity, saturated_any).
+  // layout. Returns (status, saturated_any, saturated_mask, flat outputs).
   py::tuple step(
     const RefV & q_in,
     const RefV & v_in,
@@ -542,9 +600,11 @@ public:
     py::array_t<bool> sat_out(NQ);
     for (int i = 0; i < NQ; ++i)
       sat_out.mutable_at(i) = sat_mask[i];
-    return py::make_tuple(
-      status, q, v, VectorXd(offset), integral, scal, tau, effort, effort_max, e, s, tau_unsat, sat_out,
-      q_d_end, qd_d_end, cw, cv, saturated_any);
+    // one flat array (the Python side slices it): q, v, offset, integral, scal, tau, effort, effort_max, e,
+    // s, tau_unsat, q_d_end, qd_d_end (12 each but offset 6), coupling wrench and velocity (6 each)
+    VectorXd flat(12 * 12 + 3 * 6);
+    flat << q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d_end, qd_d_end, cw, cv;
+    return py::make_tuple(status, saturated_any, sat_out, flat);
   }
 
 private:
@@ -629,6 +689,86 @@ private:
   }
 };
 
+// Broad phase of cfsr_gym.collision.CollisionScene for the current placements, in one call: body AABBs
+// (CollisionScene._body_aabbs), body-object AABB overlaps (check), body-object distance lower bounds
+// (_lower_bounds), self-pair overlaps (check) and self-pair lower bounds (self_distances).
+py::tuple scene_bounds(
+  const Eigen::Ref<const RowMat> & T, // (nb, 16): row-major 4x4 placements
+  const Eigen::Ref<const RowMat> & half,
+  const Eigen::Ref<const VectorXd> & is_cyl,
+  const Eigen::Ref<const VectorXd> & body_radius,
+  const Eigen::Ref<const RowMat> & obj_lo,
+  const Eigen::Ref<const RowMat> & obj_hi,
+  const Eigen::Ref<const RowMat> & obj_center,
+  const Eigen::Ref<const VectorXd> & obj_radius,
+  const Eigen::Ref<const Eigen::Matrix<long, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> & pairs,
+  double eps)
+{
+  const long nb = T.rows(), no = obj_lo.rows(), np_ = pairs.rows();
+  RowMat lo(nb, 3), hi(nb, 3), ctr(nb, 3);
+  for (long i = 0; i < nb; ++i)
+  {
+    const auto t = T.row(i);
+    for (int r = 0; r < 3; ++r)
+    {
+      double h = 0.0;
+      h += std::abs(t[4 * r + 0]) * half(i, 0);
+      h += std::abs(t[4 * r + 1]) * half(i, 1);
+      h += std::abs(t[4 * r + 2]) * half(i, 2);
+      if (is_cyl[i] != 0.0)
+      {
+        const double a = t[4 * r + 2];
+        const double cyl = half(i, 0) * std::sqrt(std::max(1.0 - a * a, 0.0)) + half(i, 2) * std::abs(a);
+        h = std::min(h, cyl);
+      }
+      const double c = t[4 * r + 3];
+      ctr(i, r) = c;
+      lo(i, r) = c - h;
+      hi(i, r) = c + h;
+    }
+  }
+  py::array_t<bool> overlap({nb, no});
+  RowMat lower(nb, no);
+  auto ov = overlap.mutable_unchecked<2>();
+  for (long i = 0; i < nb; ++i)
+    for (long k = 0; k < no; ++k)
+    {
+      bool o = true;
+      double g2 = 0.0, d2 = 0.0;
+      for (int j = 0; j < 3; ++j)
+      {
+        o = o && (lo(i, j) <= obj_hi(k, j) + eps) && (obj_lo(k, j) <= hi(i, j) + eps);
+        const double gap = std::max(std::max(lo(i, j) - obj_hi(k, j), obj_lo(k, j) - hi(i, j)), 0.0);
+        g2 += gap * gap;
+        const double dc = ctr(i, j) - obj_center(k, j);
+        d2 += dc * dc;
+      }
+      ov(i, k) = o;
+      const double sphere = std::sqrt(d2) - body_radius[i] - obj_radius[k];
+      lower(i, k) = std::max(std::max(sphere, std::sqrt(g2)), 0.0);
+    }
+  py::array_t<bool> self_ov(np_);
+  VectorXd self_lower(np_);
+  auto sv = self_ov.mutable_unchecked<1>();
+  for (long n = 0; n < np_; ++n)
+  {
+    const long a = pairs(n, 0), b = pairs(n, 1);
+    bool o = true;
+    double d2 = 0.0, sep = -std::numeric_limits<double>::infinity();
+    for (int j = 0; j < 3; ++j)
+    {
+      o = o && (lo(a, j) <= hi(b, j) + eps) && (lo(b, j) <= hi(a, j) + eps);
+      const double dc = ctr(a, j) - ctr(b, j);
+      d2 += dc * dc;
+      sep = std::max(sep, std::max(lo(a, j) - hi(b, j), lo(b, j) - hi(a, j)));
+    }
+    sv(n) = o;
+    const double d = std::sqrt(d2) - body_radius[a] - body_radius[b];
+    self_lower[n] = std::max(std::max(d, sep), 0.0);
+  }
+  return py::make_tuple(lo, hi, overlap, lower, self_ov, self_lower);
+}
+
 } // namespace
 
 PYBIND11_MODULE(_fastloop, m)
@@ -645,5 +785,8 @@ PYBIND11_MODULE(_fastloop, m)
     .def("aba", &FastLoop::py_aba)
     .def("crba", &FastLoop::py_crba)
     .def("nle", &FastLoop::py_nle)
-    .def("step", &FastLoop::step);
+    .def("step", &FastLoop::step)
+    .def("set_kinematics", &FastLoop::set_kinematics)
+    .def("kinematics", &FastLoop::kinematics);
+  m.def("scene_bounds", &scene_bounds);
 }

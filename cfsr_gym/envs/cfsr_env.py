@@ -418,13 +418,20 @@ class CFSREnv(gym.Env):
         """FK, EE state, manipulability, collision and clearances at the current plant state."""
         q, v = self.sim.q, self.sim.v
         plant = self.plant
-        plant.forward(q)
-        self.ee = plant.data.oMf[plant.ee_frame].translation.copy()
-        jac = plant.ee_jacobian(q)
-        self.ee_vel = jac[:3] @ v
-        j_rot = jac[:, 3:]
-        self.manipulability = float(np.sqrt(max(np.linalg.det(j_rot @ j_rot.T), 0.0)))
-        self.scene.update(plant.body_placements())
+        plant.forward(q)  # also keeps plant.data current for body_placements() (render, snapshot)
+        fast = self.sim._fast
+        if fast is not None and self.scene.body_names == plant.body_names:
+            # the same EE frame, Jacobian and body placements in one compiled call (simulation.py)
+            k = fast.kinematics(q, v)
+            self.ee, self.ee_vel, self.manipulability = k[0:3], k[3:6], float(k[6])
+            self.scene.update_array(k[7:].reshape(-1, 4, 4))
+        else:
+            self.ee = plant.data.oMf[plant.ee_frame].translation.copy()
+            jac = plant.ee_jacobian(q)
+            self.ee_vel = jac[:3] @ v
+            j_rot = jac[:, 3:]
+            self.manipulability = float(np.sqrt(max(np.linalg.det(j_rot @ j_rot.T), 0.0)))
+            self.scene.update(plant.body_placements())
         self.collision = self.scene.check()
         dist = self.scene.distances()
         self.clearance_obstacles = dist.clearance_to_obstacles
