@@ -103,10 +103,16 @@ def _timed(obj, attr: str, acc: dict, key: str):
         setattr(obj, attr, orig)
 
 
-def _run_env(env, n: int, seed: int = 0) -> float:
+def _run_env(env, n: int, seed: int = 0, warmup: int | None = None) -> float:
+    """Seconds for ``n`` random-action steps, after ``warmup`` untimed ones (default n/10, at most 200)."""
     rng = np.random.default_rng(seed)
     dim = env.action_space.shape[0]
     actions = rng.uniform(-1, 1, (n, dim)).astype(np.float32) * 0.3
+    env.reset(seed=seed)
+    for k in range(min(n // 10, 200) if warmup is None else warmup):
+        _, _, term, trunc, _ = env.step(actions[k % n])
+        if term or trunc:
+            env.reset()
     env.reset(seed=seed)
     t = time.perf_counter()
     for k in range(n):
@@ -124,11 +130,13 @@ def bench_env(lines: list[str], n_steps: int) -> None:
     lines += [
         "## Environment throughput",
         "",
-        f"Random actions (scaled by 0.3), {n_steps} steps, agent step 0.1 s, inner step 0.01 s.",
+        f"Random actions (scaled by 0.3), {n_steps} steps after {min(n_steps // 10, 200)} untimed ones, "
+        "agent step 0.1 s, inner step 0.01 s.",
         "",
         "| env | steps/s | simulated s per wall s |",
         "|---|---|---|",
     ]
+    step_us: dict[str, float] = {}
     for env_id in cfsr_gym.ENV_IDS:
         for tracking in ("DT", "DCT"):
             for wrapped in (False, True):
@@ -140,44 +148,121 @@ def bench_env(lines: list[str], n_steps: int) -> None:
                 sps = n_steps / el
                 label = f"`{env_id}` ({'gym.make' if wrapped else 'unwrapped'}, {tracking})"
                 lines.append(f"| {label} | {sps:,.0f} | {sps * env.unwrapped.dt:,.0f} |")
-                if env_id == "CFSR/Reach-v0" and tracking == "DT" and not wrapped:
-                    reach_sim_rate = sps * env.unwrapped.dt
-    # Per-step breakdown on the unwrapped paper env.
+                if env_id == "CFSR/Reach-v0" and not wrapped:
+                    step_us[tracking] = 1e6 / sps
+    lines.append("")
+    lines.append(
+        f"`CFSR/Reach-v0` unwrapped: a DCT step costs **{step_us['DCT'] / step_us['DT']:.2f}×** a DT step "
+        f"({step_us['DCT']:,.0f} vs {step_us['DT']:,.0f} µs)."
+    )
+    _breakdown(lines, n_steps)
+    _anchor(lines, n_steps)
+    lines.append("")
+
+
+class _TimedProxy:
+    """Forwards to ``obj``; times the calls of its method ``name`` into ``acc[key]``."""
+
+    def __init__(self, obj, name: str, acc: dict, key: str) -> None:
+        self._obj, self._name, self._acc, self._key = obj, name, acc, key
+
+    def __getattr__(self, attr):
+        val = getattr(self._obj, attr)
+        if attr != self._name:
+            return val
+        acc, key = self._acc, self._key
+
+        def timed(*a, **k):
+            t = time.perf_counter()
+            try:
+                return val(*a, **k)
+            finally:
+                acc[key] = acc.get(key, 0.0) + time.perf_counter() - t
+
+        return timed
+
+
+def _breakdown(lines: list[str], n_steps: int) -> None:
+    """Per-step cost of the parts of an env step (``CFSR/Reach-v0``, unwrapped, DT)."""
+    import gymnasium as gym
+
     env = gym.make("CFSR/Reach-v0").unwrapped
     acc: dict[str, float] = {}
     sim = env.sim
+    scene_cls = env.scene.__class__
+    compiled = sim._fast is not None
+    if compiled:
+        sim._fast = _TimedProxy(sim._fast, "step", acc, "compiled")
     with (
-        _timed(sim.controller, "compute", acc, "controller"),
-        _timed(sim.plant, "rk4_step", acc, "dynamics (plant RK4)"),
-        _timed(env.scene.__class__, "check", acc, "collision check"),
-        _timed(env.scene.__class__, "distances", acc, "distance query"),
+        _timed(sim, "step", acc, "sim"),
+        _timed(env, "_update_geometry", acc, "geometry"),
+        _timed(scene_cls, "check", acc, "check"),
+        _timed(scene_cls, "distances", acc, "distances"),
+        _timed(scene_cls, "self_distances", acc, "self"),
         _timed(env, "_get_obs", acc, "observation"),
     ):
-        total = _run_env(env, n_steps)
-    lines += ["", "Per-step cost breakdown (`CFSR/Reach-v0`, unwrapped):", "", "| part | µs per env step |"]
+        total = _run_env(env, n_steps, warmup=0)
+    if compiled:
+        sim._fast = sim._fast._obj
+
+    def us(key: str) -> str:
+        return f"{acc.get(key, 0.0) / n_steps * 1e6:,.0f}"
+
+    path = "compiled inner loop" if compiled else "Python inner loop (the compiled one is not built)"
+    rows = [
+        (f"closed loop `ClosedLoop.step` ({path})", us("sim")),
+        ("&nbsp;&nbsp;of which the compiled call `FastLoop.step`", us("compiled")),
+        ("geometry `_update_geometry` (FK, EE Jacobian, fcl scene)", us("geometry")),
+        ("&nbsp;&nbsp;of which collision check", us("check")),
+        ("&nbsp;&nbsp;of which body-object distances", us("distances")),
+        ("&nbsp;&nbsp;of which self distances", us("self")),
+        ("observation", us("observation")),
+    ]
+    other = total - acc.get("sim", 0.0) - acc.get("geometry", 0.0) - acc.get("observation", 0.0)
+    lines += [
+        "",
+        "Per-step cost breakdown (`CFSR/Reach-v0`, unwrapped, DT):",
+        "",
+        "| part | µs per env step |",
+    ]
     lines.append("|---|---|")
-    for key, val in acc.items():
-        lines.append(f"| {key} | {val / n_steps * 1e6:,.0f} |")
-    other = total - sum(acc.values())
-    lines.append(f"| rest (reference, fuel, FK/Jacobian, bookkeeping) | {other / n_steps * 1e6:,.0f} |")
+    lines += [f"| {name} | {val} |" for name, val in rows]
+    lines.append(f"| rest (reward, info, action check, bookkeeping) | {other / n_steps * 1e6:,.0f} |")
     lines.append(f"| **total** | {total / n_steps * 1e6:,.0f} |")
-    # MuJoCo anchor.
+
+
+def _anchor(lines: list[str], n_steps: int, rounds: int = 3) -> None:
+    """Reacher-v5 against CFSR/Reach-v0 (unwrapped, DT), alternating ``rounds`` times in this process.
+
+    On a loaded machine a single run of either is noisy; alternating them exposes both to the same load,
+    and each one's best round is compared (the rounds are printed too).
+    """
+    import gymnasium as gym
+
     try:
-        anchor = gym.make("Reacher-v5")
-        el = _run_env(anchor.unwrapped, n_steps * 4)
-        sps = n_steps * 4 / el
-        lines.append("")
-        lines.append(
-            f"Anchor: Gymnasium MuJoCo `Reacher-v5` unwrapped, same loop: **{sps:,.0f} steps/s** "
-            f"({sps * anchor.unwrapped.dt:,.0f} simulated s per wall s, dt = {anchor.unwrapped.dt} s); "
-            f"`CFSR/Reach-v0` unwrapped DT runs **{reach_sim_rate / (sps * anchor.unwrapped.dt):.2f}×** "
-            "its simulated seconds per wall second."
-        )
+        anchor = gym.make("Reacher-v5").unwrapped
     except Exception as exc:  # mujoco missing
         lines.append(
             f"\nAnchor `Reacher-v5` not run: {type(exc).__name__}: {exc} (pip install 'cfsr-gym[bench]')."
         )
+        return
+    env = gym.make("CFSR/Reach-v0").unwrapped
+    n_anchor = 4 * n_steps
+    cfsr, mj = [], []
+    for _ in range(rounds):
+        cfsr.append(n_steps / _run_env(env, n_steps) * env.dt)
+        mj.append(n_anchor / _run_env(anchor, n_anchor) * anchor.dt)
+    best_c, best_m = max(cfsr), max(mj)
+    per_round = ", ".join(f"{c / m:.2f}" for c, m in zip(cfsr, mj))
     lines.append("")
+    lines.append(
+        f"Anchor: Gymnasium MuJoCo `Reacher-v5` unwrapped, same loop, alternated {rounds} times with "
+        f"`CFSR/Reach-v0` unwrapped DT ({n_anchor} and {n_steps} steps a round): best "
+        f"**{best_m / anchor.dt:,.0f} steps/s** ({best_m:,.0f} simulated s per wall s, dt = {anchor.dt} s) "
+        "against "
+        f"{best_c / env.dt:,.0f} steps/s ({best_c:,.0f} simulated s per wall s); `CFSR/Reach-v0` runs "
+        f"**{best_c / best_m:.2f}×** Reacher's simulated seconds per wall second (per round: {per_round})."
+    )
 
 
 def _run_vec(venv, n: int, seed: int = 0) -> float:

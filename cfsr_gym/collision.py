@@ -36,6 +36,7 @@ homogeneous placements ``[[R, t], [0, 1]]`` mapping geometry-frame coordinates t
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,9 +51,9 @@ from cfsr_gym.params import ScenarioParams
 try:  # the compiled broad phase (cfsr_gym/_ext/fastloop.cpp); the numpy code below is the reference
     import pinocchio as _pin  # noqa: F401  (loads libpinocchio_default.so, which _fastloop links)
 
-    from cfsr_gym._fastloop import scene_bounds as _scene_bounds
+    from cfsr_gym._fastloop import SceneBounds as _SceneBounds
 except ImportError:  # pragma: no cover - extension not built
-    _scene_bounds = None
+    _SceneBounds = None
 
 #: Default radius (m) around the grasp point r_ef inside which the EE may touch the target (our choice:
 #: slightly more than the 0.04 m link radius, so a flat EE face centred on r_ef counts as a grasp).
@@ -391,6 +392,8 @@ def _inside(triangles: np.ndarray, p: np.ndarray) -> bool:
 
 #: AABB overlap slack of the broad phase (m).
 _EPS = 1e-9
+#: ``CFSR_FAST=0`` (cfsr_gym.simulation.FAST_ENV) also keeps new scenes on the numpy broad phase.
+_FAST_ENV = "CFSR_FAST"
 
 
 def _aabb_distance(lo1, hi1, lo2, hi2) -> np.ndarray:
@@ -493,17 +496,8 @@ class CollisionScene:
             ],
             dtype=int,
         ).reshape(-1, 2)
+        self._pairs_list = [tuple(p) for p in self._self_pairs.tolist()]
         self._T = np.tile(np.eye(4), (nb, 1, 1))
-        self._bound_args = (
-            self._half,
-            self._is_cyl.astype(float),
-            self._body_radius,
-            self._obj_lo,
-            self._obj_hi,
-            self._obj_center,
-            self._obj_radius.astype(float),
-            self._self_pairs.astype(np.int64),
-        )
         self._build_fcl()
         self._update_bounds()
 
@@ -536,6 +530,19 @@ class CollisionScene:
         self._body_objs = [_fcl_object(m) for m in self.body_meshes]
         self._mesh_dirty = np.ones(len(self.body_names), dtype=bool)
         self._prim_dirty = [False] * len(self.body_names)
+        self._bounds = None
+        if _SceneBounds is not None and os.environ.get(_FAST_ENV, "1") != "0":
+            self._bounds = _SceneBounds(
+                self._half,
+                self._is_cyl.astype(float),
+                self._body_radius,
+                self._obj_lo,
+                self._obj_hi,
+                self._obj_center,
+                self._obj_radius.astype(float),
+                self._self_pairs.astype(np.int64).reshape(-1, 2),
+                _EPS,
+            )
         self._obj_prims = [None if spec is None else _fcl_primitive(*spec) for spec in self._obj_prim_specs]
         self._obj_objs = [_fcl_object(m) for m in self.object_meshes]
 
@@ -563,7 +570,15 @@ class CollisionScene:
 
     def __getstate__(self) -> dict:
         # fcl objects do not pickle; everything else (meshes, specs, placements) does.
-        drop = ("_body_prims", "_body_objs", "_obj_prims", "_obj_objs", "_mesh_dirty", "_prim_dirty")
+        drop = (
+            "_body_prims",
+            "_body_objs",
+            "_obj_prims",
+            "_obj_objs",
+            "_mesh_dirty",
+            "_prim_dirty",
+            "_bounds",
+        )
         return {k: v for k, v in self.__dict__.items() if k not in drop}
 
     def __setstate__(self, state: dict) -> None:
@@ -597,22 +612,26 @@ class CollisionScene:
         t = np.asarray(placements, dtype=float)
         if t.shape != self._T.shape:
             raise ValueError(f"placements must have shape {self._T.shape}, got {t.shape}")
-        if not np.isfinite(t).all():
+        if self._bounds is not None:
+            out = self._bounds.bounds(t.reshape(len(t), 16))
+            if out is None:
+                raise ValueError("placements contain NaN or inf")
+        elif not np.isfinite(t).all():
             raise ValueError("placements contain NaN or inf")
         self._T[:] = t
         self._prim_dirty = [True] * len(self.body_names)
         self._mesh_dirty[:] = True
-        self._update_bounds()
+        if self._bounds is not None:
+            self._lo, self._hi, *pre = out
+            self._pre = tuple(pre)
+        else:
+            self._update_bounds()
 
     def _update_bounds(self) -> None:
         """Body AABBs, and (compiled) the broad-phase masks and distance bounds of check/distances."""
-        if _scene_bounds is not None:
-            nb = len(self.body_names)
-            lo, hi, ov, lower, self_ov, self_lower = _scene_bounds(
-                self._T.reshape(nb, 16), *self._bound_args, _EPS
-            )
-            self._lo, self._hi = lo, hi
-            self._pre = (ov, lower, self_ov, self_lower)
+        if self._bounds is not None:
+            self._lo, self._hi, *pre = self._bounds.bounds(self._T.reshape(len(self._T), 16))
+            self._pre = tuple(pre)
         else:
             self._lo, self._hi = self._body_aabbs(self._T)
             self._pre = None
@@ -772,9 +791,13 @@ class CollisionScene:
             # converting nearest points and geometries into Python objects that nobody reads here.
             dist = fcl.distance(self._prim(a[n]), self._prim(b[n]), req, fcl.DistanceResult(-math.inf))
             d[n] = max(float(dist), 0.0)
-        np.minimum.at(out, a, d)
-        np.minimum.at(out, b, d)
-        return out
+        best = out.tolist()
+        for x, (i, j) in zip(d.tolist(), self._pairs_list, strict=True):  # np.minimum.at over a, then b
+            if x < best[i]:
+                best[i] = x
+            if x < best[j]:
+                best[j] = x
+        return np.array(best)
 
     def _columns(self, include_target: bool) -> np.ndarray:
         return np.array(

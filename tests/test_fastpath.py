@@ -201,3 +201,42 @@ def test_envs_run_compiled_and_match_python(env_id, tracking, monkeypatch):
         assert i1["d"] == pytest.approx(i2["d"], abs=TOL)
         if t1:
             break
+
+
+def test_compiled_broad_phase_equals_numpy():
+    """CollisionScene's compiled bounds (AABBs, overlaps, distance bounds) give the numpy path's answers."""
+    from cfsr_gym.collision import BoxObstacle, CollisionScene, SphereObstacle
+    from cfsr_gym.dynamics import RobotModel
+    from cfsr_gym.params import ScenarioParams
+
+    robot = RobotModel()
+    obstacles = [
+        SphereObstacle((0.56, 0.13, 0.6), 0.05, "ball"),
+        BoxObstacle((0.9, -0.1, 0.4), (0.1, 0.2, 0.1)),
+    ]
+    fast = CollisionScene.from_robot(robot, obstacles=obstacles)
+    ref = CollisionScene.from_robot(robot, obstacles=obstacles)
+    ref._bounds = None
+    assert fast._bounds is not None
+    rng = np.random.default_rng(0)
+    q0 = ScenarioParams().q0
+    n_hits = n_self = 0
+    for _ in range(200):
+        q = q0 + np.r_[rng.normal(0, 0.1, 6), rng.uniform(-2.5, 2.5, 6)]
+        robot.forward(q)
+        t = robot.body_placement_array()
+        fast.update_array(t)
+        ref.update(robot.body_placements())
+        np.testing.assert_allclose(fast._lo, ref._lo, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast._hi, ref._hi, rtol=0, atol=1e-12)
+        c1, c2 = fast.check(), ref.check()
+        assert c1 == c2
+        d1, d2 = fast.distances(), ref.distances()
+        np.testing.assert_allclose(d1.distance, d2.distance, rtol=0, atol=1e-12)
+        assert np.array_equal(d1.exact, d2.exact)
+        np.testing.assert_allclose(fast.self_distances(), ref.self_distances(), rtol=0, atol=1e-12)
+        n_hits += c1.is_collision
+        n_self += any(p[1] in robot.body_names for p in c1.pairs)
+    assert n_hits > 10 and n_self > 5  # the sample reaches contacts, self-contacts included
+    with pytest.raises(ValueError, match="NaN"):
+        fast.update_array(np.full_like(t, np.nan))

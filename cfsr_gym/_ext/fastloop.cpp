@@ -11,6 +11,7 @@
 // every call goes to the explicit template instantiations of libpinocchio_default.so (the library the
 // Python bindings use), through Eigen::Ref<const VectorXd> arguments.
 
+#include <chrono>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -260,6 +261,24 @@ public:
           out[7 + 16 * i + 4 * r + c] = h(r, c);
     }
     return out;
+  }
+
+  // Seconds for n repetitions of one inner step's Pinocchio calls (4 ABA on the plant, CRBA and 2 RNEA on
+  // the nominal model) at (q, v): the floor of FastLoop::step, for cfsr-bench.
+  double time_calls(const VectorXd & q, const VectorXd & v, int n)
+  {
+    const auto t0 = std::chrono::steady_clock::now();
+    double sink = 0.0;
+    for (int i = 0; i < n; ++i)
+    {
+      for (int k = 0; k < 4; ++k)
+        sink += call_aba(plant, pd, q, v, v)[0];
+      sink += call_crba(nom, nd, q)(0, 0);
+      sink += call_nle(nom, nd, q, v)[0];
+      sink += call_nle(nom, nd, q, v)[0];
+    }
+    const auto t1 = std::chrono::steady_clock::now();
+    return std::chrono::duration<double>(t1 - t0).count() + 0.0 * sink;
   }
 
   // Dynamics probes, for the equality checks against the Python bindings.
@@ -691,83 +710,96 @@ private:
 
 // Broad phase of cfsr_gym.collision.CollisionScene for the current placements, in one call: body AABBs
 // (CollisionScene._body_aabbs), body-object AABB overlaps (check), body-object distance lower bounds
-// (_lower_bounds), self-pair overlaps (check) and self-pair lower bounds (self_distances).
-py::tuple scene_bounds(
-  const Eigen::Ref<const RowMat> & T, // (nb, 16): row-major 4x4 placements
-  const Eigen::Ref<const RowMat> & half,
-  const Eigen::Ref<const VectorXd> & is_cyl,
-  const Eigen::Ref<const VectorXd> & body_radius,
-  const Eigen::Ref<const RowMat> & obj_lo,
-  const Eigen::Ref<const RowMat> & obj_hi,
-  const Eigen::Ref<const RowMat> & obj_center,
-  const Eigen::Ref<const VectorXd> & obj_radius,
-  const Eigen::Ref<const Eigen::Matrix<long, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> & pairs,
-  double eps)
+// (_lower_bounds), self-pair overlaps (check) and self-pair lower bounds (self_distances). The scene's
+// constants are copied once, at construction.
+class SceneBounds
 {
-  const long nb = T.rows(), no = obj_lo.rows(), np_ = pairs.rows();
-  RowMat lo(nb, 3), hi(nb, 3), ctr(nb, 3);
-  for (long i = 0; i < nb; ++i)
+  RowMat half_, obj_lo_, obj_hi_, obj_center_;
+  VectorXd is_cyl_, body_radius_, obj_radius_;
+  Eigen::Matrix<long, Eigen::Dynamic, 2, Eigen::RowMajor> pairs_;
+  double eps_;
+
+public:
+  SceneBounds(
+    const RowMat & half, const VectorXd & is_cyl, const VectorXd & body_radius, const RowMat & obj_lo,
+    const RowMat & obj_hi, const RowMat & obj_center, const VectorXd & obj_radius,
+    const Eigen::Matrix<long, Eigen::Dynamic, 2, Eigen::RowMajor> & pairs, double eps)
+  : half_(half), obj_lo_(obj_lo), obj_hi_(obj_hi), obj_center_(obj_center), is_cyl_(is_cyl),
+    body_radius_(body_radius), obj_radius_(obj_radius), pairs_(pairs), eps_(eps)
   {
-    const auto t = T.row(i);
-    for (int r = 0; r < 3; ++r)
-    {
-      double h = 0.0;
-      h += std::abs(t[4 * r + 0]) * half(i, 0);
-      h += std::abs(t[4 * r + 1]) * half(i, 1);
-      h += std::abs(t[4 * r + 2]) * half(i, 2);
-      if (is_cyl[i] != 0.0)
-      {
-        const double a = t[4 * r + 2];
-        const double cyl = half(i, 0) * std::sqrt(std::max(1.0 - a * a, 0.0)) + half(i, 2) * std::abs(a);
-        h = std::min(h, cyl);
-      }
-      const double c = t[4 * r + 3];
-      ctr(i, r) = c;
-      lo(i, r) = c - h;
-      hi(i, r) = c + h;
-    }
   }
-  py::array_t<bool> overlap({nb, no});
-  RowMat lower(nb, no);
-  auto ov = overlap.mutable_unchecked<2>();
-  for (long i = 0; i < nb; ++i)
-    for (long k = 0; k < no; ++k)
+
+  // T: (nb, 16) row-major 4x4 placements. Returns None if T is not finite, else
+  // (lo, hi, overlap, lower, self_overlap, self_lower).
+  py::object bounds(const Eigen::Ref<const RowMat> & T) const
+  {
+    if (!T.allFinite())
+      return py::none();
+    const long nb = T.rows(), no = obj_lo_.rows(), np_ = pairs_.rows();
+    RowMat lo(nb, 3), hi(nb, 3), ctr(nb, 3);
+    for (long i = 0; i < nb; ++i)
     {
+      const auto t = T.row(i);
+      for (int r = 0; r < 3; ++r)
+      {
+        double h = 0.0;
+        h += std::abs(t[4 * r + 0]) * half_(i, 0);
+        h += std::abs(t[4 * r + 1]) * half_(i, 1);
+        h += std::abs(t[4 * r + 2]) * half_(i, 2);
+        if (is_cyl_[i] != 0.0)
+        {
+          const double a = t[4 * r + 2];
+          const double cyl = half_(i, 0) * std::sqrt(std::max(1.0 - a * a, 0.0)) + half_(i, 2) * std::abs(a);
+          h = std::min(h, cyl);
+        }
+        const double c = t[4 * r + 3];
+        ctr(i, r) = c;
+        lo(i, r) = c - h;
+        hi(i, r) = c + h;
+      }
+    }
+    py::array_t<bool> overlap({nb, no});
+    RowMat lower(nb, no);
+    auto ov = overlap.mutable_unchecked<2>();
+    for (long i = 0; i < nb; ++i)
+      for (long k = 0; k < no; ++k)
+      {
+        bool o = true;
+        double g2 = 0.0, d2 = 0.0;
+        for (int j = 0; j < 3; ++j)
+        {
+          o = o && (lo(i, j) <= obj_hi_(k, j) + eps_) && (obj_lo_(k, j) <= hi(i, j) + eps_);
+          const double gap = std::max(std::max(lo(i, j) - obj_hi_(k, j), obj_lo_(k, j) - hi(i, j)), 0.0);
+          g2 += gap * gap;
+          const double dc = ctr(i, j) - obj_center_(k, j);
+          d2 += dc * dc;
+        }
+        ov(i, k) = o;
+        const double sphere = std::sqrt(d2) - body_radius_[i] - obj_radius_[k];
+        lower(i, k) = std::max(std::max(sphere, std::sqrt(g2)), 0.0);
+      }
+    py::array_t<bool> self_ov(np_);
+    VectorXd self_lower(np_);
+    auto sv = self_ov.mutable_unchecked<1>();
+    for (long n = 0; n < np_; ++n)
+    {
+      const long a = pairs_(n, 0), b = pairs_(n, 1);
       bool o = true;
-      double g2 = 0.0, d2 = 0.0;
+      double d2 = 0.0, sep = -std::numeric_limits<double>::infinity();
       for (int j = 0; j < 3; ++j)
       {
-        o = o && (lo(i, j) <= obj_hi(k, j) + eps) && (obj_lo(k, j) <= hi(i, j) + eps);
-        const double gap = std::max(std::max(lo(i, j) - obj_hi(k, j), obj_lo(k, j) - hi(i, j)), 0.0);
-        g2 += gap * gap;
-        const double dc = ctr(i, j) - obj_center(k, j);
+        o = o && (lo(a, j) <= hi(b, j) + eps_) && (lo(b, j) <= hi(a, j) + eps_);
+        const double dc = ctr(a, j) - ctr(b, j);
         d2 += dc * dc;
+        sep = std::max(sep, std::max(lo(a, j) - hi(b, j), lo(b, j) - hi(a, j)));
       }
-      ov(i, k) = o;
-      const double sphere = std::sqrt(d2) - body_radius[i] - obj_radius[k];
-      lower(i, k) = std::max(std::max(sphere, std::sqrt(g2)), 0.0);
+      sv(n) = o;
+      const double d = std::sqrt(d2) - body_radius_[a] - body_radius_[b];
+      self_lower[n] = std::max(std::max(d, sep), 0.0);
     }
-  py::array_t<bool> self_ov(np_);
-  VectorXd self_lower(np_);
-  auto sv = self_ov.mutable_unchecked<1>();
-  for (long n = 0; n < np_; ++n)
-  {
-    const long a = pairs(n, 0), b = pairs(n, 1);
-    bool o = true;
-    double d2 = 0.0, sep = -std::numeric_limits<double>::infinity();
-    for (int j = 0; j < 3; ++j)
-    {
-      o = o && (lo(a, j) <= hi(b, j) + eps) && (lo(b, j) <= hi(a, j) + eps);
-      const double dc = ctr(a, j) - ctr(b, j);
-      d2 += dc * dc;
-      sep = std::max(sep, std::max(lo(a, j) - hi(b, j), lo(b, j) - hi(a, j)));
-    }
-    sv(n) = o;
-    const double d = std::sqrt(d2) - body_radius[a] - body_radius[b];
-    self_lower[n] = std::max(std::max(d, sep), 0.0);
+    return py::make_tuple(lo, hi, overlap, lower, self_ov, self_lower);
   }
-  return py::make_tuple(lo, hi, overlap, lower, self_ov, self_lower);
-}
+};
 
 } // namespace
 
@@ -787,6 +819,11 @@ PYBIND11_MODULE(_fastloop, m)
     .def("nle", &FastLoop::py_nle)
     .def("step", &FastLoop::step)
     .def("set_kinematics", &FastLoop::set_kinematics)
-    .def("kinematics", &FastLoop::kinematics);
-  m.def("scene_bounds", &scene_bounds);
+    .def("kinematics", &FastLoop::kinematics)
+    .def("time_calls", &FastLoop::time_calls);
+  py::class_<SceneBounds>(m, "SceneBounds")
+    .def(py::init<
+         const RowMat &, const VectorXd &, const VectorXd &, const RowMat &, const RowMat &, const RowMat &,
+         const VectorXd &, const Eigen::Matrix<long, Eigen::Dynamic, 2, Eigen::RowMajor> &, double>())
+    .def("bounds", &SceneBounds::bounds);
 }

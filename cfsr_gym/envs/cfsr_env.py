@@ -514,7 +514,7 @@ class CFSREnv(gym.Env):
                 coupling_velocity=result.coupling_velocity,
                 base_mass_estimate=result.base_mass_estimate,
                 tracking_error=result.tracking_error,
-                n_limit_violations=task_mod.limit_violations(self.sim.q, self.robot_params),
+                n_limit_violations=self._n_lim,
             )
         for name, value in (terms or {}).items():
             info[f"reward_{name}"] = value
@@ -555,7 +555,8 @@ class CFSREnv(gym.Env):
             and not collided
             and bool(task_mod.success_mask(self.d, speed, self.success_threshold, self.success_speed))
         )
-        n_lim = task_mod.limit_violations(self.sim.q, self.robot_params) if finite else 0
+        # counted once per step, for the reward and for info (a non-finite q violates no limit either)
+        n_lim = self._n_lim = task_mod.limit_violations(self.sim.q, self.robot_params) if finite else 0
         fuel_step = result.fuel_used_step if result is not None else 0.0
         # A diverged or singular state is penalised like a collision (so it is no escape route).
         d_a = self.d_approach if finite else self.reward_weights.d_cap
