@@ -698,7 +698,7 @@ class CollisionScene:
                 & (self._obj_lo[None] <= self._hi[:, None] + eps),
                 axis=2,
             )
-        for i, k in zip(*np.nonzero(overlap), strict=True):
+        for i, k in zip(*np.nonzero(overlap), strict=True) if overlap.any() else ():
             if not self._touches(i, k):
                 continue
             if i == self._ee_index and k == self._target_index and self.grasp_point is not None:
@@ -712,7 +712,9 @@ class CollisionScene:
             else:
                 a, b = self._self_pairs[:, 0], self._self_pairs[:, 1]
                 ov = np.all((self._lo[a] <= self._hi[b] + eps) & (self._lo[b] <= self._hi[a] + eps), axis=1)
-            for i, j in self._self_pairs[ov].tolist():
+            for (i, j), hit in zip(self._pairs_list, ov.tolist(), strict=True):
+                if not hit:
+                    continue
                 # Convex primitives: fcl's GJK/EPA test is volumetric, nesting included.
                 if fcl.collide(self._prim(i), self._prim(j), fcl.CollisionRequest(), fcl.CollisionResult()):
                     pairs.append((self.body_names[i], self.body_names[j]))
@@ -772,28 +774,30 @@ class CollisionScene:
         with (all but the excluded, adjacent ones), in m; 0 on overlap; exact (fcl, convex primitives)
         where the bounding-sphere bound is below ``margin``, that bound elsewhere; inf for a body
         without such a partner."""
-        out = np.full(len(self.body_names), np.inf)
+        nb = len(self.body_names)
         if not len(self._self_pairs):
-            return out
-        a, b = self._self_pairs[:, 0], self._self_pairs[:, 1]
+            return np.full(nb, np.inf)
         if self._pre is not None:
-            d = self._pre[3].copy()
+            d = self._pre[3].tolist()
         else:
+            a, b = self._self_pairs[:, 0], self._self_pairs[:, 1]
             c = self._T[:, :3, 3]
-            d = np.linalg.norm(c[a] - c[b], axis=1) - self._body_radius[a] - self._body_radius[b]
-            d = np.maximum(
-                d, np.max(np.maximum(self._lo[a] - self._hi[b], self._lo[b] - self._hi[a]), axis=1)
+            dd = np.linalg.norm(c[a] - c[b], axis=1) - self._body_radius[a] - self._body_radius[b]
+            dd = np.maximum(
+                dd, np.max(np.maximum(self._lo[a] - self._hi[b], self._lo[b] - self._hi[a]), axis=1)
             )
-            d = np.maximum(d, 0.0)
+            d = np.maximum(dd, 0.0).tolist()
         req = fcl.DistanceRequest()
-        for n in np.nonzero(d < self.margin)[0].tolist():
-            # fcl.distance returns the pair's own distance; the -inf result object only stops it from
-            # converting nearest points and geometries into Python objects that nobody reads here.
-            dist = fcl.distance(self._prim(a[n]), self._prim(b[n]), req, fcl.DistanceResult(-math.inf))
-            d[n] = max(float(dist), 0.0)
-        best = out.tolist()
-        for x, (i, j) in zip(d.tolist(), self._pairs_list, strict=True):  # np.minimum.at over a, then b
-            if x < best[i]:
+        margin = self.margin
+        best = [math.inf] * nb
+        for x, (i, j) in zip(d, self._pairs_list, strict=True):
+            if x < margin:
+                # fcl.distance returns the pair's own distance; the -inf result object only stops it from
+                # converting nearest points and geometries into Python objects that nobody reads here.
+                x = max(
+                    float(fcl.distance(self._prim(i), self._prim(j), req, fcl.DistanceResult(-math.inf))), 0.0
+                )
+            if x < best[i]:  # the minimum over each body's pairs (np.minimum.at)
                 best[i] = x
             if x < best[j]:
                 best[j] = x

@@ -58,7 +58,7 @@ def check_vector(name: str, x, n: int) -> np.ndarray:
     a = np.asarray(x, dtype=float)
     if a.shape != (n,):
         raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name} contains NaN or inf: {a}")
     return a
 

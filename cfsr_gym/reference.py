@@ -86,6 +86,7 @@ class ReferenceGenerator:
         self._t_k = tau * agent_dt
         self._t_k_col, self._sig_col = self._t_k[:, None], self._sig[:, None]
         self._isig_T_col, self._dsig_T_col = self._isig_T[:, None], self._dsig_T[:, None]
+        self._blend_rows = np.vstack([self._t_k, self._sig, self._dsig_T, self._isig_T])
         self.reset(np.zeros(NQ))
 
     def reset(self, q0: np.ndarray, qdot0: np.ndarray | None = None) -> None:
@@ -99,14 +100,19 @@ class ReferenceGenerator:
         n1 = self.n_inner + 1
         self._Q, self._V, self._A = np.tile(self._q0, (n1, 1)), np.tile(self._v1, (n1, 1)), np.zeros((n1, NQ))
 
-    def set_command(self, qdot_cmd: np.ndarray) -> None:
-        """Begin a new agent step towards the velocity command ``qdot_cmd`` (12,)."""
+    def _check_command(self, qdot_cmd: np.ndarray) -> np.ndarray:
         cmd = check_vector("qdot_cmd", qdot_cmd, NQ)
         if self._k != self.n_inner:
             raise RuntimeError(
                 f"set_command called after {self._k} of {self.n_inner} inner steps; "
                 "finish the agent step first"
             )
+        return cmd
+
+    def set_command(self, qdot_cmd: np.ndarray) -> None:
+        """Begin a new agent step towards the velocity command ``qdot_cmd`` (12,)."""
+        cmd = self._check_command(qdot_cmd)
+        # (cfsr_gym/_ext/fastloop.cpp FastLoop::step repeats these operations for the compiled path.)
         # Fold the finished step into the start point.
         self._q0 = self._q0 + self.agent_dt * 0.5 * (self._v0 + self._v1)
         self._q0[:6] += self._offset

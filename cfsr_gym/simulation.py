@@ -55,8 +55,9 @@ _ZERO.flags.writeable = False
 _NO_DIST = np.zeros((0, NQ))
 # (start, stop) of each output in the compiled step's flat array (fastloop.cpp FastLoop::step): q, v,
 # reference offset, integral, scalars, tau, effort, effort_max, e, s, tau_unsat, q_d, qdot_d (12 each,
-# the offset 6), coupling wrench and velocity (6 each)
-_FLAT_SIZES = (12, 12, 6, 12, 12, 12, 12, 12, 12, 12, 12, 12, 12, 6, 6)
+# the offset 6), coupling wrench and velocity (6 each), the reference's folded start point and velocity
+# step (12 each); then its (3, n + 1, 12) tables
+_FLAT_SIZES = (12, 12, 6, 12, 12, 12, 12, 12, 12, 12, 12, 12, 12, 6, 6, 12, 12)
 _FLAT = tuple((sum(_FLAT_SIZES[:i]), sum(_FLAT_SIZES[: i + 1])) for i in range(len(_FLAT_SIZES)))
 #: Disturbances the compiled path takes (their values depend on t only, so they are sampled up front).
 _FAST_DISTURBANCES = (Disturbance, ConstantDisturbance, SinusoidalDisturbance, RandomDisturbance)
@@ -384,7 +385,8 @@ class ClosedLoop:
     def _step_fast(self, qdot_cmd: np.ndarray, mode: int) -> StepResult:
         """:meth:`step` through the compiled loop (same state updates, same result)."""
         ref, ctrl, tank, plant = self.reference, self.controller, self.tank, self.plant
-        ref.set_command(qdot_cmd)
+        cmd = ref._check_command(qdot_cmd)  # set_command's checks; the compiled step does the rest
+        ref_in = np.concatenate((ref._q0, ref._v0, ref._v1, ref._offset, cmd))
         n, dt = self.n_inner, self.inner_dt
         if mode:
             dist, q0, k0 = self.disturbance, self.q, self._n_step
@@ -420,15 +422,20 @@ class ClosedLoop:
                 dt,
                 n,
                 1.0 if self.tracking == "DCT" else 0.0,
+                self.agent_dt,
             ]
         )
         fuel0 = tank.used
         status, saturated, sat, flat = self._fast.step(
-            self.q, self.v, ref._Q, ref._V, ref._A, ref._offset, ctrl.integral, ctrl._W, prm, w, mode
+            self.q, self.v, ref_in, ref._blend_rows, ctrl.integral, ctrl._W, prm, w, mode
         )
-        q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d, qd_d, cw, cv = (
+        q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d, qd_d, cw, cv, q0, dv = (
             flat[a:b] for a, b in _FLAT
         )
+        # the reference state set_command leaves (its inner-step tables come from the compiled step)
+        tab = flat[_FLAT[-1][1] :].reshape(3, n + 1, NQ)
+        ref._q0, ref._v0, ref._v1, ref._dv = q0, ref._v1, cmd.copy(), dv
+        ref._Q, ref._V, ref._A = tab[0], tab[1], tab[2]
         (m_hat, remaining, used, plant_fuel, _, k_done, f0, f1, f2, n0, n1, n2) = scal.tolist()
         ctrl.base_mass_estimate = m_hat
         ctrl.integral, ctrl.e, ctrl.s, ctrl.tau_unsat = integral, e, s, tau_unsat

@@ -300,10 +300,8 @@ public:
   py::tuple step(
     const RefV & q_in,
     const RefV & v_in,
-    const Eigen::Ref<const RowMat> & Qr,
-    const Eigen::Ref<const RowMat> & Vr,
-    const Eigen::Ref<const RowMat> & Ar,
-    const RefV & offset_in,
+    const RefV & ref_in,
+    const Eigen::Ref<const RowMat> & blend,
     const RefV & integral_in,
     const Eigen::Ref<const RowMat> & W,
     const RefV & prm,
@@ -312,7 +310,8 @@ public:
   {
     // prm: 0 m_hat, 1 m0, 2 lo, 3 hi, 4 gain, 5 anti_windup, 6 c, 7 fmax, 8 nmax, 9 tmax,
     //      10 remaining, 11 used, 12 plant_fuel, 13 fuel_tol, 14 isp, 15 lever_arm, 16 g0,
-    //      17 plant_dry_mass, 18 plant_unit_inertia, 19-21 plant_base_com, 22 dt, 23 n, 24 dct
+    //      17 plant_dry_mass, 18 plant_unit_inertia, 19-21 plant_base_com, 22 dt, 23 n, 24 dct,
+    //      25 agent_dt
     double mhat = prm[0];
     const double m0 = prm[1], lo = prm[2], hi = prm[3], gain = prm[4];
     const bool anti_windup = prm[5] != 0.0;
@@ -324,8 +323,23 @@ public:
     const double dt = prm[22];
     const int n = static_cast<int>(prm[23]);
     const bool dct = prm[24] != 0.0;
-    const double lever_h = 1e-7;
     const int base_joint = 1;
+
+    // --- reference.ReferenceGenerator.set_command: fold the finished step into the start point, then the
+    // inner-step tables (ref_in = [q0, v0, v1, offset, cmd]; blend rows = t_k, sigma, sigma'/T, Sigma T)
+    const double agent_dt = prm[25];
+    VectorXd q0 = ref_in.segment(0, NQ) + (agent_dt * 0.5) * (ref_in.segment(NQ, NQ) + ref_in.segment(2 * NQ, NQ));
+    q0.head<6>() += ref_in.segment(3 * NQ, 6);
+    const VectorXd v0 = ref_in.segment(2 * NQ, NQ);
+    const VectorXd dv = ref_in.segment(3 * NQ + 6, NQ) - v0;
+    RowMat Qr(n + 1, NQ), Vr(n + 1, NQ), Ar(n + 1, NQ);
+    for (int k = 0; k <= n; ++k)
+      for (int i = 0; i < NQ; ++i)
+      {
+        Qr(k, i) = q0[i] + blend(0, k) * v0[i] + blend(3, k) * dv[i];
+        Vr(k, i) = v0[i] + blend(1, k) * dv[i];
+        Ar(k, i) = blend(2, k) * dv[i];
+      }
 
     auto set_plant_base = [&](double fuel) {
       const double mass = dry + std::max(fuel, 0.0);
@@ -335,7 +349,7 @@ public:
     set_plant_base(plant_fuel);
 
     VectorXd q = q_in, v = v_in;
-    Eigen::Matrix<double, 6, 1> offset = offset_in;
+    Eigen::Matrix<double, 6, 1> offset = Eigen::Matrix<double, 6, 1>::Zero();
     VectorXd integral = integral_in;
     VectorXd tau = VectorXd::Zero(NQ), tau_unsat = VectorXd::Zero(NQ), e = VectorXd::Zero(NQ),
              s = VectorXd::Zero(NQ), effort = VectorXd::Zero(NQ), effort_max = VectorXd::Zero(NQ);
@@ -621,8 +635,9 @@ public:
       sat_out.mutable_at(i) = sat_mask[i];
     // one flat array (the Python side slices it): q, v, offset, integral, scal, tau, effort, effort_max, e,
     // s, tau_unsat, q_d_end, qd_d_end (12 each but offset 6), coupling wrench and velocity (6 each)
-    VectorXd flat(12 * 12 + 3 * 6);
-    flat << q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d_end, qd_d_end, cw, cv;
+    VectorXd flat(12 * 14 + 3 * 6 + 3 * NQ * (n + 1));
+    flat << q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d_end, qd_d_end, cw, cv, q0,
+      dv, Qr.reshaped<Eigen::RowMajor>(), Vr.reshaped<Eigen::RowMajor>(), Ar.reshaped<Eigen::RowMajor>();
     return py::make_tuple(status, saturated_any, sat_out, flat);
   }
 

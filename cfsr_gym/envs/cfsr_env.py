@@ -64,7 +64,8 @@ render_size=(480, 480))``; the ids set ``randomize``, ``paper_obstacle`` and ``r
 (``cfsr_gym.envs.ENV_IDS``). ``obstacles`` is a list of obstacle specs (:mod:`cfsr_gym.collision`) or
 dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "center", "extents"}``
 / ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB) replacing the 0.6 m cube
-(placed with its bounding-box centre at ``target_center``); ``disturbance`` a
+(placed with its bounding-box centre at ``target_center``), or ``"cfsr_gym:client"`` for the shipped
+non-convex client (:mod:`cfsr_gym.client`, the id ``CFSR/ReachClient-v0``); ``disturbance`` a
 :class:`~cfsr_gym.disturbance.Disturbance` or dict(s) ``{"type": "constant"|"sinusoidal"|"random", ...}``;
 ``mismatch`` a :class:`~cfsr_gym.disturbance.ModelMismatch` or a dict of its fields.
 
@@ -118,6 +119,8 @@ from cfsr_gym.simulation import TRACKING_MODES, ClosedLoop
 CLEARANCE_CAP = 2.0
 #: Episodes end (as failures) beyond this base pitch (rad); Z-Y-X angles are singular at 90°.
 SINGULAR_PITCH = np.radians(80.0)
+#: ``target_mesh`` value naming the shipped client spacecraft (:mod:`cfsr_gym.client`).
+SHIPPED_CLIENT = "cfsr_gym:client"
 #: Random starts keep every body at least d_critical + this from every obstacle (m).
 START_MARGIN = 0.03
 AGENT_DT = 0.1
@@ -258,6 +261,10 @@ class CFSREnv(gym.Env):
         self.user_obstacles = [_obstacle_from_spec(s, i) for i, s in enumerate(obstacles or [])]
         if len(self.user_obstacles) + self.task_config.random_obstacles + int(paper_obstacle) > 3:
             raise ValueError("at most 3 obstacles in total (the observation has 3 obstacle slots)")
+        if target_mesh == SHIPPED_CLIENT:
+            from cfsr_gym.client import client_path
+
+            target_mesh = str(client_path())
         self.target_mesh_path = target_mesh
         self._target_mesh = load_mesh(target_mesh) if target_mesh is not None else None
         self.success_threshold = float(success_threshold)
@@ -528,9 +535,9 @@ class CFSREnv(gym.Env):
                 a = a[0]
             else:
                 raise ValueError(f"action must have shape (12,), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError(f"action contains NaN or inf: {a}")
-        return np.clip(a, -1.0, 1.0)
+        return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip for finite values, without its wrapper
 
     def step(self, action):
         a = self._check_action(action)
@@ -540,9 +547,7 @@ class CFSREnv(gym.Env):
             result = None
         self.last_action = a
         self.steps += 1
-        finite = result is not None and bool(
-            np.all(np.isfinite(self.sim.q)) and np.all(np.isfinite(self.sim.v))
-        )
+        finite = result is not None and bool(np.isfinite(self.sim.q).all() and np.isfinite(self.sim.v).all())
         # Z-Y-X Euler angles are singular at a pitch of ±90°: stop well before (the limit is ±30°).
         singular = finite and abs(self.sim.q[4]) > SINGULAR_PITCH
         if finite:
