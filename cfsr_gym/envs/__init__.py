@@ -12,6 +12,8 @@ ENV_IDS: dict[str, dict] = {
     "CFSR/ReachObstacle-v0": {"paper_obstacle": True},
     "CFSR/RandomReach-v0": {"randomize": True},
     "CFSR/RandomReachObstacle-v0": {"randomize": True, "random_obstacles": 1},
+    # the paper's start, the client of cfsr_gym.client: a straight approach clips its array wing
+    "CFSR/ReachClient-v0": {"target_mesh": "cfsr_gym:client"},
 }
 
 
