@@ -22,6 +22,18 @@ The plant (truth, possibly mismatched: :func:`~cfsr_gym.disturbance.make_plant`)
 (the controller's) are separate :class:`~cfsr_gym.dynamics.RobotModel` instances. Everything is
 deterministic given the seed, and the object deep-copies and pickles (the plant's edited inertias are
 saved with it).
+
+Compiled inner loop
+-------------------
+By default one agent step runs in ``cfsr_gym._fastloop`` (``cfsr_gym/_ext/fastloop.cpp``, built by pip):
+the same operations as :meth:`ClosedLoop.step`'s Python loop (reference fold and tables, controller,
+saturation, adaptation, fuel, plant inertia, disturbance mapping, RK4 and the end-of-step coupling
+outputs) on copies of the plant and nominal Pinocchio models, calling the same Pinocchio library. The
+Python loop is the reference implementation: ``ClosedLoop(..., fast=False)``, the environment variable
+``CFSR_FAST=0`` and ``step(..., log=True)`` run it, and so does a step whose disturbance is not one of the
+shipped time-only ones (constant, sinusoidal, random and their sums; another subclass may read ``q``).
+Both paths read and write the same Python state, so they may alternate. ``tests/test_fastpath.py`` proves
+them equal: 1e-15 in DT, ~1e-11 in DCT (the floor the Python path has itself, docs/choices.md "Speed").
 """
 
 from __future__ import annotations
@@ -162,7 +174,8 @@ class ClosedLoop:
         fast: run the inner loop compiled (``cfsr_gym._fastloop``, the same operations as the Python
             path, see "Compiled inner loop" in the module docstring). ``None`` (default): compiled when
             it is built and the environment variable ``CFSR_FAST`` is not ``0``; ``False``: the Python
-            reference path; ``True``: compiled or ``RuntimeError``.
+            reference path; ``True``: compiled, ``RuntimeError`` if it cannot be (logged steps and
+            unsupported disturbances still run in Python).
     """
 
     def __init__(
