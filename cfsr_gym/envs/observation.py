@@ -38,6 +38,7 @@ last_action        12     previous normalised action in [-1, 1]
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -70,7 +71,7 @@ class ObservationLayout:
 
     max_obstacles: int = 3
 
-    @property
+    @cached_property
     def slices(self) -> dict[str, slice]:
         out, i = {}, 0
         for name, n in FIELDS:
@@ -79,7 +80,7 @@ class ObservationLayout:
             i += n
         return out
 
-    @property
+    @cached_property
     def size(self) -> int:
         return max(s.stop for s in self.slices.values())
 
