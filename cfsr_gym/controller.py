@@ -49,6 +49,16 @@ error state ``x = [e_dot, e, int e]`` per coordinate.
    and ``D_hat = D(m_0) + (m_hat - m_0) D_u`` (same for ``C_hat``). The estimate is
    :attr:`HInfController.base_mass_estimate`.
 
+   **Only the base mass is adapted**; link masses and a payload (what
+   :class:`~cfsr_gym.disturbance.ModelMismatch` also perturbs) are left to the H-infinity feedback.
+   Measured (60 s of smooth sinusoidal base and joint commands, never saturated, DT; RMS tracking error
+   of the base position / the joints, and max joint error): exact model 0.000 mm / 0.0002° / 0.0014°;
+   base +10 % 0.002 mm / 0.0010° / 0.008° (m_hat 200 -> 206.5 kg of 220 in 60 s); links +20 % 0.000 mm /
+   0.0065° / 0.029°; a 2 kg payload 0.001 mm / 0.49° / 4.3°. Under commands that saturate the thrusters
+   (steps of the base velocity every 5 s), m_hat drifts to its lower bound (0.5 m_0) even with an exact
+   model: the transients after each saturated stretch feed the gradient law with errors the model does not
+   explain (parameter drift; a dead zone or sigma-modification would bound it; open).
+
 4. **Saturation (SPEC §2.2).** The base force ``F_sc`` is clipped per axis at ``max_base_force`` (10 N);
    the *physical* base torque ``n_sc = E(phi)^{-T} tau_phi`` is clipped per axis at ``max_base_torque``
    (2 N m) and mapped back, ``tau_phi = E^T n_sc``; joint torques at ``max_joint_torque`` (20 N m).
@@ -235,7 +245,8 @@ class HInfController:
 
         For the Christoffel factorization ``C(x) y = C(y) x``, so ``C(v) b = (h(v + b) - h(v - b)) / 4``
         with ``h(w) = C(w) w`` (``nonLinearEffects``). ``pin.computeCoriolisMatrix`` is not used: it is
-        wrong for the composite root joint in Pinocchio 4.1 (see :meth:`RobotModel.coriolis_matrix`).
+        wrong for our root joint in Pinocchio 4.1: its SphericalZYX part lacks the ``S_dot(q) v`` term
+        there (upstream stack-of-tasks/pinocchio#2053; see :meth:`RobotModel.coriolis_matrix`).
         """
         mdl, dat, q, v = self.model.model, self.model.data, self._q, self._v
         hp = pin.nonLinearEffects(mdl, dat, q, v + b).copy()

@@ -268,10 +268,12 @@ class RobotModel:
         ``D_dot - 2C`` is skew-symmetric.
 
         Built from the Christoffel symbols of ``dD/dq`` (:meth:`mass_matrix_derivatives`), not from
-        ``pin.computeCoriolisMatrix``: with the composite Translation + SphericalZYX root, Pinocchio
-        4.1's ``computeCoriolisMatrix`` (and ``computeRNEADerivatives``) disagree with its own RNEA in
-        the Euler-rate rows (``C v != nle`` by O(100) N m at random poses; found by
-        ``tests/test_dynamics.py``), while CRBA, RNEA and ABA agree with each other and with the
+        ``pin.computeCoriolisMatrix``: Pinocchio 4.1's ``computeCoriolisMatrix`` (and
+        ``computeRNEADerivatives``) disagree with its own RNEA in the Euler-rate rows (``C v != nle`` by
+        O(100) N m at random poses; found by ``tests/test_dynamics.py``). The defect is the
+        SphericalZYX joint's: its motion subspace depends on q, and the Coriolis algorithm misses the
+        ``S_dot(q) v`` term (upstream stack-of-tasks/pinocchio#2053, open); the Translation part and the
+        composite wrapper are not at fault. CRBA, RNEA and ABA agree with each other and with the
         conservation laws. Costs 18 CRBA calls: use :meth:`coriolis_product` on hot paths.
         """
         dd = self.mass_matrix_derivatives(q)  # dd[k, i, j] = dD_ij / dq_k
