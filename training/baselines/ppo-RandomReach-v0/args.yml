@@ -2,14 +2,13 @@
 - - - algo
     - ppo
   - - conf_file
-    - /work/main/training/hyperparams/ppo.yml
+    - training/hyperparams/ppo.yml
   - - device
     - auto
   - - env
     - CFSR/RandomReach-v0
   - - env_kwargs
-    - reward_weights:
-        precision: 1.0
+    - null
   - - eval_env_kwargs
     - null
   - - eval_episodes
@@ -19,12 +18,9 @@
   - - gym_packages
     - - cfsr_gym
   - - hyperparams
-    - callback:
-      - training.callbacks.ReachCurveCallback:
-          eval_freq: 25000
-          n_episodes: 10
+    - null
   - - log_folder
-    - /work/runs/logs_st2
+    - /work/runs/s3/logs
   - - log_interval
     - -1
   - - max_total_trials
@@ -38,7 +34,7 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - 1000000
+    - 700000
   - - n_trials
     - 500
   - - no_optim_plots
@@ -56,7 +52,7 @@
   - - sampler
     - tpe
   - - save_freq
-    - 100000
+    - 50000
   - - save_replay_buffer
     - false
   - - seed
@@ -70,7 +66,7 @@
   - - track
     - false
   - - trained_agent
-    - /work/runs/st2_s0/model.zip
+    - ''
   - - trial_id
     - null
   - - truncate_last_trajectory

@@ -2,14 +2,13 @@
 - - - algo
     - ppo
   - - conf_file
-    - /work/main/training/hyperparams/ppo.yml
+    - training/hyperparams/ppo.yml
   - - device
     - auto
   - - env
     - CFSR/RandomReachObstacle-v0
   - - env_kwargs
-    - reward_weights:
-        precision: 1.0
+    - null
   - - eval_env_kwargs
     - null
   - - eval_episodes
@@ -24,7 +23,7 @@
           eval_freq: 25000
           n_episodes: 10
   - - log_folder
-    - /work/runs/logs_st2obs
+    - /work/runs/s3/logs_obs
   - - log_interval
     - -1
   - - max_total_trials
@@ -38,7 +37,7 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - 1000000
+    - 300000
   - - n_trials
     - 500
   - - no_optim_plots
@@ -56,7 +55,7 @@
   - - sampler
     - tpe
   - - save_freq
-    - 100000
+    - 50000
   - - save_replay_buffer
     - false
   - - seed
@@ -70,7 +69,7 @@
   - - track
     - false
   - - trained_agent
-    - /work/runs/st2_obs/model.zip
+    - /work/runs/s3/init_obs/model.zip
   - - trial_id
     - null
   - - truncate_last_trajectory
