@@ -246,3 +246,20 @@ def test_saved_model_with_vecnormalize_is_normalised_like_training(tmp_path):
     a, _ = agent.predict(obs)
     b, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
     assert np.allclose(a, b, atol=1e-6)
+
+
+def test_obstacle_clearance_is_its_own_column():
+    """min obst clear = the smallest body-to-obstacle surface distance over the episode (the target, which
+    the arm must approach, excluded); — on tasks without obstacles."""
+    env = gym.make("CFSR/RandomReachObstacle-v0")
+    log = ev.run_episode(env, GreedyReachAgent(env), seed=1014, max_steps=40)
+    u = env.unwrapped
+    assert log.min_obstacle_clearance[-1] == pytest.approx(float(u.clearance_obstacles.min()))
+    row = ev.episode_metrics(log)
+    assert row["min_obstacle_clearance_m"] == pytest.approx(min(log.min_obstacle_clearance))
+    assert row["min_obstacle_clearance_m"] >= row["min_clearance_m"]  # min_clearance counts the target too
+    free_env = gym.make("CFSR/Reach-v0")
+    free = ev.run_episode(free_env, GreedyReachAgent(free_env), seed=0, max_steps=3)
+    summary = ev.summarize([log, free])
+    assert {r["env"]: r["min obst clear (m)"] for r in summary}["CFSR/RandomReachObstacle-v0"] > 0
+    assert "| — |" in ev.summary_markdown([r for r in summary if r["env"] == "CFSR/Reach-v0"])

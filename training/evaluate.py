@@ -33,6 +33,9 @@ Metric definitions (per episode; the table averages them over episodes unless st
   ``env_success`` is the env's own ``is_success`` (d < 5 mm *and* EE speed < 1 cm/s).
 * ``time_to_5mm_s``: first time d < 5 mm (NaN if never; the table averages over episodes that got there).
 * ``min_clearance_m``: smallest ``info["min_clearance"]`` over the episode (the table: minimum).
+* ``min_obstacle_clearance_m``: smallest ``info["min_obstacle_clearance"]`` (every body's surface distance
+  to the obstacles only, not the target, which the arm must approach; at agent steps) over the episode; the
+  keep-out zone is breached where it falls below d_critical (0.1 m). 1e6 without obstacles (the table: —).
 * ``fuel_kg``: fuel used at the end. ``joint_disp_rad``: Σ_t Σ_j |Δθ_j|. ``base_disp_m`` / ``base_rot_rad``:
   path length of r_T and of the Euler angles (Σ_t ‖Δr_T‖, Σ_t ‖Δφ‖). ``ee_path_m``: Σ_t ‖Δr_e‖.
 * ``peak_force_n`` / ``peak_base_torque_nm`` / ``peak_joint_torque_nm``: largest per-axis magnitude over
@@ -105,6 +108,7 @@ class EpisodeLog:
     v: list = field(default_factory=list)
     fuel_used: list = field(default_factory=list)
     min_clearance: list = field(default_factory=list)
+    min_obstacle_clearance: list = field(default_factory=list)
     clearance: list = field(default_factory=list)
     segment: list = field(default_factory=list)
     manipulability: list = field(default_factory=list)
@@ -197,6 +201,7 @@ def run_episode(
         log.v.append(_tolist(np.asarray(u.sim.v, dtype=float)))
         log.fuel_used.append(float(info["fuel_used"]))
         log.min_clearance.append(float(min(info["min_clearance"], 1e6)))
+        log.min_obstacle_clearance.append(float(min(info.get("min_obstacle_clearance", math.inf), 1e6)))
         log.clearance.append(_tolist(np.minimum(np.asarray(info["clearance"], dtype=float), 1e6)))
         log.segment.append(int(info["segment"]))
         log.manipulability.append(float(info["manipulability"]))
@@ -264,6 +269,7 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
         diverged=int(log.diverged),
         time_to_5mm_s=float(log.t[reached[0]]) if reached.size else math.nan,
         min_clearance_m=float(np.min(log.min_clearance)),
+        min_obstacle_clearance_m=float(np.min(log.min_obstacle_clearance or [1e6])),
         fuel_kg=float(log.fuel_used[-1]),
         joint_disp_rad=float(np.abs(np.diff(q[:, 6:12], axis=0)).sum()),
         base_disp_m=float(np.linalg.norm(np.diff(q[:, 0:3], axis=0), axis=1).sum()),
@@ -296,6 +302,7 @@ SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
     ("collisions", "{}"),
     ("diverged", "{}"),
     ("min clear (m)", "{:.3f}"),
+    ("min obst clear (m)", "{:.3f}"),
     ("fuel (kg)", "{:.4f}"),
     ("joint disp (rad)", "{:.2f}"),
     ("base (m)", "{:.3f}"),
@@ -342,6 +349,7 @@ def summarize(logs: list[EpisodeLog]) -> list[dict[str, Any]]:
                 "collisions": int(sum(r["collision"] for r in rows)),
                 "diverged": int(sum(r["diverged"] for r in rows)),
                 "min clear (m)": float(min(r["min_clearance_m"] for r in rows)),
+                "min obst clear (m)": _no_obstacle_dash(min(r["min_obstacle_clearance_m"] for r in rows)),
                 "fuel (kg)": mean("fuel_kg"),
                 "joint disp (rad)": mean("joint_disp_rad"),
                 "base (m)": mean("base_disp_m"),
@@ -379,7 +387,8 @@ def summary_markdown(summary: list[dict[str, Any]], title: str = "cfsr-gym evalu
         "",
         "Success: final d below the threshold, no collision, no divergence; env succ: the env's own "
         "criterion (d < 5 mm and EE speed < 1 cm/s). Means over episodes, except collisions (count), "
-        "min clear (minimum), ms/step (pooled over steps) and RTF (simulated s / wall s, totals). "
+        "min clear and min obst clear (minimum; obstacles only, — without any), ms/step (pooled over "
+        "steps) and RTF (simulated s / wall s, totals). "
         "Definitions: `training/evaluate.py`.",
         "",
     ]
@@ -621,6 +630,11 @@ def run_job(job: Job) -> dict:
     finally:
         env.close()
     return log.to_dict()
+
+
+def _no_obstacle_dash(value: float) -> float:
+    """NaN (printed as —) where no episode had an obstacle (the clearance is the 1e6 cap)."""
+    return math.nan if value >= 1e6 else float(value)
 
 
 def _slug(text: str) -> str:

@@ -503,6 +503,9 @@ class CFSREnv(gym.Env):
             "d": self.d,
             "fuel_used": self.sim.fuel_used,
             "min_clearance": self.min_clearance,
+            "min_obstacle_clearance": (
+                float(self.clearance_obstacles.min()) if self.obstacles else float("inf")
+            ),
             "clearance": self.clearance.copy(),
             "self_clearance": self.self_clearance.copy(),
             "d_approach": self.d_approach,
