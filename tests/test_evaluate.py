@@ -263,3 +263,26 @@ def test_obstacle_clearance_is_its_own_column():
     summary = ev.summarize([log, free])
     assert {r["env"]: r["min obst clear (m)"] for r in summary}["CFSR/RandomReachObstacle-v0"] > 0
     assert "| — |" in ev.summary_markdown([r for r in summary if r["env"] == "CFSR/Reach-v0"])
+
+
+def test_a_diverged_episode_is_logged_not_a_crash(monkeypatch):
+    """The step where the closed loop diverges has no step result in info: the log gets NaN there and the
+    episode counts as diverged (seen: SAC's learning-curve evaluation crashed on a KeyError)."""
+    env = gym.make("CFSR/Reach-v0")
+    env.reset(seed=0)
+    sim = env.unwrapped.sim
+    calls = {"n": 0}
+    real_step = sim.step
+
+    def step(cmd, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise FloatingPointError("closed loop diverged (test)")
+        return real_step(cmd, *a, **k)
+
+    monkeypatch.setattr(sim, "step", step)
+    log = ev.run_episode(env, GreedyReachAgent(env), seed=0, max_steps=10)
+    assert log.diverged and log.n_steps == 3
+    assert np.isnan(log.effort[-1]).all() and np.isfinite(log.effort[0]).all()
+    row = ev.episode_metrics(log)
+    assert row["diverged"] == 1 and row["success_5cm"] == 0 and math.isfinite(row["peak_force_n"])

@@ -67,6 +67,14 @@ import numpy as np
 
 from training.cli import CLIError, check_env_id, parse_key_values
 
+#: Per-step info keys of the closed loop's step result (and their sizes), logged by :func:`run_episode`.
+STEP_RESULT_KEYS = (
+    ("effort", 12),
+    ("effort_max", 12),
+    ("coupling_wrench", 6),
+    ("coupling_velocity", 6),
+    ("tracking_error", 12),
+)
 SUCCESS_THRESHOLDS = {"2.5mm": 0.0025, "5mm": 0.005, "1cm": 0.01, "5cm": 0.05}
 PAPER_ENVS = ("CFSR/Reach-v0", "CFSR/ReachObstacle-v0")
 RANDOM_ENVS = ("CFSR/RandomReach-v0", "CFSR/RandomReachObstacle-v0")
@@ -225,8 +233,11 @@ def run_episode(
             truncated = True
         log.action.append(_tolist(action.astype(float)))
         log.reward.append(float(reward))
-        for key in ("effort", "effort_max", "coupling_wrench", "coupling_velocity", "tracking_error"):
-            getattr(log, key).append(_tolist(np.asarray(info[key], dtype=float)))
+        for key, size in STEP_RESULT_KEYS:
+            # absent on the step where the closed loop diverged (the env has no step result): NaN
+            value = info.get(key)
+            row = [math.nan] * size if value is None else _tolist(np.asarray(value, float))
+            getattr(log, key).append(row)
         record_state(info, step * log.dt)
         if terminated or truncated:
             break
@@ -248,6 +259,7 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
     q = log.array("q")
     ee = log.array("ee")
     em = log.array("effort_max").reshape(-1, 12)
+    em = em[np.isfinite(em).all(axis=1)]  # a diverged last step has no efforts
     comp = log.array("compute_s") * 1e3
     final_d = float(d[-1])
     row: dict[str, Any] = {
