@@ -287,29 +287,6 @@ class NSGA2Planner:
         if preset not in PRESETS:
             raise ValueError(f"preset must be one of {PRESETS}, got {preset!r}")
         self.preset = preset
-        if preset == "paper":
-            given = dict(locals())
-            defaults = {k: v.default for k, v in inspect.signature(NSGA2Planner.__init__).parameters.items()}
-            for name, paper_value in PAPER_PRESET.items():
-                value = given[name]
-                same = value is defaults[name] or (
-                    value is not None and defaults[name] is not None and np.array_equal(value, defaults[name])
-                )
-                if same:
-                    given[name] = paper_value
-                elif not (value is paper_value or value == paper_value):
-                    raise ValueError(
-                        f"preset='paper' has no {name} (the paper's value is {paper_value!r}, got {value!r});"
-                        " drop the argument or use preset='default'"
-                    )
-            fuel_weight, align_funnel, safety_rate = (
-                given["fuel_weight"],
-                given["align_funnel"],
-                given["safety_rate"],
-            )
-            prefer_progress, limit_rows = given["prefer_progress"], given["limit_rows"]
-            tool_clearance, safety_keepout = given["tool_clearance"], given["safety_keepout"]
-            smoothing_fallback = given["smoothing_fallback"]
         if distance_mode not in DISTANCE_MODES:
             raise ValueError(f"distance_mode must be one of {DISTANCE_MODES}, got {distance_mode!r}")
         if tracking is not None and tracking not in TRACKING_MODES:
@@ -347,6 +324,8 @@ class NSGA2Planner:
         self.tool_clearance = bool(tool_clearance)
         self.safety_keepout = bool(safety_keepout)
         self.smoothing_fallback = bool(smoothing_fallback)
+        if preset == "paper":
+            self._apply_paper_preset()
         self.history: list[StepDiagnostics] = []
         self.last_info: StepDiagnostics | None = None
         self._state: PlannerState | None = None
@@ -413,6 +392,22 @@ class NSGA2Planner:
         q0 = np.zeros(NQ) if qdot0 is None else np.asarray(qdot0, dtype=float)
         self._state = PlannerState(qdot_cmd=q0.copy(), base_total=q0[:6].copy(), episode=self._episode)
         return self._state
+
+    def _apply_paper_preset(self) -> None:
+        """Switch every addition of :data:`PAPER_PRESET` off; one given a non-default, non-paper value
+        contradicts the preset (ValueError). The attributes carry the arguments' names."""
+        defaults = {k: v.default for k, v in inspect.signature(NSGA2Planner.__init__).parameters.items()}
+        for name, paper_value in PAPER_PRESET.items():
+            value, default = getattr(self, name), defaults[name]
+            is_default = value is default or (
+                value is not None and default is not None and np.array_equal(value, default)
+            )
+            if not (is_default or value is paper_value or value == paper_value):
+                raise ValueError(
+                    f"preset='paper' has no {name} (the paper's value is {paper_value!r}, got {value!r});"
+                    " drop the argument or use preset='default'"
+                )
+            setattr(self, name, paper_value)
 
     def _safety_rate(self) -> np.ndarray | None:
         if isinstance(self.safety_rate, str):
