@@ -548,6 +548,7 @@ class CFSREnv(gym.Env):
             result = self.sim.step(a * self.velocity_limits)
         except FloatingPointError:  # the closed loop diverged: a non-finite state ends the episode
             result = None
+        a_change = a - self.last_action
         self.last_action = a
         self.steps += 1
         finite = result is not None and bool(np.isfinite(self.sim.q).all() and np.isfinite(self.sim.v).all())
@@ -587,6 +588,7 @@ class CFSREnv(gym.Env):
             prox,
             a[6:],
             d_goal=self.d if finite else w.d_cap,
+            action_change=a_change,
         )
         obs = self._get_obs()
         if self.goal_conditioned:

@@ -24,12 +24,15 @@ proximity       ``-w_proximity * p``, ``p = max_bodies max(relu(1 - c_self / sel
                 c_obs: its clearance to the obstacles): a dense warning before a contact
 joints          ``-w_joints * mean(a_joints^2)``          (normalised joint commands; keeps the
                                                           arm from drifting into itself)
+action_rate     ``-w_action_rate * mean((a - a_prev)^2)`` (all 12 normalised commands, a_prev = 0 at
+                                                          reset; in [-4 w, 0]: a chattering command
+                                                          saturates the thrusters and never holds station)
 success         ``+w_success`` on the success step, else 0
 ==============  =========================================================================
 
 **Collision is never an escape.** Every step that does not end the episode earns at least
 ``-R_lo`` with ``R_lo = w_distance d_cap + w_precision + w_fuel m_max + w_limits n_max + w_proximity
-+ w_joints``
++ w_joints + 4 w_action_rate``
 (``m_max`` the fuel of one agent step at full thrust on every axis, ``n_max`` = joints + 3 base angles;
 the progress term aside, which telescopes), so staying alive
 forever without progress is worth at least ``-R_lo / (1 - γ)``. A step that ends in a collision earns
@@ -84,6 +87,7 @@ class RewardWeights:
     limits: float = 0.05
     proximity: float = 0.5
     joints: float = 0.2
+    action_rate: float = 0.0
     success: float = 50.0
     d_cap: float = 1.0
     """Cap of the shaping distance d_a (m): bounds every alive step's reward from below."""
@@ -109,7 +113,7 @@ class RewardWeights:
 
 
 #: Terms that do not depend on the goal: HER's relabelled reward takes them from ``info``.
-GOAL_FREE_TERMS = ("fuel", "collision", "limits", "proximity", "joints")
+GOAL_FREE_TERMS = ("fuel", "collision", "limits", "proximity", "joints", "action_rate")
 #: RewardWeights fields that shape a term rather than weigh one.
 SHAPE_FIELDS = ("d_cap", "self_margin", "precision_scale", "precision_target")
 
@@ -132,6 +136,7 @@ def alive_reward_floor(weights: RewardWeights, robot: RobotParams, agent_dt: flo
         + weights.limits * (n_joints + 3)
         + weights.proximity
         + weights.joints
+        + 4.0 * weights.action_rate
     )
 
 
@@ -327,10 +332,11 @@ def reward_terms(
     proximity: float = 0.0,
     joint_action: np.ndarray | None = None,
     d_goal: float | None = None,
+    action_change: np.ndarray | None = None,
 ) -> dict[str, float]:
     """The reward terms of the module docstring (their sum is the reward); ``d_prev`` and ``d`` are the
     capped approach distances d_a before and after the step, ``d_goal`` the true d (for the precision term
-    with ``precision_target="goal"``)."""
+    with ``precision_target="goal"``), ``action_change`` the normalised command minus the previous one."""
     return {
         "distance": -weights.distance * d,
         "precision": float(precision_term(weights, d, d if d_goal is None else d_goal)),
@@ -341,6 +347,8 @@ def reward_terms(
         "proximity": -weights.proximity * proximity,
         "joints": -weights.joints
         * (float(np.mean(np.square(joint_action))) if joint_action is not None else 0.0),
+        "action_rate": -weights.action_rate
+        * (float(np.mean(np.square(action_change))) if action_change is not None else 0.0),
         "success": weights.success if success else 0.0,
     }
 
