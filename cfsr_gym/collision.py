@@ -125,12 +125,34 @@ def sphere_mesh(radius: float, subdivisions: int = DEFAULT_SPHERE_SUBDIVISIONS) 
 
 
 def body_mesh(shape: BodyShape, cylinder_sections: int = DEFAULT_CYLINDER_SECTIONS) -> trimesh.Trimesh:
-    """Mesh of one robot body in its geometry frame."""
+    """Mesh of one robot body in its geometry frame (circumscribed for cylinders and spheres)."""
     if shape.kind == "box":
         return box_mesh(shape.size)
     if shape.kind == "cylinder":
         return cylinder_mesh(shape.size[0], shape.size[1], cylinder_sections)
-    raise ValueError(f"body '{shape.name}': unknown shape kind '{shape.kind}' (use 'box' or 'cylinder')")
+    if shape.kind == "sphere":
+        return sphere_mesh(shape.size[0])
+    if shape.kind == "mesh":
+        return shape.mesh
+    raise ValueError(
+        f"body '{shape.name}': unknown shape kind '{shape.kind}' (use box, cylinder, sphere, mesh)"
+    )
+
+
+def tessellation_bound(
+    radius: float,
+    cylinder_sections: int = DEFAULT_CYLINDER_SECTIONS,
+    sphere_subdivisions: int | None = None,
+) -> float:
+    """Largest gap (m) between a circumscribed tessellation and the true surface of a cylinder (its
+    ``cylinder_sections``-gon, ``r (1/cos(pi/n) - 1)``) or, with ``sphere_subdivisions``, of a sphere (the
+    icosphere's vertices stand ``r (1/inscribed - 1)`` out). Mesh-path distances of that body are smaller
+    than the primitive ones by at most this, and never larger."""
+    if sphere_subdivisions is None:
+        return radius * (1.0 / math.cos(math.pi / cylinder_sections) - 1.0)
+    unit = trimesh.creation.icosphere(subdivisions=sphere_subdivisions, radius=1.0)
+    inscribed = float(np.min(np.einsum("ij,ij->i", unit.face_normals, unit.triangles[:, 0])))
+    return radius * (1.0 / inscribed - 1.0)
 
 
 # ------------------------------------------------------------------------------------------ objects
@@ -415,6 +437,8 @@ class CollisionScene:
         ee_body: name of the end-effector body.
         margin: exact distances are computed only for pairs whose lower bound is below this (m).
         cylinder_sections: facets of the cylinder meshes.
+        primitive_objects: query sphere/box objects as exact fcl primitives (default); False uses their
+            meshes (``collision_geometry="mesh"``: meshes everywhere).
     """
 
     def __init__(
@@ -429,6 +453,7 @@ class CollisionScene:
         ee_body: str = DEFAULT_EE_BODY,
         margin: float = 0.2,
         cylinder_sections: int = DEFAULT_CYLINDER_SECTIONS,
+        primitive_objects: bool = True,
     ) -> None:
         self.robot_shapes = dict(robot_shapes)
         self.body_names: tuple[str, ...] = tuple(self.robot_shapes)
@@ -470,6 +495,7 @@ class CollisionScene:
         self._body_radius = np.array([np.max(np.linalg.norm(m.vertices, axis=1)) for m in self.body_meshes])
         kinds = [self.robot_shapes[n].kind for n in self.body_names]
         self._is_cyl = np.array([k == "cylinder" for k in kinds])
+        self._is_mesh = [k == "mesh" for k in kinds]
         self._half = np.array(
             [np.abs(m.vertices).max(axis=0) for m in self.body_meshes]
         )  # box half extents; for cylinders (r_out, r_out, L/2)
@@ -484,7 +510,7 @@ class CollisionScene:
             ]
         )
         self._obj_v0 = np.array([m.vertices[0] for m in self.object_meshes]).reshape(-1, 3)
-        self._obj_prim_specs = [_primitive_spec(o) for o in objs]
+        self._obj_prim_specs = [_primitive_spec(o) if primitive_objects else None for o in objs]
         self._obj_centers = np.array([o.center_point for o in objs]).reshape(-1, 3)
         nb = len(self.body_names)
         self._self_pairs = np.array(
@@ -513,6 +539,7 @@ class CollisionScene:
         sc = scenario or ScenarioParams()
         kwargs.setdefault("grasp_point", tuple(sc.grasp_point))
         kwargs.setdefault("margin", float(sc.d_sphere))
+        kwargs.setdefault("primitive_objects", getattr(robot, "collision_geometry", "urdf") != "mesh")
         return cls(
             robot.body_shapes,
             default_target(sc),
@@ -523,11 +550,12 @@ class CollisionScene:
 
     # -------------------------------------------------------------------------------- state
     def _build_fcl(self) -> None:
-        self._body_prims = [
-            _fcl_primitive(sh.kind, sh.size, t)
-            for sh, t in zip(self.robot_shapes.values(), self._T, strict=True)
-        ]
         self._body_objs = [_fcl_object(m) for m in self.body_meshes]
+        # A mesh body's "primitive" is its BVH (self-collision and primitive-object queries use it).
+        self._body_prims = [
+            self._body_objs[i] if sh.kind == "mesh" else _fcl_primitive(sh.kind, sh.size, t)
+            for i, (sh, t) in enumerate(zip(self.robot_shapes.values(), self._T, strict=True))
+        ]
         self._mesh_dirty = np.ones(len(self.body_names), dtype=bool)
         self._prim_dirty = [False] * len(self.body_names)
         self._bounds = None
@@ -665,11 +693,17 @@ class CollisionScene:
                 return True
         return False
 
+    def _object_in_body(self, i: int, k: int) -> bool:
+        """Primitive object k's centre inside mesh body i (a BVH-primitive test sees surfaces only)."""
+        t = self._T[i]
+        return _inside(self._body_tris[i], t[:3, :3].T @ (self._obj_centers[k] - t[:3, 3]))
+
     def _touches(self, i: int, k: int) -> bool:
         """Body i touches or overlaps object k (exact primitives, or meshes plus the nesting test)."""
         prim = self._obj_prims[k]
         if prim is not None:
-            return fcl.collide(self._prim(i), prim, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+            hit = fcl.collide(self._prim(i), prim, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+            return hit or (self._is_mesh[i] and self._object_in_body(i, k))
         hit = fcl.collide(self._mesh(i), self._obj_objs[k], fcl.CollisionRequest(), fcl.CollisionResult()) > 0
         return hit or self._nested_in_mesh(i, k)
 
@@ -735,6 +769,8 @@ class CollisionScene:
         prim = self._obj_prims[k]
         if prim is not None:
             d = fcl.distance(self._prim(i), prim, req, res)
+            if d > 0 and self._is_mesh[i] and self._object_in_body(i, k):
+                d = 0.0
         else:
             d = fcl.distance(self._mesh(i), self._obj_objs[k], req, res)
             if d > 0 and self._nested_in_mesh(i, k):

@@ -153,6 +153,9 @@ def primitive_distances(
         rot, pos = t[:, :3, :3], t[:, :3, 3]
         rel = c[None, :, :] - pos[:, None, :]  # (N, K, 3)
         shape = shapes[name]
+        if shape.kind in ("sphere", "mesh"):  # a bounding sphere about the geometry frame (conservative)
+            out[:, b] = np.linalg.norm(rel, axis=-1) - _bounding_radius(shape) - r[None, :]
+            continue
         if shape.kind == "box":
             local = np.einsum("nji,nkj->nki", rot, rel)  # R^T rel
             half = np.asarray(shape.size, dtype=float) / 2.0
@@ -166,6 +169,13 @@ def primitive_distances(
             closest = pos[:, None, :] + along[..., None] * axis[:, None, :]
             out[:, b] = np.linalg.norm(c[None] - closest, axis=-1) - radius - r[None, :]
     return out
+
+
+def _bounding_radius(shape) -> float:
+    """Radius (m) of a sphere about the geometry-frame origin that holds a sphere or mesh body."""
+    if shape.kind == "sphere":
+        return float(shape.size[0])
+    return float(np.max(np.linalg.norm(shape.mesh.vertices, axis=1)))
 
 
 # ------------------------------------------------------------------------------------------ context
@@ -290,7 +300,13 @@ class StepEvaluator:
         self.e_p = np.asarray(scenario.approach_direction, dtype=float)
         self.ee_body = kin.robot.body_names[-1]
         shape = kin.robot.body_shapes[self.ee_body]
-        self.ee_radius = float(shape.size[0]) if shape.kind == "cylinder" else 0.5 * float(max(shape.size))
+        self.ee_radius = (
+            float(shape.size[0])
+            if shape.kind in ("cylinder", "sphere")
+            else float(np.max(np.linalg.norm(shape.mesh.vertices[:, :2], axis=1)))
+            if shape.kind == "mesh"
+            else 0.5 * float(max(shape.size))
+        )
         self.tool_tolerance = float(tool_tolerance)
         self.ceiling_floor = float(ceiling_floor)
         self.safety_rate = (

@@ -59,7 +59,7 @@ Truncated by ``TimeLimit`` (600 steps = 60 s).
 ``gym.make(id, tracking="DT", goal_conditioned=False, randomize=False, paper_obstacle=False,
 random_obstacles=0, obstacles=None, target_mesh=None, disturbance=None, mismatch=None,
 success_threshold=0.005, success_speed=0.01, reward_weights=None, scenario=None, robot_params=None,
-urdf_path=None, inner_dt=0.01, controller_kwargs=None, render_mode=None,
+urdf_path=None, collision_geometry="urdf", inner_dt=0.01, controller_kwargs=None, render_mode=None,
 render_size=(480, 480))``; the ids set ``randomize``, ``paper_obstacle`` and ``random_obstacles``
 (``cfsr_gym.envs.ENV_IDS``). ``obstacles`` is a list of obstacle specs (:mod:`cfsr_gym.collision`) or
 dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "center", "extents"}``
@@ -68,6 +68,9 @@ dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "
 non-convex client (:mod:`cfsr_gym.client`, the id ``CFSR/ReachClient-v0``); ``disturbance`` a
 :class:`~cfsr_gym.disturbance.Disturbance` or dict(s) ``{"type": "constant"|"sinusoidal"|"random", ...}``;
 ``mismatch`` a :class:`~cfsr_gym.disturbance.ModelMismatch` or a dict of its fields.
+``urdf_path`` a robot of your own (:class:`~cfsr_gym.dynamics.RobotModel`: ``<mesh>`` collision elements
+become fcl BVHs, primitives stay exact); ``collision_geometry="mesh"`` tessellates every primitive too
+(robot bodies, target, obstacles), for meshes everywhere.
 
 ## Version history
 * v0 (unreleased, changed in place): observation 79 -> 82 floats: the softened approach direction
@@ -223,6 +226,7 @@ class CFSREnv(gym.Env):
         scenario: dict | ScenarioParams | None = None,
         robot_params: dict | RobotParams | None = None,
         urdf_path: str | None = None,
+        collision_geometry: str = "urdf",
         inner_dt: float = 0.01,
         controller_kwargs: dict | None = None,
         render_mode: str | None = None,
@@ -270,13 +274,14 @@ class CFSREnv(gym.Env):
         self.success_threshold = float(success_threshold)
         self.success_speed = float(success_speed)
         self.urdf_path = urdf_path
+        self.collision_geometry = collision_geometry
         self.inner_dt = float(inner_dt)
         self._disturbance_spec = disturbance
         self._mismatch_spec = mismatch
         self._controller_kwargs = controller_kwargs
         self.sim = ClosedLoop(
             tracking=tracking,
-            nominal=RobotModel(self.robot_params, urdf_path),
+            nominal=RobotModel(self.robot_params, urdf_path, collision_geometry=collision_geometry),
             mismatch=_mismatch_from_spec(mismatch),
             disturbance=_disturbance_from_spec(disturbance),
             agent_dt=AGENT_DT,
@@ -362,6 +367,7 @@ class CFSREnv(gym.Env):
             excluded_pairs=self._adjacent,
             grasp_point=tuple(goal),
             margin=float(sc.d_sphere),
+            primitive_objects=self.collision_geometry != "mesh",
         )
 
     def _reset_state(self, q0: np.ndarray, goal: np.ndarray, obstacles: list[Obstacle]) -> None:

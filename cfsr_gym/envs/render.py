@@ -36,12 +36,23 @@ def scene_segments(env) -> dict:
     robot = []
     for name, tf in placements.items():
         shape = shapes[name]
-        if shape.kind == "box":
-            corners = _box_corners(shape.size, tf)
-            robot += [(corners[i], corners[j], "base") for i, j in _BOX_EDGES]
-        else:
+        kind = "base" if name == "base" else "link"
+        if shape.kind == "cylinder":
             ends = _cylinder_ends(shape.size[1], tf)
-            robot.append((ends[0], ends[1], "link"))
+            robot.append((ends[0], ends[1], kind))
+        elif shape.kind == "box":
+            corners = _box_corners(shape.size, tf)
+            robot += [(corners[i], corners[j], kind) for i, j in _BOX_EDGES]
+        else:  # sphere or mesh: the edges of its bounding box, in the body frame
+            lo, hi = (
+                (-np.full(3, shape.size[0]), np.full(3, shape.size[0]))
+                if shape.kind == "sphere"
+                else (shape.mesh.bounds)
+            )
+            off = np.eye(4)
+            off[:3, 3] = 0.5 * (lo + hi)
+            corners = _box_corners(hi - lo, tf @ off)
+            robot += [(corners[i], corners[j], kind) for i, j in _BOX_EDGES]
     return {"robot": robot}
 
 
