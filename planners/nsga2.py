@@ -40,6 +40,23 @@ Fuel-aware choice (our addition, ``fuel_weight``, default 0.1)
     generalised Jacobian) while 90 % of the progress is kept (obstacle-free segment nearly free, 1.7e-4
     kg, but the safety ceiling on the arm blocks it where the base does the final approach).
 
+DCT that moves the base by the coupling (our reading of eq. 8b/12b, ``dct_base_cap``, ``dct_ceiling_floor``)
+    In DCT the closed loop adds ``X_dot_coup = K theta_dot`` to the base reference, so the base drifts with
+    the arm's reaction at no thrust; what the thrusters pay for is the *commanded* base motion. With the
+    search box of the base command clipped to ``dct_base_cap`` (1e-3) of its limits the arm does the reach
+    and the base follows the coupling; the safety ceiling (12) then has to let the arm move, since its entry
+    speeds were sized for a base-and-arm approach: in DCT the arm's ceiling is floored at
+    ``dct_ceiling_floor`` (0.3) of the joint limits. Measured at nu = 1 mm (seed 0): Reach-v0 DCT 0.81 mm
+    in 367 steps with 3.4e-4 kg (DT 0.0143 kg: 2.4 %), ReachObstacle-v0 DCT 0.96 mm in 519 steps with
+    4.6e-4 kg (DT 0.0292 kg: 1.6 %); the paper's Table 2: DCT 7e-4-1.1e-3 kg. Tried: a cap of 2e-3 (4.3 %
+    on Reach-v0 with floor 0.2, but ReachObstacle-v0 then stops at 8.5 mm), floors 0.4-0.5 (faster, but
+    the larger reaction costs 6-9 % on Reach-v0), lifting the cap in the avoidance segment (12 %), no
+    floor (the arm alone, held by the ceiling, stalls 28-74 mm short).
+
+Keep-out margin (our addition, ``keepout_margin`` = 3 mm)
+    The keep-out rows (10) hold at the one-step first-order prediction; the tracked motion lands a few mm
+    closer (ReachObstacle-v0 DCT touched 99.7 mm with no margin). The margin plans to 103 mm.
+
 Approach funnel (our addition, ``align_funnel``)
     Two constraint rows in every segment (:meth:`planners.problem.StepEvaluator.funnel_excess`): the
     tilt of the EE link from e_p stays below 15°, and the angle of r_d from e_p below a bound that shrinks
@@ -150,6 +167,9 @@ PAPER_PRESET: dict[str, Any] = {
     "tool_clearance": False,
     "safety_keepout": False,
     "smoothing_fallback": False,
+    "dct_base_cap": None,
+    "dct_ceiling_floor": 0.0,
+    "keepout_margin": 0.0,
 }
 PRESETS = ("default", "paper")
 #: Blend factors from the smoothed command (0) to the selected one (1) tried when smoothing breaks a row.
@@ -232,6 +252,12 @@ class NSGA2Planner:
         min_gen, patience, f1_tol: early stop (see module docstring); ``patience=0`` disables it.
         random_fraction: share of uniform samples in a warm-started population.
         ceiling_floor: safety-ceiling floor as a fraction of the velocity limits (0 = SPEC §8's ceiling).
+        dct_base_cap: DCT only: the thrust-driven base command stays within this fraction of the base
+            velocity limits (the base moves by the coupling, module docstring); None = no cap.
+        dct_ceiling_floor: DCT only: the arm's safety ceiling never falls below this fraction of the joint
+            velocity limits (plus eps2), so the arm can finish the approach the base no longer makes.
+        keepout_margin: the keep-out rows (10) hold ``d_ob >= d_critical + keepout_margin`` (m) at the
+            first-order prediction, so that the tracked motion, which lands a few mm off it, stays out.
         safety_rate: per-step rate bound kept in the safety segment: ``"auto"`` (eps1 for r_T_dot, eps2
             for the rest), None (none, as Table 1), a number or 12 numbers (m/s, rad/s per step).
         fuel_weight: weight of f7 (fuel of the base-command change) in the choice; 0 disables f7.
@@ -267,6 +293,9 @@ class NSGA2Planner:
         f1_tol: float = 1e-6,
         random_fraction: float = 0.25,
         ceiling_floor: float = 0.0,
+        dct_base_cap: float | None = 0.001,
+        dct_ceiling_floor: float = 0.3,
+        keepout_margin: float = 0.003,
         safety_rate: str | float | np.ndarray | None = "auto",
         fuel_weight: float = 0.1,
         fuel_modes: tuple[str, ...] = ("DT", "DCT"),
@@ -314,6 +343,9 @@ class NSGA2Planner:
         self.f1_tol = float(f1_tol)
         self.random_fraction = float(random_fraction)
         self.ceiling_floor = float(ceiling_floor)
+        self.dct_base_cap = None if dct_base_cap is None else float(dct_base_cap)
+        self.dct_ceiling_floor = float(dct_ceiling_floor)
+        self.keepout_margin = float(keepout_margin)
         self.safety_rate = safety_rate
         self.fuel_weight = float(fuel_weight)
         self.fuel_modes = tuple(fuel_modes)
@@ -380,6 +412,9 @@ class NSGA2Planner:
             self._distance_fn,
             grasp_radius=float(getattr(scene, "grasp_radius", 0.05)),
             ceiling_floor=self.ceiling_floor,
+            dct_base_cap=self.dct_base_cap,
+            dct_ceiling_floor=self.dct_ceiling_floor,
+            keepout_margin=self.keepout_margin,
             safety_rate=self._safety_rate(),
             velocity_limits=self.vmax,
             thrust_objective=self.fuel_weight > 0 and self.tracking in self.fuel_modes,

@@ -242,7 +242,8 @@ class StepEvaluator:
         angle_tolerance: slack (m) of the approach-angle row.
         tool_tolerance: slack (m) of the safety segment's tool-clearance row.
         grasp_radius: radius (m) around r_ef in which the env accepts EE-target contact (the scene's).
-        ceiling_floor: the safety ceiling uses ``max(|qdot_entry|, ceiling_floor * v_max)`` (0 = SPEC §8).
+        ceiling_floor: the safety ceiling is ``max(|qdot_entry| f(s), ceiling_floor * v_max) + eps2`` (0 =
+            SPEC §8).
         safety_rate: per-step rate bound (m/s or rad/s) kept in the safety segment (None = none, Table 1).
         velocity_limits: per-coordinate |qdot| limits (12,); default from ``robot_params``.
         thrust_objective: add f7 (fuel of the base-command change).
@@ -264,6 +265,9 @@ class StepEvaluator:
         tool_tolerance: float = 1e-3,
         grasp_radius: float = 0.05,
         ceiling_floor: float = 0.0,
+        dct_base_cap: float | None = None,
+        dct_ceiling_floor: float = 0.0,
+        keepout_margin: float = 0.0,
         safety_rate: float | np.ndarray | None = None,
         velocity_limits: np.ndarray | None = None,
         thrust_objective: bool = False,
@@ -309,6 +313,9 @@ class StepEvaluator:
         )
         self.tool_tolerance = float(tool_tolerance)
         self.ceiling_floor = float(ceiling_floor)
+        self.dct_base_cap = None if dct_base_cap is None else float(dct_base_cap)
+        self.dct_ceiling_floor = float(dct_ceiling_floor)
+        self.keepout_margin = float(keepout_margin)
         self.safety_rate = (
             None if safety_rate is None else np.broadcast_to(np.asarray(safety_rate, float), (NQ,)).copy()
         )
@@ -354,6 +361,10 @@ class StepEvaluator:
                 half = sc.eps1 * (1.0 + k_abs.sum(axis=1))
                 lo[:6], hi[:6] = centre - half, centre + half
         xl, xu = np.clip(lo, -v, v), np.clip(hi, -v, v)
+        if k_abs is not None and self.dct_base_cap is not None:
+            # DCT: the base moves by the coupling; the thrust-driven command stays within the cap.
+            cap = self.dct_base_cap * v[:6]
+            xl[:6], xu[:6] = np.clip(xl[:6], -cap, cap), np.clip(xu[:6], -cap, cap)
         # A box that left the velocity limits collapses onto the nearest limit; keep it non-degenerate.
         xu = np.maximum(xu, xl + 1e-12)
         over = xu > v
@@ -366,8 +377,11 @@ class StepEvaluator:
         s = (sc.d_safe - np.asarray(d_next, dtype=float)) / sc.d_safe
         f = 1.0 / (1.0 + sc.nu * s**2)
         entry = np.zeros(NQ) if ctx.qdot_entry is None else np.abs(ctx.qdot_entry)
-        entry = np.maximum(entry, self.ceiling_floor * self.vmax)
-        return np.asarray(f)[..., None] * entry + sc.eps2
+        floor = self.ceiling_floor * self.vmax
+        if ctx.tracking == "DCT" and self.dct_ceiling_floor > 0:
+            floor = np.maximum(floor, self.dct_ceiling_floor * self.vmax)
+            floor[:6] = self.ceiling_floor * self.vmax[:6]  # the arm's floor: it does the approach in DCT
+        return np.maximum(np.asarray(f)[..., None] * entry, floor) + sc.eps2
 
     def funnel_excess(self, fk: KinematicsBatch, goal: np.ndarray) -> np.ndarray:
         """Approach-funnel excesses (rad), (N, 2): ``[beta - bound(d), gamma - bound_gamma(d)]``.
@@ -503,7 +517,7 @@ class StepEvaluator:
                 (phi - np.maximum(np.asarray(ctx.funnel_excess, float), FUNNEL_SLACK)[None, :]) / ANGLE_SCALE
             )
         if self._keepout_active(ctx):
-            g.append((sc.d_critical - dist) / LENGTH_SCALE)
+            g.append((sc.d_critical + self.keepout_margin - dist) / LENGTH_SCALE)
         if ctx.segment == SEGMENT_SAFETY and self.tool_clearance_row:
             tc = self.tool_clearance(fk, ctx.goal)
             normal = -self.e_p

@@ -133,7 +133,7 @@ def test_max_safe_discount_is_the_inequality():
     w, robot = task.RewardWeights(), RobotParams()
     g = task.max_safe_discount(w, robot)
     r_lo = task.alive_reward_floor(w, robot, 0.1)
-    assert g == pytest.approx(0.99360, abs=1e-5)
+    assert g == pytest.approx(0.99066, abs=1e-5)
     # At γ_max the two sides are equal; above it the collision would pay.
     assert w.collision == pytest.approx(w.progress * w.d_cap + r_lo / (1 - g))
     weak = task.RewardWeights(collision=50.0)
@@ -173,7 +173,7 @@ def test_inequality_holds_on_the_real_env():
             obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 12))
             terms = {k: v for k, v in info.items() if k.startswith("reward_")}
             assert set(terms) == {f"reward_{k}" for k in task.RewardWeights().terms}
-            assert len(terms) == 9
+            assert len(terms) == 10
             assert r == pytest.approx(sum(terms.values()))
             if term:
                 break
@@ -220,7 +220,7 @@ def test_precision_term_when_enabled():
     goal = task.goal_terms(w, np.array([[-0.02, 0.0, 0.0], [-0.5, 0.0, 0.0]]), e_p, 0.005)
     np.testing.assert_allclose(goal["precision"], [-(1 - math.exp(-1.0)), -(1 - math.exp(-25.0))])
     assert task.max_safe_discount(w, RobotParams()) < task.max_safe_discount(
-        task.RewardWeights(), RobotParams()
+        task.RewardWeights(precision=0.0), RobotParams()
     )
     env = gym.make("CFSR/Reach-v0", reward_weights={"precision": 1.0})
     env.reset(seed=0)
@@ -242,3 +242,24 @@ def test_precision_on_the_goal_distance():
     assert aim["precision"][0] > goal["precision"][0]
     with pytest.raises(ValueError, match="precision_target must be 'approach' or 'goal'"):
         task.RewardWeights(precision_target="face")
+
+
+def test_action_rate_term():
+    """-w mean((a - a_prev)^2) over the 12 normalised commands, a_prev = 0 after reset; it lowers γ_max by
+    its bound 4 w in R_lo."""
+    env = gym.make("CFSR/Reach-v0", reward_weights={"action_rate": 0.5})
+    env.reset(seed=0)
+    a1 = np.full(12, 0.5, dtype=np.float32)
+    a2 = np.linspace(-1, 1, 12).astype(np.float32)
+    _, r1, _, _, i1 = env.step(a1)
+    _, r2, _, _, i2 = env.step(a2)
+    assert i1["reward_action_rate"] == pytest.approx(-0.5 * 0.25)
+    assert i2["reward_action_rate"] == pytest.approx(-0.5 * float(np.mean((a2 - a1) ** 2)))
+    assert r2 == pytest.approx(sum(v for k, v in i2.items() if k.startswith("reward_")))
+    robot = RobotParams()
+    w0, w1 = task.RewardWeights(), task.RewardWeights(action_rate=0.5)
+    lo0, lo1 = (task.alive_reward_floor(w, robot, 0.1) for w in (w0, w1))
+    assert lo1 - lo0 == pytest.approx(2.0)
+    env0 = gym.make("CFSR/Reach-v0")
+    env0.reset(seed=0)
+    assert env0.step(a1)[4]["reward_action_rate"] == 0.0

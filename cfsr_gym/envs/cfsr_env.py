@@ -30,13 +30,13 @@ Values are clipped to the bounds. With ``goal_conditioned=True`` it is a ``Dict`
 ## Rewards
 See :mod:`cfsr_gym.envs.task`: with the capped approach distance ``d_a`` (to an aim point that
 stands in front of the grasp face until the EE is lined up with e_p, capped at 1 m),
-``distance = -1.0 d_a``, ``precision = -w (1 - exp(-d_a / 2 cm))`` (w = 0: off by default),
+``distance = -1.0 d_a``, ``precision = -1.0 (1 - exp(-d_a / 2 cm))``,
 ``progress = 10 (d_a_prev - d_a)``, ``fuel = -10 Δm_fuel``,
 ``collision = -350`` (also on divergence / singular attitude), ``limits = -0.05 × violations``,
 ``proximity = -0.5 p`` (p in [0, 1]: self-clearance under 5 cm or obstacle clearance under d_critical),
 ``joints = -0.2 mean(a_joints²)``, ``success = +50``; each term in ``info["reward_<term>"]``.
 Ending by a collision is never worth more than staying alive without progress for every discount
-γ <= 0.9936
+γ <= 0.9907
 (:func:`~cfsr_gym.envs.task.max_safe_discount`). With ``goal_conditioned`` the progress term is 0 and the
 success term depends on d only, so that ``compute_reward(achieved_goal, desired_goal, info)`` reproduces
 the reward for relabelled goals.
@@ -73,6 +73,9 @@ become fcl BVHs, primitives stay exact); ``collision_geometry="mesh"`` tessellat
 (robot bodies, target, obstacles), for meshes everywhere.
 
 ## Version history
+* v0 (unreleased, changed in place): the precision term is on by default (weight 1; it was 0), γ_max
+  0.9936 -> 0.9907; an optional action-rate term (weight 0 by default). PPO trained with it holds the
+  goal instead of drifting off it (docs/choices.md).
 * v0 (unreleased, changed in place): observation 79 -> 82 floats: the softened approach direction
   (``approach_dir``), so a policy sees centimetre errors (PPO hovered ~1.2 cm off the approach axis).
 * v0 (unreleased, changed in place): observation 70 -> 79 floats (self-clearance per arm body,

@@ -43,7 +43,7 @@ never worth more than staying alive without progress when
     w_collision >= w_progress d_cap + R_lo / (1 - γ),
     i.e.  γ <= γ_max = 1 - R_lo / (w_collision - w_progress d_cap).
 
-:func:`max_safe_discount` returns γ_max (0.9936 for the default weights and robot); the shipped
+:func:`max_safe_discount` returns γ_max (0.9907 for the default weights and robot); the shipped
 hyperparameters use γ <= 0.99 (a test checks every file and the inequality on the real env). Success
 ends the episode too, and since every alive step is worth <= 0 and the bonus is >= 0, arriving is never
 worse than hovering.
@@ -79,8 +79,8 @@ class RewardWeights:
     """Weights of the reward terms and the shaping cap (module docstring). Our choice."""
 
     distance: float = 1.0
-    precision: float = 0.0
-    """Off by default: at 1 it slowed PPO's early learning about twofold (docs/choices.md)."""
+    precision: float = 1.0
+    """The steep pull within a few cm that lets PPO settle on the goal (docs/choices.md); 0 switches it off."""
     progress: float = 10.0
     fuel: float = 10.0
     collision: float = 350.0

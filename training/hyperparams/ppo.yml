@@ -1,7 +1,7 @@
 # PPO hyperparameters in rl-baselines3-zoo's own format (one block per env id, no `default:`), used as
 #   python -m rl_zoo3.train --algo ppo --env CFSR/RandomReach-v0 --gym-packages cfsr_gym \
 #       -conf training/hyperparams/ppo.yml --vec-env subproc
-# γ must stay <= cfsr_gym.envs.task.max_safe_discount() (0.9915 for the default reward), so that a
+# γ must stay <= cfsr_gym.envs.task.max_safe_discount() (0.9907 for the default reward), so that a
 # collision is never worth more than staying alive (tests/test_rl_task.py checks every file).
 CFSR/RandomReach-v0: &reach
   n_envs: 4

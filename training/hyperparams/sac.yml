@@ -3,7 +3,7 @@
 #       -conf training/hyperparams/sac.yml
 # Settings after zoo's SAC for the PyBullet robots (gSDE with a small initial std, 8 gradient steps per
 # 8 env steps), with obs normalisation since the observation mixes metres, radians and kilograms.
-# γ must stay <= cfsr_gym.envs.task.max_safe_discount() (0.9915; tests/test_rl_task.py checks it).
+# γ must stay <= cfsr_gym.envs.task.max_safe_discount() (0.9907; tests/test_rl_task.py checks it).
 CFSR/RandomReach-v0: &reach
   n_timesteps: !!float 2e5
   policy: 'MlpPolicy'
