@@ -173,7 +173,7 @@ def test_inequality_holds_on_the_real_env():
             obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 12))
             terms = {k: v for k, v in info.items() if k.startswith("reward_")}
             assert set(terms) == {f"reward_{k}" for k in task.RewardWeights().terms}
-            assert len(terms) == 9
+            assert len(terms) == len(task.RewardWeights().terms)
             assert r == pytest.approx(sum(terms.values()))
             if term:
                 break
