@@ -81,13 +81,21 @@ import scipy.linalg
 from scipy.linalg.lapack import dpotrf as _dpotrf
 from scipy.linalg.lapack import dpotrs as _dpotrs
 
-from cfsr_gym.conventions import NQ
 from cfsr_gym.dynamics import RobotModel
 
 _A = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 _B = np.array([[1.0], [0.0], [0.0]])
+#: The "nothing saturated" mask of the paper robot (12 coordinates); each controller has its own of size nq.
 _NO_SAT = np.zeros(12, dtype=bool)
 _NO_SAT.flags.writeable = False
+
+
+def _no_sat(nq: int) -> np.ndarray:
+    if nq == _NO_SAT.size:
+        return _NO_SAT
+    out = np.zeros(nq, dtype=bool)
+    out.flags.writeable = False
+    return out
 
 
 def hinf_gains(q_weights, r_weight: float, gamma: float) -> tuple[np.ndarray, np.ndarray]:
@@ -146,9 +154,9 @@ class HInfController:
     Args:
         model: the controller's nominal model (its own instance; never the plant). Its base mass at
             :meth:`reset` is ``m_0`` and the initial estimate.
-        q_weights: Riccati state weights ``(q1, q2, q3)`` on ``(e_dot, e, int e)``; one triple or a (12, 3)
-            array (per coordinate). Default ``(1, 25, 25)``.
-        r_weight: control weight R, scalar or (12,). Default 0.1.
+        q_weights: Riccati state weights ``(q1, q2, q3)`` on ``(e_dot, e, int e)``; one triple or an
+            (nq, 3) array (per coordinate; nq = 6 + n, 12 for the paper robot). Default ``(1, 25, 25)``.
+        r_weight: control weight R, scalar or (nq,). Default 0.1.
         gamma: attenuation level (> sqrt(R)). Default 1.0.
         adaptation_gain: Gamma of the base-mass update (kg s^3/m^2). Default 2e5; 0 disables adaptation.
         base_mass_bounds: projection interval ``(m_min, m_max)`` (kg); default ``(0.5 m_0, 1.5 m_0)``.
@@ -156,7 +164,7 @@ class HInfController:
 
     Attributes:
         base_mass_estimate: current ``m_hat`` (kg).
-        e, s, integral: last error, sliding variable and error integral (12,).
+        e, s, integral: last error, sliding variable and error integral (nq,).
         tau_unsat: last unsaturated generalized torque; ``saturated``: per-coordinate bool mask.
         force, torque: last applied physical base force (N, W) and torque ``n_sc`` (N m, W), lists of 3.
     """
@@ -173,15 +181,17 @@ class HInfController:
     ) -> None:
         if not isinstance(model, RobotModel):
             raise ValueError(f"model must be a cfsr_gym.dynamics.RobotModel, got {type(model).__name__}")
-        qw = _per_coordinate(q_weights, (NQ, 3), "q_weights")
-        rw = _per_coordinate(r_weight, (NQ,), "r_weight")
+        nq = self.nq = model.nq
+        self._NO_SAT = _no_sat(nq)
+        qw = _per_coordinate(q_weights, (nq, 3), "q_weights")
+        rw = _per_coordinate(r_weight, (nq,), "r_weight")
         gamma = float(gamma)
         self.gamma = gamma
         self.q_weights, self.r_weight = qw, rw
-        self.gains = np.zeros((NQ, 3))  # k_v, k_p, k_i
-        self.riccati = np.zeros((NQ, 3, 3))
+        self.gains = np.zeros((nq, 3))  # k_v, k_p, k_i
+        self.riccati = np.zeros((nq, 3, 3))
         cache: dict[tuple, tuple] = {}
-        for i in range(NQ):
+        for i in range(nq):
             key = (*qw[i], rw[i])
             if key not in cache:
                 cache[key] = hinf_gains(qw[i], rw[i], gamma)
@@ -189,7 +199,7 @@ class HInfController:
         fac = np.array([_factor(g) for g in self.gains])
         self.k_s, self.lam1, self.lam2 = fac[:, 0].copy(), fac[:, 1].copy(), fac[:, 2].copy()
         kv, kp, ki = self.gains.T
-        z = np.zeros((NQ, NQ))
+        z = np.zeros((nq, nq))
         dg = np.diag
         self._W = np.block(
             [
@@ -221,11 +231,12 @@ class HInfController:
         if not math.isfinite(m):
             raise ValueError(f"base_mass_estimate must be finite, got {base_mass_estimate!r}")
         self.base_mass_estimate = min(max(m, lo), hi)
-        self.integral = np.zeros(NQ)
-        self.e = np.zeros(NQ)
-        self.s = np.zeros(NQ)
-        self.tau_unsat = np.zeros(NQ)
-        self.saturated = np.zeros(NQ, dtype=bool)
+        nq = self.nq
+        self.integral = np.zeros(nq)
+        self.e = np.zeros(nq)
+        self.s = np.zeros(nq)
+        self.tau_unsat = np.zeros(nq)
+        self.saturated = np.zeros(nq, dtype=bool)
         self.force = [0.0, 0.0, 0.0]
         self.torque = [0.0, 0.0, 0.0]
         self._q = None
@@ -284,7 +295,7 @@ class HInfController:
 
     @property
     def mass_matrix(self) -> np.ndarray:
-        """``D_hat`` (12x12) at the prepared state, with the current base-mass estimate."""
+        """``D_hat`` (nq x nq) at the prepared state, with the current base-mass estimate."""
         d = self._D0.copy()
         dm = self.base_mass_estimate - self.m0
         if dm != 0.0:
@@ -356,8 +367,8 @@ class HInfController:
         """Saturated generalized torque ``tau = [F_sc, tau_phi, tau_m]`` for the reference; advance by ``dt``.
 
         Args:
-            q, v: measured state (12,) each.
-            q_d, qd_d, qdd_d: reference position, velocity, acceleration (12,) each.
+            q, v: measured state (nq,) each.
+            q_d, qd_d, qdd_d: reference position, velocity, acceleration (nq,) each.
             dt: time until the next call (s): the integral and the estimate are advanced by it.
             prepared: True if :meth:`prepare` was already called with this ``q, v``.
             validate: check shapes and finiteness (the closed loop validates its command once instead).
@@ -369,10 +380,11 @@ class HInfController:
         Raises:
             ValueError: wrong shape or non-finite input.
         """
+        nq = self.nq
         if validate:
             for name, x in (("q", q), ("v", v), ("q_d", q_d), ("qdot_d", qd_d), ("qddot_d", qdd_d)):
-                if getattr(x, "shape", None) != (NQ,):
-                    raise ValueError(f"{name} must be a numpy array of shape ({NQ},), got {np.shape(x)}")
+                if getattr(x, "shape", None) != (nq,):
+                    raise ValueError(f"{name} must be a numpy array of shape ({nq},), got {np.shape(x)}")
             if not math.isfinite(q_d.sum() + qd_d.sum() + qdd_d.sum() + q.sum() + v.sum()):
                 raise ValueError(
                     "controller input contains NaN or inf: "
@@ -387,8 +399,8 @@ class HInfController:
         # One matvec for the three feedback combinations (module docstring):
         # r = [kv edot + kp e + ki int e ; L1 e + L2 int e ; L1 edot + L2 e]
         r = self._W @ np.concatenate((edot, e, self.integral))
-        a = qdd_d - r[:NQ]
-        pe = r[NQ : 2 * NQ]
+        a = qdd_d - r[:nq]
+        pe = r[nq : 2 * nq]
         qd_r = qd_d - pe
         s = edot + pe
         tau = self._D0 @ a + self._coriolis_product(qd_r)
@@ -439,7 +451,7 @@ class HInfController:
             self.force = [0.0, 0.0, 0.0]
             self.torque = [0.0, 0.0, 0.0]
         if sat_base or sat_joint:
-            sat = np.zeros(NQ, dtype=bool)
+            sat = np.zeros(nq, dtype=bool)
             if sat_base:
                 sat[0:3] = (np.abs(tau[0:3]) > fmax) if base_actuated else True
                 sat[3:6] = True
@@ -447,11 +459,11 @@ class HInfController:
                 sat[6:] = np.abs(tau[6:]) > tmax
             self.saturated = sat
         else:
-            self.saturated = _NO_SAT
+            self.saturated = self._NO_SAT
 
         # --- adaptation (projected gradient) and integral (conditional integration)
         if self.adaptation_gain > 0 and not (self.anti_windup and sat_base):
-            qdd_r = qdd_d - r[2 * NQ :]
+            qdd_r = qdd_d - r[2 * nq :]
             y = self._base_term(qdd_r, qd_r)
             sl = s[:6].tolist()
             ys = y[0] * sl[0] + y[1] * sl[1] + y[2] * sl[2] + y[3] * sl[3] + y[4] * sl[4] + y[5] * sl[5]
@@ -467,7 +479,7 @@ class HInfController:
         return out
 
     def effort(self, tau: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """Physical efforts ``[F_sc, n_sc, tau_m]`` (12,) of a generalized torque at configuration ``q``."""
+        """Physical efforts ``[F_sc, n_sc, tau_m]`` (nq,) of a generalized torque at configuration ``q``."""
         sz, cz = math.sin(q[3]), math.cos(q[3])
         sy, cy = math.sin(q[4]), math.cos(q[4])
         tz, ty, tx = tau[3], tau[4], tau[5]

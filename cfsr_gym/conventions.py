@@ -11,26 +11,27 @@ Frames
     * **Base frame B**: origin at the base cube's centre (= its centre of mass), axes aligned with the cube
       faces. At ``phi = 0`` it is aligned with W.
     * **Link frames**: each link frame sits on its joint axis; at ``theta = 0`` every link frame is
-      parallel to B. Joint axes (SPEC §2.2): J1 about -X, J2 Y, J3 Y, J4 -X, J5 Y, J6 -X.
+      parallel to B. Joint axes of the paper robot (SPEC §2.2): J1 about -X, J2 Y, J3 Y, J4 -X, J5 Y, J6 -X.
     * Jacobians are expressed ``LOCAL_WORLD_ALIGNED``: rows ``[v (3), omega (3)]`` of the point/frame
       origin, both in W.
 
 Generalized coordinates
-    ``q = [r_T (3), phi (3), theta (6)]`` in R^12:
+    ``q = [r_T (3), phi (3), theta (n)]`` in R^(6 + n), n >= 1 the arm's revolute joints (the robot
+    model's ``n_joints``; the paper robot, the shipped URDF, has n = 6, so q in R^12):
 
     * ``r_T``: base position in W.
     * ``phi = [phi_z, phi_y, phi_x]``: base attitude as *intrinsic Z-Y-X* Euler angles, stored in that
       order, i.e. ``R_WB = Rz(phi_z) @ Ry(phi_y) @ Rx(phi_x)`` (Pinocchio's ``SphericalZYX`` joint).
-    * ``theta``: the six arm joint angles.
+    * ``theta``: the n arm joint angles, in the URDF's chain order.
 
     Velocities are the plain time derivatives ``qdot = [r_T_dot, phi_dot, theta_dot]`` (this is the
     paper's optimisation variable and the env's action); in Pinocchio the root joint is the composite
-    ``Translation + SphericalZYX``, so ``nq = nv = 12`` and ``pin.integrate(q, v*dt) == q + v*dt``.
+    ``Translation + SphericalZYX``, so ``nq = nv = 6 + n`` and ``pin.integrate(q, v*dt) == q + v*dt``.
     The base angular velocity in W is ``omega = E(phi) @ phi_dot`` (see :func:`euler_zyx_rate_matrix`).
 
 Dynamics
     ``D(q) qddot + C(q, qdot) qdot = tau + tau_dist`` with zero gravity, ``tau = [F_sc (3), tau_phi (3),
-    tau_m (6)]``. ``F_sc`` is the base force in W; ``tau_phi`` is the *generalized* torque conjugate to the
+    tau_m (n)]``. ``F_sc`` is the base force in W; ``tau_phi`` is the *generalized* torque conjugate to the
     Euler rates; the physical base torque (in W) ``n_sc`` relates by ``tau_phi = E(phi)^T n_sc``.
 
 Time
@@ -41,13 +42,16 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Number of generalized coordinates (and velocities).
+#: Coordinates of the floating base (r_T, phi); the arm's n joints follow them.
+N_BASE = 6
+#: Number of generalized coordinates (and velocities) of the *paper robot* (n = 6 joints). Code that
+#: handles any arm reads ``RobotModel.nq`` instead.
 NQ = 12
-#: Slices into q / qdot.
+#: Slices into q / qdot (``ARM``: every arm joint, whatever n).
 BASE_POS = slice(0, 3)
 BASE_ATT = slice(3, 6)
 BASE = slice(0, 6)
-ARM = slice(6, 12)
+ARM = slice(6, None)
 
 #: Standard gravity used for the specific impulse (m/s^2).
 G0 = 9.80665

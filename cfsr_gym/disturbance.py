@@ -1,11 +1,14 @@
 r"""External disturbances and plant-vs-controller model mismatch (SPEC §6).
 
 Disturbances
-    A :class:`Disturbance` maps time ``t`` (s) and configuration ``q`` to a 12-vector added to the applied
-    torque over one inner step (held constant by the integrator). By default the vector is *physical*:
-    ``[F (3, N, in W), n (3, N m, in W), tau_m (6, N m)]``; :class:`~cfsr_gym.simulation.ClosedLoop` maps
+    A :class:`Disturbance` maps time ``t`` (s) and configuration ``q`` to a vector of q's size (6 + n,
+    12 for the paper robot) added to the applied torque over one inner step (held constant by the
+    integrator). By default the vector is *physical*: ``[F (3, N, in W), n (3, N m, in W), tau_m (n, N m)]``;
+    :class:`~cfsr_gym.simulation.ClosedLoop` maps
     the base torque to the Euler-rate coordinates, ``tau_phi = E(phi)^T n`` (conventions). A subclass
-    with ``generalized = True`` returns ``[F, tau_phi, tau_m]`` directly.
+    with ``generalized = True`` returns ``[F, tau_phi, tau_m]`` directly. A scalar parameter applies to
+    every coordinate of whatever robot the disturbance acts on; a vector must have the robot's nq entries
+    (checked on the first call, with a ``ValueError`` naming both sizes).
 
     * :class:`ConstantDisturbance`: ``w = c``.
     * :class:`SinusoidalDisturbance`: ``w = a * sin(2 pi f t + p)`` per coordinate.
@@ -29,17 +32,29 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from cfsr_gym.conventions import NQ
 from cfsr_gym.dynamics import RobotModel
 
 
-def _vec(name: str, x, n: int = NQ) -> np.ndarray:
-    a = np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy() if np.ndim(x) == 0 else np.asarray(x, float)
-    if a.shape != (n,):
-        raise ValueError(f"{name} must be a scalar or have shape ({n},), got {np.shape(x)}")
+def _vec(name: str, x) -> np.ndarray:
+    """A scalar (kept 0-d: it applies to every coordinate) or a 1-D vector of finite floats."""
+    a = np.array(x, dtype=float)
+    if a.ndim > 1 or a.size == 0:
+        raise ValueError(f"{name} must be a scalar or a vector of nq = 6 + n values, got shape {np.shape(x)}")
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} contains NaN or inf: {a}")
-    return a.copy()
+    return a
+
+
+def _sized(owner: str, name: str, a: np.ndarray, n: int) -> np.ndarray:
+    """``a`` (from :func:`_vec`) as an (n,) vector for a robot with nq = n (a scalar fills it)."""
+    if a.ndim == 0:
+        return np.full(n, float(a))
+    if a.shape != (n,):
+        raise ValueError(
+            f"{owner}.{name} has {a.size} entries but the robot has nq = {n} coordinates (6 base + "
+            f"{n - 6} joints); give {n} values or a scalar"
+        )
+    return a
 
 
 class Disturbance:
@@ -49,47 +64,73 @@ class Disturbance:
     generalized: bool = False
 
     def __call__(self, t: float, q: np.ndarray) -> np.ndarray:
-        """The disturbance (12,) at time ``t`` and configuration ``q``."""
-        return np.zeros(NQ)
+        """The disturbance (nq,) at time ``t`` and configuration ``q`` (nq,)."""
+        return np.zeros(len(q))
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
         """Restart; random parts reseed from ``rng``."""
+
+    #: Vector parameters (attribute names) that must have the robot's nq entries unless scalar.
+    _sized_fields: tuple[str, ...] = ()
+
+    def check_size(self, nq: int) -> None:
+        """Raise ``ValueError`` naming the parameter unless this disturbance fits a robot with ``nq``
+        coordinates (the closed loop calls it on construction)."""
+        for name in self._sized_fields:
+            _sized(type(self).__name__, name, getattr(self, name), nq)
 
     def __add__(self, other: Disturbance) -> CompositeDisturbance:
         return CompositeDisturbance([self, other])
 
 
 class ConstantDisturbance(Disturbance):
-    """Constant ``w = value`` (12,) (physical efforts, module docstring)."""
+    """Constant ``w = value`` (nq,) or scalar (physical efforts, module docstring)."""
+
+    _sized_fields = ("value",)
 
     def __init__(self, value) -> None:
         self.value = _vec("value", value)
 
     def __call__(self, t: float, q: np.ndarray) -> np.ndarray:
-        return self.value.copy()
+        return _sized("ConstantDisturbance", "value", self.value, len(q)).copy()
 
 
 class SinusoidalDisturbance(Disturbance):
     """``w = amplitude * sin(2 pi frequency t + phase)`` per coordinate (frequency in Hz)."""
 
+    _sized_fields = ("amplitude", "frequency", "phase")
+
     def __init__(self, amplitude, frequency, phase=0.0) -> None:
         self.amplitude = _vec("amplitude", amplitude)
         self.frequency = _vec("frequency", frequency)
         self.phase = _vec("phase", phase)
+        self._fitted: tuple | None = None
+
+    def _fit(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._fitted is None or self._fitted[0] != n:
+            own = "SinusoidalDisturbance"
+            self._fitted = (
+                n,
+                *(_sized(own, k, getattr(self, k), n) for k in ("amplitude", "frequency", "phase")),
+            )
+        return self._fitted[1:]
 
     def __call__(self, t: float, q: np.ndarray) -> np.ndarray:
-        return self.amplitude * np.sin(2.0 * np.pi * self.frequency * t + self.phase)
+        amplitude, frequency, phase = self._fit(len(q))
+        return amplitude * np.sin(2.0 * np.pi * frequency * t + phase)
 
 
 class RandomDisturbance(Disturbance):
     """Bounded low-pass-filtered uniform noise, ``|w_i| <= bound_i`` (module docstring).
 
     Args:
-        bound: per-coordinate bound (12,) or scalar (physical units).
+        bound: per-coordinate bound (nq,) or scalar (physical units).
         correlation_time: filter time constant T_c (s); default 0.5.
         dt: update interval (s), normally the inner step; default 0.01.
         seed: seed of the own Generator (replaced by :meth:`reset` with a Generator).
     """
+
+    _sized_fields = ("bound",)
 
     def __init__(self, bound, correlation_time: float = 0.5, dt: float = 0.01, seed: int | None = 0) -> None:
         self.bound = np.abs(_vec("bound", bound))
@@ -101,13 +142,17 @@ class RandomDisturbance(Disturbance):
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
         self.rng = rng if rng is not None else np.random.default_rng(self.seed)
-        self.x = np.zeros(NQ)
+        self.x: np.ndarray | None = None  # sized by the first call (the robot's nq)
         self._t = -math.inf
 
     def __call__(self, t: float, q: np.ndarray) -> np.ndarray:
+        n = len(q)
+        if self.x is None or self.x.shape != (n,):
+            self._bound_n = _sized("RandomDisturbance", "bound", self.bound, n)
+            self.x = np.zeros(n)
         if t > self._t:
             self._t = t
-            u = self.rng.uniform(-1.0, 1.0, NQ) * self.bound
+            u = self.rng.uniform(-1.0, 1.0, n) * self._bound_n
             self.x += self.alpha * (u - self.x)
         return self.x.copy()
 
@@ -124,8 +169,12 @@ class CompositeDisturbance(Disturbance):
         self.parts = flat
         self.generalized = bool(flat and flat[0].generalized)
 
+    def check_size(self, nq: int) -> None:
+        for p in self.parts:
+            p.check_size(nq)
+
     def __call__(self, t: float, q: np.ndarray) -> np.ndarray:
-        out = np.zeros(NQ)
+        out = np.zeros(len(q))
         for p in self.parts:
             out += p(t, q)
         return out
@@ -143,8 +192,9 @@ class ModelMismatch:
     Attributes:
         base_mass: relative error of the true base mass (``0.1`` = the true base, at full tank, is 10 %
             heavier); applied to the dry mass so that fuel burn stays the same; inertia scales with mass.
-        link_masses: relative error per link (scalar or 5 values); inertias scale with the mass.
-        payload_mass: unknown point mass (kg) at the end-effector (tip of link 5).
+        link_masses: relative error per arm body with mass (scalar, or one value per such body in chain
+            order: 5 for the paper robot, links 1..5); inertias scale with the mass.
+        payload_mass: unknown point mass (kg) at the end-effector frame (tip of link 5 on the paper robot).
     """
 
     base_mass: float = 0.0
@@ -152,7 +202,12 @@ class ModelMismatch:
     payload_mass: float = 0.0
 
     def __post_init__(self) -> None:
-        lm = np.broadcast_to(np.asarray(self.link_masses, dtype=float), (5,))
+        lm = np.asarray(self.link_masses, dtype=float)
+        if lm.ndim > 1 or lm.size == 0:
+            raise ValueError(
+                "ModelMismatch.link_masses must be a scalar or one value per arm link, got "
+                f"{self.link_masses!r}"
+            )
         if not (math.isfinite(self.base_mass) and self.base_mass > -1):
             raise ValueError(f"ModelMismatch.base_mass must be finite and > -1, got {self.base_mass!r}")
         if not np.all(np.isfinite(lm)) or np.any(lm <= -1):
@@ -173,12 +228,19 @@ def make_plant(nominal: RobotModel, mismatch: ModelMismatch | None = None) -> Ro
             raise ValueError(f"ModelMismatch.base_mass={mismatch.base_mass} leaves a dry base mass <= 0")
         plant.params = dataclasses.replace(p, base_dry_mass=dry)
         plant.set_fuel(plant.fuel)
-    lm = np.broadcast_to(np.asarray(mismatch.link_masses, dtype=float), (5,))
+    # The arm's bodies with mass, in chain order (paper robot: links 1..5; the massless wrist is skipped).
+    arm = [j for j in plant._massive_joints() if j != plant._base_joint]
+    raw = np.asarray(mismatch.link_masses, dtype=float)
+    if raw.ndim == 1 and raw.size != len(arm):
+        raise ValueError(
+            f"ModelMismatch.link_masses has {raw.size} values but the robot has {len(arm)} arm links with "
+            f"mass; give {len(arm)} values or a scalar"
+        )
+    lm = np.broadcast_to(raw, (len(arm),))
     mdl = plant.model
-    for i, rel in enumerate(lm):
+    for j, rel in zip(arm, lm, strict=True):
         if rel == 0.0:
             continue
-        j = plant.body_joint[f"link{i + 1}"]
         y = mdl.inertias[j]
         mdl.inertias[j] = pin.Inertia(y.mass * (1 + rel), y.lever.copy(), y.inertia * (1 + rel))
     if mismatch.payload_mass > 0:

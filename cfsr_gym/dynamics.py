@@ -2,7 +2,8 @@
 
 Conventions (q, qdot, frames, units) are those of :mod:`cfsr_gym.conventions`. The robot is read from a
 URDF (default: the shipped ``cfsr.urdf``) and given the composite ``Translation + SphericalZYX`` root
-joint, so ``q, qdot`` are exactly the paper's 12-vectors.
+joint, so ``q, qdot`` are exactly the paper's vectors: 6 + n entries for an arm of n revolute joints
+(:attr:`RobotModel.n_joints`; 12 for the paper robot).
 
 :class:`RobotModel` keeps one Pinocchio ``Model`` and its ``Data``; the methods are thin wrappers over
 Pinocchio algorithms (``crba``, ``computeCoriolisMatrix``, ``nonLinearEffects``, ``aba``, ``rnea``,
@@ -29,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from cfsr_gym.conventions import ARM, BASE, NQ
+from cfsr_gym.conventions import ARM, BASE, N_BASE
 from cfsr_gym.params import RobotParams
 from cfsr_gym.urdf import BODY_NAMES, EE_FRAME, default_urdf_path
 
@@ -162,7 +163,9 @@ class RobotModel:
     Args:
         params: robot parameters (for the fuel model and limits). Defaults to the paper robot.
         urdf_path: URDF to load instead of the shipped one (a user's own arm). It must have a root link
-            named ``base``, six revolute joints and an ``ee`` frame; collision bodies are taken from its
+            named ``base``, n >= 1 revolute arm joints in one chain (``revolute``; not ``continuous``
+            or ``prismatic``) and an ``ee`` frame; every size of the stack follows n
+            (:attr:`n_joints`, :attr:`nq` = 6 + n). Collision bodies are taken from its
             ``<collision>`` elements: ``<box>``, ``<cylinder>`` and ``<sphere>`` stay exact fcl primitives,
             ``<mesh>`` (STL/OBJ/DAE/GLB/PLY through trimesh, with ``scale``; relative to the URDF's folder)
             becomes an fcl BVH; a link with several elements becomes one BVH of their union (primitives
@@ -196,13 +199,10 @@ class RobotModel:
             self.geom_model = pin.buildGeomFromUrdfString(self.model, xml, pin.GeometryType.COLLISION)
         except Exception as exc:  # pinocchio raises a bare RuntimeError/ValueError
             raise ValueError(f"could not read URDF {path}: {exc}") from exc
-        if self.model.nq != NQ or self.model.nv != NQ:
-            raise ValueError(
-                f"URDF {path} gives nq={self.model.nq - 6} arm joints; cfsr-gym needs exactly 6 revolute "
-                "arm joints (nq = nv = 12 with the floating base)."
-            )
-        if not self.model.existFrame(EE_FRAME):
-            raise ValueError(f"URDF {path} has no frame named '{EE_FRAME}' (the end-effector point).")
+        self._check_structure(path)
+        #: Arm joints n and generalized coordinates nq = nv = 6 + n (conventions).
+        self.n_joints: int = int(self.model.nq - N_BASE)
+        self.nq: int = int(self.model.nq)
         self.model.gravity.linear[:] = 0.0
         self.ee_frame = self.model.getFrameId(EE_FRAME)
         # One body per link with collision geometry, named after the link (pinocchio: "<link>_<k>"); its
@@ -239,6 +239,7 @@ class RobotModel:
         self.body_joint = {
             n: self.geom_model.geometryObjects[i].parentJoint for n, i in self._geom_index.items()
         }
+        self.ee_body: str | None = self._find_ee_body()
         self.data = self.model.createData()
         self.geom_data = self.geom_model.createData()
         self._base_joint = 1
@@ -246,6 +247,65 @@ class RobotModel:
         self._unit_cube_inertia = np.eye(3) * self.params.base_side**2 / 6.0
         self.fuel = float(self.params.fuel_mass if fuel is None else fuel)
         self.set_fuel(self.fuel)
+
+    def _check_structure(self, path: Path) -> None:
+        """Raise a ``ValueError`` naming what is wrong unless the model is a floating base called ``base``
+        carrying n >= 1 one-DoF revolute joints and an ``ee`` frame."""
+        m = self.model
+        if m.njoints < 3 or m.nq <= N_BASE:
+            raise ValueError(
+                f"URDF {path} has no arm joint; cfsr-gym needs a root link 'base' carrying n >= 1 revolute "
+                "joints (fixed joints are merged into their parent link)."
+            )
+        bad = []
+        for j in range(2, m.njoints):
+            jm = m.joints[j]
+            kind = jm.shortname()
+            if jm.nq != 1 or jm.nv != 1 or not (kind.startswith("JointModelR") and "Prismatic" not in kind):
+                bad.append(f"'{m.names[j]}' ({kind.removeprefix('JointModel')})")
+        if bad:
+            raise ValueError(
+                f'URDF {path}: arm joints must be revolute with limits (type="revolute"); unsupported: '
+                f"{', '.join(bad)}"
+            )
+        branched = [m.names[j] for j in range(2, m.njoints) if m.parents[j] != j - 1]
+        if branched:
+            raise ValueError(
+                f"URDF {path}: the arm joints must form one serial chain from the base; joint(s) "
+                f"{branched} branch off it"
+            )
+        if m.nq != m.nv:  # pragma: no cover - every joint above is 1-DoF
+            raise ValueError(f"URDF {path}: nq = {m.nq} != nv = {m.nv}")
+        base = [f for f in m.frames if f.type == pin.FrameType.BODY and f.parentJoint == 1]
+        if not any(f.name == "base" for f in base):
+            names = sorted({f.name for f in base})
+            raise ValueError(f"URDF {path}: the root link must be named 'base' (found {names}).")
+        if not m.existFrame(EE_FRAME):
+            raise ValueError(f"URDF {path} has no frame named '{EE_FRAME}' (the end-effector point).")
+
+    def _find_ee_body(self) -> str | None:
+        """The collision body carrying the ``ee`` frame: the body on the ee frame's joint or, failing
+        that, on its nearest ancestor joint with geometry (a massless tool flange); None without bodies."""
+        by_joint: dict[int, str] = {}
+        for name, j in self.body_joint.items():
+            if name != "base" or j != 1:
+                by_joint.setdefault(j, name)  # the first body of a joint (URDF order)
+        j = self.model.frames[self.ee_frame].parentJoint
+        while j > 1:
+            if j in by_joint:
+                return by_joint[j]
+            j = self.model.parents[j]
+        return self.body_names[-1] if self.body_names else None
+
+    @property
+    def velocity_limits(self) -> np.ndarray:
+        """|qdot| limits of this robot, shape (nq,) (:meth:`RobotParams.velocity_limits_for`)."""
+        return self.params.velocity_limits_for(self.n_joints)
+
+    @property
+    def effort_limits(self) -> np.ndarray:
+        """|tau| limits of this robot, shape (nq,) (:meth:`RobotParams.effort_limits_for`)."""
+        return self.params.effort_limits_for(self.n_joints)
 
     # ------------------------------------------------------------------------------------ mass model
     def set_fuel(self, fuel: float) -> None:
@@ -323,7 +383,7 @@ class RobotModel:
         return self.data.oMf[self.ee_frame].translation.copy()
 
     def ee_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """6×12 EE Jacobian, LOCAL_WORLD_ALIGNED: ``[r_e_dot; omega_e] = J qdot``."""
+        """6×nq EE Jacobian, LOCAL_WORLD_ALIGNED: ``[r_e_dot; omega_e] = J qdot``."""
         return pin.computeFrameJacobian(
             self.model, self.data, q, self.ee_frame, pin.LOCAL_WORLD_ALIGNED
         ).copy()
@@ -350,7 +410,7 @@ class RobotModel:
         return np.array([self.data.oMi[j].act(self.model.inertias[j].lever) for j in self._massive_joints()])
 
     def com_jacobians(self, q: np.ndarray) -> np.ndarray:
-        """Linear Jacobians of the base and link CoMs, shape (n_bodies, 3, 12)."""
+        """Linear Jacobians of the base and link CoMs, shape (n_bodies, 3, nq)."""
         pin.computeJointJacobians(self.model, self.data, q)
         out = []
         for j in self._massive_joints():
@@ -364,22 +424,24 @@ class RobotModel:
         return [j for j in range(1, self.model.njoints) if self.model.inertias[j].mass > 0]
 
     def manipulability(self, q: np.ndarray) -> float:
-        """Paper eq. (3): ``M = sqrt(det(J_rot J_rot^T))``, J_rot = 6×9 EE Jacobian over [phi, theta]."""
+        """Paper eq. (3): ``M = sqrt(det(J_rot J_rot^T))``, J_rot = 6×(3 + n) EE Jacobian over
+        [phi, theta]."""
         j_rot = self.ee_jacobian(q)[:, 3:]
         return float(np.sqrt(max(np.linalg.det(j_rot @ j_rot.T), 0.0)))
 
     # ------------------------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """Symmetric mass matrix D(q), 12×12 (CRBA, both triangles filled)."""
+        """Symmetric mass matrix D(q), nq×nq (CRBA, both triangles filled)."""
         m = pin.crba(self.model, self.data, q)
         return np.triu(m) + np.triu(m, 1).T
 
     def mass_matrix_derivatives(self, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
-        """``dD/dq_k`` for every k, shape (12, 12, 12) (central differences of CRBA; D does not depend on
+        """``dD/dq_k`` for every k, shape (nq, nq, nq) (central differences of CRBA; D does not depend on
         r_T, so those three slices are exactly zero)."""
-        out = np.zeros((NQ, NQ, NQ))
-        for k in range(3, NQ):
-            dq = np.zeros(NQ)
+        nq = self.nq
+        out = np.zeros((nq, nq, nq))
+        for k in range(3, nq):
+            dq = np.zeros(nq)
             dq[k] = h
             out[k] = (self.mass_matrix(q + dq) - self.mass_matrix(q - dq)) / (2 * h)
         return out
@@ -395,7 +457,8 @@ class RobotModel:
         SphericalZYX joint's: its motion subspace depends on q, and the Coriolis algorithm misses the
         ``S_dot(q) v`` term (upstream stack-of-tasks/pinocchio#2053, open); the Translation part and the
         composite wrapper are not at fault. CRBA, RNEA and ABA agree with each other and with the
-        conservation laws. Costs 18 CRBA calls: use :meth:`coriolis_product` on hot paths.
+        conservation laws. Costs 2 (nq - 3) CRBA calls (18 for the paper robot): use
+        :meth:`coriolis_product` on hot paths.
         """
         dd = self.mass_matrix_derivatives(q)  # dd[k, i, j] = dD_ij / dq_k
         # C_ij = 1/2 sum_k (dD_ij/dq_k + dD_ik/dq_j - dD_jk/dq_i) v_k
@@ -461,12 +524,12 @@ class RobotModel:
         return lin, ang
 
     def centroidal_map(self, q: np.ndarray) -> np.ndarray:
-        """6×12 centroidal momentum matrix A_g with ``h_G = A_g qdot`` (about the CoM, in W)."""
+        """6×nq centroidal momentum matrix A_g with ``h_G = A_g qdot`` (about the CoM, in W)."""
         return pin.computeCentroidalMap(self.model, self.data, q).copy()
 
     # ------------------------------------------------------------------------------------ coupling
     def coupling_blocks(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(D_sc, D_scm)``: the 6×6 base block and the 6×6 base-arm block of D(q)."""
+        """``(D_sc, D_scm)``: the 6×6 base block and the 6×n base-arm block of D(q)."""
         d = self.mass_matrix(q)
         return d[BASE, BASE], d[BASE, ARM]
 
@@ -476,12 +539,12 @@ class RobotModel:
         return -np.linalg.solve(d_sc, d_scm @ theta_dot)
 
     def coupling_matrix(self, q: np.ndarray) -> np.ndarray:
-        """``K = -D_sc^{-1} D_scm`` so that ``X_dot_coup = K theta_dot`` (6×6)."""
+        """``K = -D_sc^{-1} D_scm`` so that ``X_dot_coup = K theta_dot`` (6×n)."""
         d_sc, d_scm = self.coupling_blocks(q)
         return -np.linalg.solve(d_sc, d_scm)
 
     def coupling_wrench(self, q: np.ndarray, v: np.ndarray, theta_ddot: np.ndarray) -> np.ndarray:
         """``f_coup``: generalized wrench on the base from the arm's motion, base held (6,)."""
-        a = np.zeros(NQ)
+        a = np.zeros(self.nq)
         a[ARM] = theta_ddot
         return -self.inverse_dynamics(q, v, a)[BASE]

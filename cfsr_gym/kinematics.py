@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from cfsr_gym.conventions import NQ, euler_zyx_rate_matrix, rot_zyx
+from cfsr_gym.conventions import euler_zyx_rate_matrix, rot_zyx
 from cfsr_gym.dynamics import RobotModel
 
 
@@ -33,10 +33,10 @@ class KinematicsBatch:
     """Result of :meth:`BatchKinematics.forward` for N configurations.
 
     Attributes:
-        q: the configurations, (N, 12).
-        joint_rot: world rotation of each arm joint frame, (N, 6, 3, 3).
-        joint_pos: world origin of each arm joint, (N, 6, 3).
-        joint_axis: world unit axis of each arm joint, (N, 6, 3).
+        q: the configurations, (N, nq) (nq = 6 + n; 12 for the paper robot).
+        joint_rot: world rotation of each arm joint frame, (N, n, 3, 3).
+        joint_pos: world origin of each arm joint, (N, n, 3).
+        joint_axis: world unit axis of each arm joint, (N, n, 3).
         base_rot: base rotation R_WB, (N, 3, 3).
         ee_pos: end-effector point, (N, 3).
         com_pos: CoM of the base and of each link with mass, (N, n_massive, 3).
@@ -59,7 +59,11 @@ class BatchKinematics:
     def __init__(self, robot: RobotModel) -> None:
         m = robot.model
         self.robot = robot
+        self.nq = robot.nq
+        self.n_joints = robot.n_joints
         self.njoints = m.njoints
+        # q index of each arm joint (4 + j in a serial chain read in URDF order)
+        self.idx_q = {j: int(m.joints[j].idx_q) for j in range(2, m.njoints)}
         self.parents = list(m.parents)
         self.placement_rot = [np.array(m.jointPlacements[j].rotation) for j in range(m.njoints)]
         self.placement_pos = [np.array(m.jointPlacements[j].translation) for j in range(m.njoints)]
@@ -90,8 +94,8 @@ class BatchKinematics:
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
             q = q[None]
-        if q.ndim != 2 or q.shape[1] != NQ:
-            raise ValueError(f"q must have shape (N, {NQ}), got {q.shape}")
+        if q.ndim != 2 or q.shape[1] != self.nq:
+            raise ValueError(f"q must have shape (N, {self.nq}), got {q.shape}")
         return q
 
     def _chain(self, q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -104,11 +108,11 @@ class BatchKinematics:
             p = self.parents[j]
             r_parent = rots[p] @ self.placement_rot[j]
             poss[j] = poss[p] + rots[p] @ self.placement_pos[j]
-            rots[j] = r_parent @ _axis_angle_batch(self.axes[j], q[:, 4 + j])
+            rots[j] = r_parent @ _axis_angle_batch(self.axes[j], q[:, self.idx_q[j]])
         return rots, poss
 
     def forward(self, q: np.ndarray) -> KinematicsBatch:
-        """FK of every joint, the EE point, link CoMs and collision-body placements for q (N, 12)."""
+        """FK of every joint, the EE point, link CoMs and collision-body placements for q (N, nq)."""
         q = self._check(q)
         rots, poss = self._chain(q)
         ee = poss[self.ee_joint] + rots[self.ee_joint] @ self.ee_offset
@@ -135,15 +139,16 @@ class BatchKinematics:
         )
 
     def ee_position(self, q: np.ndarray) -> np.ndarray:
-        """End-effector points for q (N, 12), shape (N, 3)."""
+        """End-effector points for q (N, nq), shape (N, 3)."""
         return self.forward(q).ee_pos
 
     def point_jacobian(self, fk: KinematicsBatch, point: np.ndarray, upto: int | None = None) -> np.ndarray:
-        """LOCAL_WORLD_ALIGNED Jacobian (N, 6, 12) of world points ``point`` (N, 3) rigidly attached to
-        arm joint index ``upto`` (0..5; default 5 = the last joint, i.e. the end-effector chain)."""
+        """LOCAL_WORLD_ALIGNED Jacobian (N, 6, nq) of world points ``point`` (N, 3) rigidly attached to
+        arm joint index ``upto`` (0..n-1; default n - 1 = the last joint, i.e. the end-effector chain of a
+        serial arm)."""
         n = fk.q.shape[0]
-        upto = 5 if upto is None else upto
-        jac = np.zeros((n, 6, NQ))
+        upto = self.n_joints - 1 if upto is None else upto
+        jac = np.zeros((n, 6, self.nq))
         jac[:, 0:3, 0:3] = np.eye(3)
         e = euler_zyx_rate_matrix(fk.q[:, 3:6])  # (N, 3, 3) columns = world axes of the Euler rates
         rel = point - fk.q[:, 0:3]
@@ -156,12 +161,12 @@ class BatchKinematics:
         return jac
 
     def ee_jacobian(self, q: np.ndarray, fk: KinematicsBatch | None = None) -> np.ndarray:
-        """End-effector Jacobians (N, 6, 12), same convention as :meth:`RobotModel.ee_jacobian`."""
+        """End-effector Jacobians (N, 6, nq), same convention as :meth:`RobotModel.ee_jacobian`."""
         fk = fk if fk is not None else self.forward(q)
-        return self.point_jacobian(fk, fk.ee_pos)
+        return self.point_jacobian(fk, fk.ee_pos, upto=self.ee_joint - 2)
 
     def manipulability(self, q: np.ndarray, fk: KinematicsBatch | None = None) -> np.ndarray:
-        """Paper eq. (3) for each configuration: sqrt(det(J_rot J_rot^T)), J_rot = J[:, :, 3:] (6×9)."""
+        """Paper eq. (3) for each configuration: sqrt(det(J_rot J_rot^T)), J_rot = J[:, :, 3:] (6×(3 + n))."""
         j_rot = self.ee_jacobian(q, fk)[:, :, 3:]
         det = np.linalg.det(j_rot @ np.swapaxes(j_rot, 1, 2))
         return np.sqrt(np.maximum(det, 0.0))

@@ -27,6 +27,12 @@ def check_positive(obj: object, *names: str, allow_zero: bool = False) -> None:
                 )
 
 
+def _check_n_joints(n_joints) -> int:
+    if isinstance(n_joints, bool) or not isinstance(n_joints, (int, np.integer)) or n_joints < 1:
+        raise ValueError(f"n_joints must be an integer >= 1 (the arm's revolute joints), got {n_joints!r}")
+    return int(n_joints)
+
+
 def _check_len(obj: object, name: str, n: int) -> None:
     value = getattr(obj, name)
     if len(value) != n:
@@ -63,6 +69,12 @@ class RobotParams:
     Joint-to-link map (our choice, SPEC §2.2): J1..J4 each carry links 1..4; J5 (wrist pitch) and J6
     (tool roll) sit together at the tip of link 4 (a massless wrist body between them), and J6 carries
     link 5 whose tip is the end-effector point.
+
+    With a URDF of your own (``RobotModel(params, urdf_path)``) only the base, fuel and limit fields
+    matter: the scalar joint limits (``joint_limit``, ``joint_vel_limit``, ``max_joint_torque``) apply to
+    each of its n joints (:meth:`velocity_limits_for`, :meth:`effort_limits_for`), and the arm fields
+    (``link_lengths``, ``link_masses``, ``link_radius``, ``joint_axes``, ``link_directions``) only
+    generate the shipped URDF (:func:`cfsr_gym.urdf.generate_urdf`); they need not match yours.
     """
 
     base_side: float = 0.5
@@ -128,7 +140,10 @@ class RobotParams:
         check_positive(self, "link_lengths", "link_masses")
         _check_len(self, "mount", 3)
         if len(self.joint_axes) != 6 or len(self.link_directions) != 5:
-            raise ValueError("RobotParams needs 6 joint_axes and 5 link_directions.")
+            raise ValueError(
+                "RobotParams needs 6 joint_axes and 5 link_directions (they describe the shipped 6-joint "
+                "arm and only generate its URDF; a URDF of your own is passed to RobotModel as is)."
+            )
         for name in ("joint_axes", "link_directions"):
             for i, axis in enumerate(getattr(self, name)):
                 a = np.asarray(axis, dtype=float)
@@ -164,26 +179,40 @@ class RobotParams:
 
     @property
     def velocity_limits(self) -> np.ndarray:
-        """Per-coordinate |qdot| limits, shape (12,) (m/s, rad/s)."""
+        """Per-coordinate |qdot| limits of the paper robot, shape (12,) (m/s, rad/s); any arm:
+        :meth:`velocity_limits_for`."""
+        return self.velocity_limits_for(6)
+
+    @property
+    def effort_limits(self) -> np.ndarray:
+        """Per-coordinate |tau| limits of the paper robot, shape (12,): base force (N), base torque (N m),
+        joints (N m); any arm: :meth:`effort_limits_for`.
+
+        The base torque limit applies to the physical torque ``n_sc``; see :mod:`cfsr_gym.conventions`.
+        """
+        return self.effort_limits_for(6)
+
+    def velocity_limits_for(self, n_joints: int) -> np.ndarray:
+        """|qdot| limits for an arm of ``n_joints`` joints, shape (6 + n,): the base limits, then
+        ``joint_vel_limit`` for every joint."""
+        n = _check_n_joints(n_joints)
         return np.concatenate(
             [
                 np.full(3, self.base_lin_vel_limit),
                 np.full(3, self.base_ang_vel_limit),
-                np.full(6, self.joint_vel_limit),
+                np.full(n, self.joint_vel_limit),
             ]
         )
 
-    @property
-    def effort_limits(self) -> np.ndarray:
-        """Per-coordinate |tau| limits, shape (12,): base force (N), base torque (N m), joints (N m).
-
-        The base torque limit applies to the physical torque ``n_sc``; see :mod:`cfsr_gym.conventions`.
-        """
+    def effort_limits_for(self, n_joints: int) -> np.ndarray:
+        """|tau| limits for an arm of ``n_joints`` joints, shape (6 + n,): base force, base torque, then
+        ``max_joint_torque`` for every joint."""
+        n = _check_n_joints(n_joints)
         return np.concatenate(
             [
                 np.full(3, self.max_base_force),
                 np.full(3, self.max_base_torque),
-                np.full(6, self.max_joint_torque),
+                np.full(n, self.max_joint_torque),
             ]
         )
 
@@ -205,7 +234,8 @@ class ScenarioParams:
     base_attitude: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """Initial phi (rad). Paper §3."""
     joint_angles: tuple[float, ...] = (0.0,) * 6
-    """Initial theta (rad). Paper §3."""
+    """Initial theta (rad). Paper §3. One angle per arm joint; the default (six zeros) means theta = 0 for
+    an arm of any length (:meth:`q0_for`)."""
     grasp_point: tuple[float, float, float] = (0.5, 0.0, 0.5)
     """r_ef (m): the centre of the target's +X face. Paper §3."""
     target_center: tuple[float, float, float] = (0.2, 0.0, 0.5)
@@ -236,7 +266,9 @@ class ScenarioParams:
     def __post_init__(self) -> None:
         for name in ("base_position", "base_attitude", "grasp_point", "target_center", "approach_direction"):
             _check_len(self, name, 3)
-        _check_len(self, "joint_angles", 6)
+        if len(self.joint_angles) < 1:
+            raise ValueError("ScenarioParams.joint_angles needs one angle per arm joint, got none.")
+        _check_len(self, "joint_angles", len(self.joint_angles))
         _check_len(self, "weights", 6)
         check_positive(
             self, "target_size", "d_impact", "d_safe", "d_sphere", "d_critical", "nu", "eps1", "eps2"
@@ -253,8 +285,26 @@ class ScenarioParams:
 
     @property
     def q0(self) -> np.ndarray:
-        """Initial generalized coordinates, shape (12,)."""
+        """Initial generalized coordinates, shape (6 + len(joint_angles),): (12,) for the paper robot."""
         return np.array([*self.base_position, *self.base_attitude, *self.joint_angles], dtype=float)
+
+    def q0_for(self, n_joints: int) -> np.ndarray:
+        """Initial generalized coordinates for an arm of ``n_joints`` joints, shape (6 + n,).
+
+        ``joint_angles`` must have n entries, except that the default (six zeros, the paper's theta = 0)
+        starts any arm at theta = 0. Raises ``ValueError`` naming the expected length otherwise.
+        """
+        n = _check_n_joints(n_joints)
+        theta = self.joint_angles
+        if len(theta) != n:
+            if len(theta) == 6 and not any(theta):
+                theta = (0.0,) * n
+            else:
+                raise ValueError(
+                    f"ScenarioParams.joint_angles has {len(theta)} entries but the robot has {n} arm "
+                    f"joints: give {n} angles (rad), or leave the default for theta = 0."
+                )
+        return np.array([*self.base_position, *self.base_attitude, *theta], dtype=float)
 
 
 def replace_checked(obj, **changes):

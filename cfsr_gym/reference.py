@@ -30,7 +30,6 @@ import math
 
 import numpy as np
 
-from cfsr_gym.conventions import NQ
 from cfsr_gym.dynamics import check_vector
 
 BLENDS = ("cosine", "quintic", "linear")
@@ -65,9 +64,12 @@ class ReferenceGenerator:
         inner_dt: inner (controller + dynamics) step (s); default 0.01. ``agent_dt / inner_dt`` must be
             an integer.
         blend: ``"cosine"`` (default), ``"quintic"`` or ``"linear"``.
+        nq: size of q (6 + n arm joints); default 12, the paper robot.
     """
 
-    def __init__(self, agent_dt: float = 0.1, inner_dt: float = 0.01, blend: str = "cosine") -> None:
+    def __init__(
+        self, agent_dt: float = 0.1, inner_dt: float = 0.01, blend: str = "cosine", nq: int = 12
+    ) -> None:
         if not (math.isfinite(agent_dt) and agent_dt > 0 and math.isfinite(inner_dt) and inner_dt > 0):
             raise ValueError(f"agent_dt and inner_dt must be finite and > 0, got {agent_dt}, {inner_dt}")
         n = round(agent_dt / inner_dt)
@@ -76,6 +78,9 @@ class ReferenceGenerator:
                 f"agent_dt / inner_dt must be a positive integer, got {agent_dt} / {inner_dt} = "
                 f"{agent_dt / inner_dt}"
             )
+        if isinstance(nq, bool) or not isinstance(nq, (int, np.integer)) or nq < 7:
+            raise ValueError(f"nq must be an integer >= 7 (6 base coordinates + n >= 1 joints), got {nq!r}")
+        self.nq = int(nq)
         self.agent_dt = float(agent_dt)
         self.inner_dt = float(inner_dt)
         self.n_inner = int(n)
@@ -87,21 +92,22 @@ class ReferenceGenerator:
         self._t_k_col, self._sig_col = self._t_k[:, None], self._sig[:, None]
         self._isig_T_col, self._dsig_T_col = self._isig_T[:, None], self._dsig_T[:, None]
         self._blend_rows = np.vstack([self._t_k, self._sig, self._dsig_T, self._isig_T])
-        self.reset(np.zeros(NQ))
+        self.reset(np.zeros(self.nq))
 
     def reset(self, q0: np.ndarray, qdot0: np.ndarray | None = None) -> None:
         """Start at ``q_d = q0`` with previous command ``qdot0`` (default zero); no step in progress."""
-        self._q0 = check_vector("q0", q0, NQ).copy()
-        self._v1 = np.zeros(NQ) if qdot0 is None else check_vector("qdot0", qdot0, NQ).copy()
+        nq = self.nq
+        self._q0 = check_vector("q0", q0, nq).copy()
+        self._v1 = np.zeros(nq) if qdot0 is None else check_vector("qdot0", qdot0, nq).copy()
         self._v0 = self._v1.copy()
-        self._dv = np.zeros(NQ)
+        self._dv = np.zeros(nq)
         self._offset = np.zeros(6)
         self._k = self.n_inner
         n1 = self.n_inner + 1
-        self._Q, self._V, self._A = np.tile(self._q0, (n1, 1)), np.tile(self._v1, (n1, 1)), np.zeros((n1, NQ))
+        self._Q, self._V, self._A = np.tile(self._q0, (n1, 1)), np.tile(self._v1, (n1, 1)), np.zeros((n1, nq))
 
     def _check_command(self, qdot_cmd: np.ndarray) -> np.ndarray:
-        cmd = check_vector("qdot_cmd", qdot_cmd, NQ)
+        cmd = check_vector("qdot_cmd", qdot_cmd, self.nq)
         if self._k != self.n_inner:
             raise RuntimeError(
                 f"set_command called after {self._k} of {self.n_inner} inner steps; "
@@ -110,7 +116,7 @@ class ReferenceGenerator:
         return cmd
 
     def set_command(self, qdot_cmd: np.ndarray) -> None:
-        """Begin a new agent step towards the velocity command ``qdot_cmd`` (12,)."""
+        """Begin a new agent step towards the velocity command ``qdot_cmd`` (nq,)."""
         cmd = self._check_command(qdot_cmd)
         # (cfsr_gym/_ext/fastloop.cpp FastLoop::step repeats these operations for the compiled path.)
         # Fold the finished step into the start point.

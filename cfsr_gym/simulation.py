@@ -32,8 +32,10 @@ outputs) on copies of the plant and nominal Pinocchio models, calling the same P
 Python loop is the reference implementation: ``ClosedLoop(..., fast=False)``, the environment variable
 ``CFSR_FAST=0`` and ``step(..., log=True)`` run it, and so does a step whose disturbance is not one of the
 shipped time-only ones (constant, sinusoidal, random and their sums; another subclass may read ``q``).
-Both paths read and write the same Python state, so they may alternate. ``tests/test_fastpath.py`` proves
-them equal: 1e-15 in DT, ~1e-11 in DCT (the floor the Python path has itself, docs/choices.md "Speed").
+Both paths read and write the same Python state, so they may alternate. The compiled loop is written for
+the paper robot's nq = 12 (six arm joints); a robot with another number of joints runs the Python path
+(:func:`_build_fast` declines it, and ``fast=True`` raises). ``tests/test_fastpath.py`` proves them
+equal: 1e-15 in DT, ~1e-11 in DCT (the floor the Python path has itself, docs/choices.md "Speed").
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from cfsr_gym.controller import _NO_SAT, HInfController
+from cfsr_gym.controller import HInfController
 from cfsr_gym.conventions import ARM, G0, NQ
 from cfsr_gym.disturbance import (
     CompositeDisturbance,
@@ -62,8 +64,7 @@ from cfsr_gym.params import RobotParams, ScenarioParams
 from cfsr_gym.reference import ReferenceGenerator
 
 TRACKING_MODES = ("DT", "DCT")
-_ZERO = np.zeros(NQ)
-_ZERO.flags.writeable = False
+# the compiled path's "no disturbance" table (it runs the paper robot's nq = 12 only)
 _NO_DIST = np.zeros((0, NQ))
 # (start, stop) of each output in the compiled step's flat array (fastloop.cpp FastLoop::step): q, v,
 # reference offset, integral, scalars, tau, effort, effort_max, e, s, tau_unsat, q_d, qdot_d (12 each,
@@ -117,15 +118,15 @@ class StepResult:
     """Summary of one agent step (all arrays are copies).
 
     Attributes:
-        q, v: plant state at the end of the step (12,).
-        q_d, qdot_d: reference at the end of the step (12,) (DCT: including the absorbed coupling).
-        tracking_error: ``q - q_d`` at the end of the step (12,).
+        q, v: plant state at the end of the step (nq,) (nq = 6 + n; 12 for the paper robot).
+        q_d, qdot_d: reference at the end of the step (nq,) (DCT: including the absorbed coupling).
+        tracking_error: ``q - q_d`` at the end of the step (nq,).
         fuel_used_step: fuel burnt in this step (kg).
         fuel_used: fuel burnt since reset (kg).
         fuel_remaining: fuel left (kg).
-        tau: last applied generalized torque ``[F_sc, tau_phi, tau_m]`` (12,).
-        effort: last applied physical effort ``[F_sc (N), n_sc (N m), tau_m (N m)]`` (12,).
-        effort_max: max |physical effort| per coordinate over the step's inner steps (12,).
+        tau: last applied generalized torque ``[F_sc, tau_phi, tau_m]`` (nq,).
+        effort: last applied physical effort ``[F_sc (N), n_sc (N m), tau_m (N m)]`` (nq,).
+        effort_max: max |physical effort| per coordinate over the step's inner steps (nq,).
         saturated: True if any channel saturated during the step.
         coupling_wrench: ``f_coup`` (6,) on the true plant at the end of the step (dynamics.py).
         coupling_velocity: ``X_dot_coup = K theta_dot`` (6,) on the true plant at the end of the step.
@@ -202,9 +203,18 @@ class ClosedLoop:
         self.plant = plant if plant is not None else make_plant(self.nominal, mismatch)
         if self.plant is self.nominal:
             raise ValueError("plant and nominal must be separate RobotModel instances (use model.copy())")
+        if self.plant.nq != self.nominal.nq:
+            raise ValueError(
+                f"plant and nominal model differ in size (nq {self.plant.nq} vs {self.nominal.nq})"
+            )
+        #: Generalized coordinates of the robot (6 + n).
+        self.nq = self.nominal.nq
+        self._zero = np.zeros(self.nq)
+        self._zero.flags.writeable = False
         self.controller = HInfController(self.nominal, **(controller_kwargs or {}))
-        self.reference = ReferenceGenerator(agent_dt, inner_dt, blend)
+        self.reference = ReferenceGenerator(agent_dt, inner_dt, blend, nq=self.nq)
         self.disturbance = disturbance if disturbance is not None else Disturbance()
+        self.disturbance.check_size(self.nq)
         self.agent_dt, self.inner_dt = self.reference.agent_dt, self.reference.inner_dt
         self.n_inner = self.reference.n_inner
         self.tank = FuelTank(
@@ -233,7 +243,11 @@ class ClosedLoop:
         else:
             fast = _build_fast(mod, self.nominal, self.plant)
             if fast is None:
-                why = "the robot model has joints the compiled loop does not know"
+                why = (
+                    "the robot model has joints the compiled loop does not know"
+                    if self.nq == NQ
+                    else f"the compiled loop is written for 6 arm joints (nq = 12), not nq = {self.nq}"
+                )
             else:
                 return fast
         if self.fast:
@@ -261,17 +275,18 @@ class ClosedLoop:
         fuel: float | None = None,
         seed: int | None = None,
     ) -> None:
-        """Restart at ``q0`` (default: the paper's initial state) with velocity ``v0`` (default 0).
+        """Restart at ``q0`` (default: the paper's initial state, theta = 0 for any arm) with velocity ``v0``
+        (default 0).
 
         ``fuel`` (kg, default full) sets the tank, the plant and the nominal model (the fuel gauge is
         known; the controller's estimate restarts at the nominal base mass). ``seed`` reseeds the random
         disturbances (default: the constructor's seed).
         """
+        nq = self.nq
         if q0 is None:
-            sc = ScenarioParams()
-            q0 = np.concatenate([sc.base_position, sc.base_attitude, sc.joint_angles])
-        self.q = check_vector("q0", q0, NQ).copy()
-        self.v = np.zeros(NQ) if v0 is None else check_vector("v0", v0, NQ).copy()
+            q0 = ScenarioParams().q0_for(nq - 6)
+        self.q = check_vector("q0", q0, nq).copy()
+        self.v = np.zeros(nq) if v0 is None else check_vector("v0", v0, nq).copy()
         self.tank.reset(fuel)
         self.plant.set_fuel(self.tank.remaining)
         self.nominal.set_fuel(self.tank.remaining)
@@ -285,7 +300,7 @@ class ClosedLoop:
         self.disturbance.reset(np.random.default_rng(self.seed))
         self.t = 0.0
         self._n_step = 0
-        self.tau = np.zeros(NQ)
+        self.tau = np.zeros(nq)
 
     @property
     def fuel_used(self) -> float:
@@ -299,7 +314,7 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------------------------ stepping
     def step(self, qdot_cmd: np.ndarray, log: bool = False) -> StepResult:
-        """Advance one agent step towards the velocity command ``qdot_cmd`` (12,) (module docstring)."""
+        """Advance one agent step towards the velocity command ``qdot_cmd`` (nq,) (module docstring)."""
         if self._fast is not None and not log:
             mode = _dist_mode(self.disturbance)
             if mode is not None:
@@ -312,11 +327,12 @@ class ClosedLoop:
         no_dist = type(dist) is Disturbance
         q, v = self.q, self.v
         fuel0 = tank.used
-        effort_max = np.zeros(NQ)
+        nq = self.nq
+        effort_max = np.zeros(nq)
         saturated = False
         if log:
             rec = {
-                k: np.zeros((n, NQ))
+                k: np.zeros((n, nq))
                 for k in ("q", "v", "q_d", "qdot_d", "qddot_d", "tau", "effort", "disturbance")
             }
             rec["t"] = np.zeros(n)
@@ -344,7 +360,7 @@ class ClosedLoop:
                 plant.set_fuel(tank.remaining)
                 self._plant_fuel = tank.remaining
             if no_dist:
-                w = _ZERO
+                w = self._zero
             else:
                 w = dist(t, q)
                 if not dist.generalized:
@@ -452,7 +468,7 @@ class ClosedLoop:
         (m_hat, remaining, used, plant_fuel, _, k_done, f0, f1, f2, n0, n1, n2) = scal.tolist()
         ctrl.base_mass_estimate = m_hat
         ctrl.integral, ctrl.e, ctrl.s, ctrl.tau_unsat = integral, e, s, tau_unsat
-        ctrl.saturated = sat if sat.any() else _NO_SAT
+        ctrl.saturated = sat if sat.any() else ctrl._NO_SAT
         ctrl.force, ctrl.torque = [f0, f1, f2], [n0, n1, n2]
         ctrl._q = None
         tank.remaining, tank.used = remaining, used
@@ -508,6 +524,10 @@ class ClosedLoop:
             for j, (m, c, i) in enumerate(inertias):
                 mdl.inertias[j] = pin.Inertia(m, c, i)
         self.__dict__.setdefault("fast", None)
+        if "nq" not in self.__dict__:  # pickled before arms of any length
+            self.nq = self.nominal.nq
+            self._zero = np.zeros(self.nq)
+            self._zero.flags.writeable = False
         self._fast = self._make_fast()
         if self._fast is not None:
             self._sync_fast()
@@ -522,6 +542,8 @@ def _build_fast(mod, nominal: RobotModel, plant: RobotModel):
     """
     mdl = nominal.model
     pm = plant.model
+    if mdl.nq != NQ or mdl.nv != NQ:
+        return None  # fastloop.cpp is written for the paper robot's nq = 12 (six arm joints)
     if pm.njoints != mdl.njoints or list(pm.parents) != list(mdl.parents):
         return None
     kinds, parents, placements, axes = [], [], [], []
@@ -595,15 +617,16 @@ def _phys_to_generalized(w: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def simulate(closed_loop: ClosedLoop, commands: np.ndarray, log: bool = False) -> dict[str, np.ndarray]:
-    """Run ``commands`` (T, 12) from the closed loop's current state; return per-step arrays.
+    """Run ``commands`` (T, nq) from the closed loop's current state; return per-step arrays.
 
     Keys: ``t (T,)``, ``q, v, q_d, qdot_d, tracking_error, tau, effort, effort_max, coupling_wrench (T, 6),
     coupling_velocity (T, 6)``, ``fuel_used, fuel_used_step, base_mass_estimate, base_mass (T,)``,
     ``saturated (T,)``, and with ``log=True`` the concatenated inner-rate log under ``"inner"``.
     """
     cmds = np.asarray(commands, dtype=float)
-    if cmds.ndim != 2 or cmds.shape[1] != NQ:
-        raise ValueError(f"commands must have shape (T, {NQ}), got {cmds.shape}")
+    nq = closed_loop.nq
+    if cmds.ndim != 2 or cmds.shape[1] != nq:
+        raise ValueError(f"commands must have shape (T, {nq}), got {cmds.shape}")
     if not np.all(np.isfinite(cmds)):
         raise ValueError("commands contain NaN or inf")
     results = [closed_loop.step(c, log=log) for c in cmds]

@@ -6,7 +6,9 @@ parameters (regenerate with ``python -m cfsr_gym.urdf``); a test fails if the tw
 Link names: ``base``, ``link1`` .. ``link5`` (with a massless ``wrist`` body between J5 and J6) and a
 massless ``ee`` frame at the tip of link 5. The file loads unmodified in MuJoCo too
 (:data:`MUJOCO_EXTENSION`: the wrist's mass is bounded at 1e-9 kg there; Pinocchio keeps it massless).
-Joint names: ``joint1`` .. ``joint6``, ``ee_fixed``.
+Joint names: ``joint1`` .. ``joint6``, ``ee_fixed``. These names are the shipped robot's: a URDF of your own
+needs only a root link ``base``, n >= 1 revolute joints and an ``ee`` frame
+(:class:`~cfsr_gym.dynamics.RobotModel`).
 The floating root joint is *not* in the URDF: :mod:`cfsr_gym.dynamics` adds the composite
 Translation + SphericalZYX root (see :mod:`cfsr_gym.conventions`).
 """
