@@ -1,6 +1,7 @@
 """Collision and clearance queries between the robot, the target and obstacles (trimesh + python-fcl).
 
-Semantics (SPEC §5). Every robot body (base cube, links 1..5) and every object (the target, obstacles) is an
+Semantics (SPEC §5). Every robot body (every URDF link with ``<collision>``: the paper robot's base cube and
+links 1..5) and every object (the target, obstacles) is an
 ``fcl.CollisionObject`` built once (see *Geometry* below). The robot's objects are moved *in place* by
 :meth:`CollisionScene.update` (world placements of the body geometry frames, e.g. from
 :meth:`cfsr_gym.dynamics.RobotModel.body_placements`); the objects are static. Every query makes fresh fcl
@@ -9,7 +10,8 @@ request/result objects (reused ones give stale answers).
 * **Collision** (:meth:`CollisionScene.check`): a robot body touching or penetrating an object, or two robot
   bodies that are not adjacent in the kinematic chain touching each other, is a collision. Adjacent bodies
   (and any extra excluded pairs) are never tested. One exception is the goal: the end-effector body
-  (``ee_body``, default ``"link5"``) touching the **target** with every contact point within
+  (``ee_body``: the body carrying the ``ee`` frame, :attr:`cfsr_gym.dynamics.RobotModel.ee_body`; the
+  paper robot's ``"link5"``) touching the **target** with every contact point within
   ``grasp_radius`` (default :data:`DEFAULT_GRASP_RADIUS` = 0.05 m) of the grasp point ``r_ef`` is reported as
   ``grasp_contact`` and is not a collision; the EE buried in the target (no surface crossing) is a collision.
 * **Distance** (:meth:`CollisionScene.distances`): for every robot body and object the minimum surface
@@ -58,7 +60,8 @@ except ImportError:  # pragma: no cover - extension not built
 #: Default radius (m) around the grasp point r_ef inside which the EE may touch the target (our choice:
 #: slightly more than the 0.04 m link radius, so a flat EE face centred on r_ef counts as a grasp).
 DEFAULT_GRASP_RADIUS = 0.05
-#: Name of the end-effector body (its tip is the EE point).
+#: Name of the paper robot's end-effector body (its tip is the EE point); :meth:`CollisionScene.from_robot`
+#: and the env take the robot model's own (``RobotModel.ee_body``).
 DEFAULT_EE_BODY = "link5"
 #: Facets around a cylinder; sag of the circumscribed polygon r (1/cos(pi/32) - 1) = 0.5 % of r.
 DEFAULT_CYLINDER_SECTIONS = 32
@@ -434,7 +437,9 @@ class CollisionScene:
         excluded_pairs: robot-body pairs never tested for self-collision (the adjacent links).
         grasp_point: r_ef in W (m); None = no exemption (every target contact is a collision).
         grasp_radius: radius (m) around ``grasp_point`` within which all EE-target contacts must lie.
-        ee_body: name of the end-effector body.
+        ee_body: name of the end-effector body (default: the paper robot's ``"link5"``; pass
+            ``RobotModel.ee_body`` for another arm, as :meth:`from_robot` does). A name that is not a
+            robot body is a ``ValueError``.
         margin: exact distances are computed only for pairs whose lower bound is below this (m).
         cylinder_sections: facets of the cylinder meshes.
         primitive_objects: query sphere/box objects as exact fcl primitives (default); False uses their
@@ -485,6 +490,8 @@ class CollisionScene:
         self.cylinder_sections = int(cylinder_sections)
         if self.cylinder_sections < 3:
             raise ValueError(f"cylinder_sections must be >= 3, got {cylinder_sections}")
+        if ee_body is not None and ee_body not in self.body_names and ee_body != DEFAULT_EE_BODY:
+            raise ValueError(f"ee_body {ee_body!r} is not a robot body; bodies: {self.body_names}")
         self._ee_index = self.body_names.index(ee_body) if ee_body in self.body_names else None
         self._target_index = 0 if target is not None else None
         # Meshes (picklable) and derived constants.
@@ -535,8 +542,10 @@ class CollisionScene:
         obstacles: Sequence[Obstacle] = (),
         **kwargs,
     ) -> CollisionScene:
-        """Scene for a ``RobotModel``: adjacent links excluded, the scenario's target, r_ef and d_sphere."""
+        """Scene for a ``RobotModel``: adjacent links excluded, its EE body, the scenario's target, r_ef and
+        d_sphere."""
         sc = scenario or ScenarioParams()
+        kwargs.setdefault("ee_body", getattr(robot, "ee_body", DEFAULT_EE_BODY))
         kwargs.setdefault("grasp_point", tuple(sc.grasp_point))
         kwargs.setdefault("margin", float(sc.d_sphere))
         kwargs.setdefault("primitive_objects", getattr(robot, "collision_geometry", "urdf") != "mesh")

@@ -1,31 +1,36 @@
 """Gymnasium environment of the controlled-floating space robot (CFSR) reaching a grasp point.
 
 ## Description
-A 6-DoF actively controlled spacecraft base (0.5 m cube, 200 kg of which 80 kg fuel) carries a 6-joint
-arm and must bring its end-effector to a grasp point on a client spacecraft (Seddaoui & Saaj). The agent
-commands the 12 generalized velocities; an adaptive nonlinear H∞ controller tracks them, moving base and
+A 6-DoF actively controlled spacecraft base (0.5 m cube, 200 kg of which 80 kg fuel) carries an arm of n
+revolute joints (the paper's 6-joint arm by default; ``urdf_path`` loads another) and must bring its
+end-effector to a grasp point on a client spacecraft (Seddaoui & Saaj). The agent commands the 6 + n
+generalized velocities; an adaptive nonlinear H∞ controller tracks them, moving base and
 arm together through the full base–arm dynamic coupling (Pinocchio), burning fuel for every base
 force and torque. Collisions are checked on meshes (trimesh + python-fcl). Conventions:
 :mod:`cfsr_gym.conventions`.
 
 ## Action space
-``Box(-1, 1, (12,), float32)``: the normalised velocity command; ``qdot_cmd = a * velocity_limits``.
+``Box(-1, 1, (6 + n,), float32)``, n the arm's joints (``(12,)`` for the paper robot): the normalised
+velocity command; ``qdot_cmd = a * velocity_limits``.
 
 | index | meaning | unit (after scaling) | limit |
 |---|---|---|---|
 | 0–2 | base linear velocity r_T_dot (W) | m/s | 0.05 |
 | 3–5 | base Euler-angle rates phi_dot (Z-Y-X) | rad/s | 0.05 |
-| 6–11 | joint velocities theta_dot | rad/s | 0.15 |
+| 6–(5 + n) | joint velocities theta_dot (paper robot: 6–11) | rad/s | 0.15 |
 
 Out-of-range actions act as the bound; a wrong shape, NaN or inf raises ``ValueError``.
 
 ## Observation space
-``Box(float32)`` of size 82 with finite bounds, laid out by
+``Box(float32)`` with finite bounds, laid out by
 :class:`~cfsr_gym.envs.observation.ObservationLayout` (q, qdot, r_e, r_e_dot, r_ef, r_d, d,
 manipulability, clearance per body, self-clearance per arm body, end-effector-to-target clearance,
-approach vector and direction, 3 obstacle slots (centre + radius), fuel, segment, last action).
-Values are clipped to the bounds. With ``goal_conditioned=True`` it is a ``Dict`` with
-``observation`` (the same vector), ``achieved_goal`` (r_e) and ``desired_goal`` (r_ef), for HER.
+approach vector and direction, 3 obstacle slots (centre + radius), fuel, segment, last action): of
+size 82 for the paper robot; in general ``3 (6 + n) + B + B_a + 35`` for n arm joints, B collision
+bodies and B_a of them on the arm (all but the base), i.e. n = 6, B = 6, B_a = 5 for the paper robot, and
+89 for a 7-joint arm with a collision body per link. Values are clipped to the bounds. With
+``goal_conditioned=True`` it is a ``Dict`` with ``observation`` (the same vector), ``achieved_goal`` (r_e)
+and ``desired_goal`` (r_ef), for HER.
 
 ## Rewards
 See :mod:`cfsr_gym.envs.task`: with the capped approach distance ``d_a`` (to an aim point that
@@ -42,7 +47,8 @@ success term depends on d only, so that ``compute_reward(achieved_goal, desired_
 the reward for relabelled goals.
 
 ## Starting state
-The paper's: r_T = [1.4, 0, 0.5] m, phi = 0, theta = 0, at rest, full tank; r_ef = [0.5, 0, 0.5] m.
+The paper's: r_T = [1.4, 0, 0.5] m, phi = 0, theta = 0 (n zeros for any arm, unless ``scenario`` gives n
+``joint_angles``), at rest, full tank; r_ef = [0.5, 0, 0.5] m.
 Random variants move the grasp point on the target's +X face (±0.15 m), shift the base with it and
 perturb the base (±5 cm, ±3°) and joints (±5°); obstacles are resampled until the start is
 collision-free and every body is at least ``d_critical + 3 cm`` from them; sampled obstacles lie in
@@ -68,11 +74,16 @@ dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "
 non-convex client (:mod:`cfsr_gym.client`, the id ``CFSR/ReachClient-v0``); ``disturbance`` a
 :class:`~cfsr_gym.disturbance.Disturbance` or dict(s) ``{"type": "constant"|"sinusoidal"|"random", ...}``;
 ``mismatch`` a :class:`~cfsr_gym.disturbance.ModelMismatch` or a dict of its fields.
-``urdf_path`` a robot of your own (:class:`~cfsr_gym.dynamics.RobotModel`: ``<mesh>`` collision elements
-become fcl BVHs, primitives stay exact); ``collision_geometry="mesh"`` tessellates every primitive too
-(robot bodies, target, obstacles), for meshes everywhere.
+``urdf_path`` a robot of your own (:class:`~cfsr_gym.dynamics.RobotModel`: a root link ``base``, n >= 1
+revolute joints in one chain, an ``ee`` frame; ``<mesh>`` collision elements become fcl BVHs, primitives
+stay exact): every size above follows its n, the scalar joint limits of ``robot_params`` apply to each
+joint, and the compiled inner loop is used for n = 6 only (other arms run the Python path, ~5x slower);
+``collision_geometry="mesh"`` tessellates every primitive too (robot bodies, target, obstacles), for
+meshes everywhere.
 
 ## Version history
+* v0 (unreleased, changed in place): arms of any length (``urdf_path`` with n revolute joints): action
+  6 + n, observation ``3 (6 + n) + B + B_a + 35``; the paper robot's spaces are unchanged (12 and 82).
 * v0 (unreleased, changed in place): observation 79 -> 82 floats: the softened approach direction
   (``approach_dir``), so a policy sees centimetre errors (PPO hovered ~1.2 cm off the approach axis).
 * v0 (unreleased, changed in place): observation 70 -> 79 floats (self-clearance per arm body,
@@ -289,11 +300,16 @@ class CFSREnv(gym.Env):
             controller_kwargs=controller_kwargs,
         )
         self.plant = self.sim.plant
-        self.layout = ObservationLayout(max_obstacles=3)
+        #: Arm joints n and generalized coordinates nq = 6 + n of the robot (12 for the paper robot).
+        self.n_joints, self.nq = self.plant.n_joints, self.plant.nq
+        self.scenario0.q0_for(self.n_joints)  # a wrong number of joint_angles is a ValueError here
+        self.layout = ObservationLayout.for_robot(self.plant, max_obstacles=3)
+        # rows of the arm bodies in the scene's self-clearance (all but the base)
+        self._arm_rows = np.array([i for i, b in enumerate(self.plant.body_names) if b != "base"], dtype=int)
         self._adjacent = adjacent_body_pairs(self.plant)
         self._e_p = np.asarray(self.scenario0.approach_direction, dtype=float)
-        self.velocity_limits = self.robot_params.velocity_limits
-        self.action_space = spaces.Box(-1.0, 1.0, (12,), dtype=np.float32)
+        self.velocity_limits = self.robot_params.velocity_limits_for(self.n_joints)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.nq,), dtype=np.float32)
         low, high = self._observation_bounds()
         flat = spaces.Box(low, high, dtype=np.float32)
         if self.goal_conditioned:
@@ -310,7 +326,11 @@ class CFSREnv(gym.Env):
         self._renderer = None
         self.scene: CollisionScene | None = None
         self.obstacles: list[Obstacle] = []
-        self._reset_state(self.scenario0.q0, np.array(self.scenario0.grasp_point), list(self.user_obstacles))
+        self._reset_state(
+            self.scenario0.q0_for(self.n_joints),
+            np.array(self.scenario0.grasp_point),
+            list(self.user_obstacles),
+        )
         if self.collision.is_collision and not randomize:
             raise ValueError(
                 f"the start configuration is in collision ({self.collision.pairs}); move the obstacles or "
@@ -365,6 +385,7 @@ class CFSREnv(gym.Env):
             target,
             obstacles,
             excluded_pairs=self._adjacent,
+            ee_body=self.plant.ee_body,
             grasp_point=tuple(goal),
             margin=float(sc.d_sphere),
             primitive_objects=self.collision_geometry != "mesh",
@@ -376,7 +397,7 @@ class CFSREnv(gym.Env):
         self.obstacles = obstacles
         self.scene = self._make_scene(self.goal, obstacles)
         self.sim.reset(q0)
-        self.last_action = np.zeros(12)
+        self.last_action = np.zeros(self.nq)
         self.steps = 0
         self._update_geometry()
         self.d_prev = self.d_approach
@@ -395,7 +416,7 @@ class CFSREnv(gym.Env):
         rng = self.np_random
         cfg = self.task_config
         for _attempt in range(200):
-            ep = task_mod.sample_episode(cfg, self.scenario0, self.robot_params, rng)
+            ep = task_mod.sample_episode(cfg, self.scenario0, self.robot_params, rng, n_joints=self.n_joints)
             obstacles = list(self.user_obstacles) + ep.obstacles
             if cfg.random_obstacles:
                 start_ee = self.plant.ee_position(ep.q0)
@@ -483,7 +504,7 @@ class CFSREnv(gym.Env):
             distance=self.d,
             manipulability=self.manipulability,
             clearance=np.minimum(self.clearance, CLEARANCE_CAP),
-            self_clearance=np.minimum(self.self_clearance[1:], CLEARANCE_CAP),
+            self_clearance=np.minimum(self.self_clearance[self._arm_rows], CLEARANCE_CAP),
             ee_clearance=min(self.ee_clearance, CLEARANCE_CAP),
             approach_vec=self.approach_vec,
             approach_dir=task_mod.approach_direction(self.approach_vec),
@@ -539,11 +560,15 @@ class CFSREnv(gym.Env):
     # ------------------------------------------------------------------------------------ step
     def _check_action(self, action) -> np.ndarray:
         a = np.asarray(action, dtype=np.float64)
-        if a.shape != (12,):
-            if a.size == 12 and a.ndim == 2 and a.shape[0] == 1:
+        nq = self.nq
+        if a.shape != (nq,):
+            if a.size == nq and a.ndim == 2 and a.shape[0] == 1:
                 a = a[0]
             else:
-                raise ValueError(f"action must have shape (12,), got {a.shape}")
+                raise ValueError(
+                    f"action must have shape ({nq},) (6 base + {self.n_joints} joint velocities), "
+                    f"got {a.shape}"
+                )
         if not np.isfinite(a).all():
             raise ValueError(f"action contains NaN or inf: {a}")
         return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip for finite values, without its wrapper

@@ -1,23 +1,25 @@
 """Layout of the flat observation vector (one place; the env encodes and agents decode with it).
 
-All entries are float32, SI units, world frame (see :mod:`cfsr_gym.conventions`):
+All entries are float32, SI units, world frame (see :mod:`cfsr_gym.conventions`). Sizes are for a robot
+with n arm joints (nq = 6 + n), B collision bodies of which B_a are arm bodies (every body but the base)
+and K obstacle slots; the paper robot has n = 6, B = 6, B_a = 5, and the env K = 3 (82 floats):
 
 =================  =====  ==================================================================
 name               size   meaning
 =================  =====  ==================================================================
-q                  12     r_T (m), phi ZYX (rad), theta (rad)
-qdot               12     r_T_dot (m/s), phi_dot (rad/s), theta_dot (rad/s)
+q                  6+n    r_T (m), phi ZYX (rad), theta (rad)
+qdot               6+n    r_T_dot (m/s), phi_dot (rad/s), theta_dot (rad/s)
 ee_pos             3      r_e, end-effector point (m)
 ee_vel             3      r_e_dot (m/s)
 goal               3      r_ef, grasp point (m)
 goal_vec           3      r_d = r_ef - r_e (m)
 distance           1      d = ||r_d|| (m)
 manipulability     1      M of paper eq. (3)
-clearance          6      minimum surface distance of each robot body (base, link1..5) to any
-                          obstacle (m), capped at ``clearance_cap``; the target counts for every
-                          body except the end-effector link
-self_clearance     5      minimum surface distance of each arm body (link1..link5) to the base and
-                          to every non-adjacent arm body (m), capped at ``clearance_cap``
+clearance          B      minimum surface distance of each robot body (paper: base, link1..5) to
+                          any obstacle (m), capped at ``clearance_cap``; the target counts for
+                          every body except the end-effector link
+self_clearance     B_a    minimum surface distance of each arm body (paper: link1..link5) to the
+                          base and to every non-adjacent arm body (m), capped at ``clearance_cap``
 ee_clearance       1      surface distance of the end-effector link to the target (m), capped;
                           0 at the grasp contact, so it tells the face is near before the goal is
 approach_vec       3      r_a - r_e: from the end-effector to the approach aim point
@@ -31,8 +33,11 @@ obstacles          4*K    per obstacle slot: centre (3, m) and bounding radius (
                           slots are all zero
 fuel               1      fuel remaining (kg)
 segment            1      0 obstacle-free, 1 collision avoidance, 2 safety (paper Table 1)
-last_action        12     previous normalised action in [-1, 1]
+last_action        6+n    previous normalised action in [-1, 1]
 =================  =====  ==================================================================
+
+Total size ``3 (6 + n) + B + B_a + 4 K + 23``; with B_a = B - 1 (the base has geometry) that is
+``3 (6 + n) + 2 B + 4 K + 22``: 82 for the paper robot.
 """
 
 from __future__ import annotations
@@ -42,6 +47,8 @@ from functools import cached_property
 
 import numpy as np
 
+#: Field names and sizes of the paper robot (n = 6 joints, 6 bodies); -1: 4 per obstacle slot. Other
+#: robots: :meth:`ObservationLayout.fields`.
 FIELDS: tuple[tuple[str, int], ...] = (
     ("q", 12),
     ("qdot", 12),
@@ -65,17 +72,67 @@ FIELDS: tuple[tuple[str, int], ...] = (
 SEGMENT_FREE, SEGMENT_AVOID, SEGMENT_SAFETY = 0, 1, 2
 
 
+#: Fields whose size follows the robot: nq = 6 + n, the bodies B and the arm bodies B_a.
+_SIZED_BY = {"q": "nq", "qdot": "nq", "last_action": "nq", "clearance": "bodies", "self_clearance": "arm"}
+
+
 @dataclass(frozen=True)
 class ObservationLayout:
-    """Slices of each named field in the flat observation for ``max_obstacles`` obstacle slots."""
+    """Slices of each named field in the flat observation for ``max_obstacles`` obstacle slots and a robot
+    of ``n_joints`` arm joints with ``n_bodies`` collision bodies, ``n_arm_bodies`` of them on the arm
+    (default ``n_bodies - 1``: all but the base); the defaults are the paper robot's (82 floats with 3
+    slots). Size: module docstring; :meth:`for_robot` reads the counts off a robot model."""
 
     max_obstacles: int = 3
+    n_joints: int = 6
+    n_bodies: int = 6
+    n_arm_bodies: int | None = None
+
+    def __post_init__(self) -> None:
+        for name, low in (("max_obstacles", 0), ("n_joints", 1), ("n_bodies", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise ValueError(f"ObservationLayout.{name} must be an integer >= {low}, got {v!r}")
+        if self.n_arm_bodies is None:
+            object.__setattr__(self, "n_arm_bodies", self.n_bodies - 1)
+        if not 0 <= self.n_arm_bodies <= self.n_bodies:
+            raise ValueError(
+                f"ObservationLayout.n_arm_bodies must lie in 0..n_bodies={self.n_bodies}, "
+                f"got {self.n_arm_bodies}"
+            )
+
+    @classmethod
+    def for_robot(cls, robot, max_obstacles: int = 3) -> ObservationLayout:
+        """The layout of a :class:`~cfsr_gym.dynamics.RobotModel` (its joints, bodies and arm bodies)."""
+        names = robot.body_names
+        return cls(
+            max_obstacles=max_obstacles,
+            n_joints=robot.n_joints,
+            n_bodies=len(names),
+            n_arm_bodies=sum(1 for b in names if b != "base"),
+        )
+
+    @property
+    def nq(self) -> int:
+        """Generalized coordinates 6 + n."""
+        return 6 + self.n_joints
+
+    def fields(self) -> tuple[tuple[str, int], ...]:
+        """(name, size) of every field, in order, for this robot and number of obstacle slots."""
+        sizes = {"nq": self.nq, "bodies": self.n_bodies, "arm": self.n_arm_bodies}
+        out = []
+        for name, n in FIELDS:
+            if n < 0:
+                n = 4 * self.max_obstacles
+            elif name in _SIZED_BY:
+                n = sizes[_SIZED_BY[name]]
+            out.append((name, n))
+        return tuple(out)
 
     @cached_property
     def slices(self) -> dict[str, slice]:
         out, i = {}, 0
-        for name, n in FIELDS:
-            n = 4 * self.max_obstacles if n < 0 else n
+        for name, n in self.fields():
             out[name] = slice(i, i + n)
             i += n
         return out

@@ -49,6 +49,16 @@ def scene_segments(env) -> dict:
                 if shape.kind == "sphere"
                 else (shape.mesh.bounds)
             )
+            if kind == "link" and shape.kind == "mesh":
+                # a mesh link as a stick, like a cylinder link: along its geometry z if it is round about z
+                # (a cylinder or capsule exported along z, as URDF cylinders are), else its longest side
+                ext = hi - lo
+                k = 2 if abs(ext[0] - ext[1]) <= 0.05 * max(ext[0], ext[1]) else int(np.argmax(ext))
+                a, b = 0.5 * (lo + hi), 0.5 * (lo + hi)
+                a[k], b[k] = lo[k], hi[k]
+                ends = np.array([a, b]) @ tf[:3, :3].T + tf[:3, 3]
+                robot.append((ends[0], ends[1], kind))
+                continue
             off = np.eye(4)
             off[:3, 3] = 0.5 * (lo + hi)
             corners = _box_corners(hi - lo, tf @ off)
@@ -268,6 +278,8 @@ if __name__ == "__main__":  # pragma: no cover - docs media: python -m cfsr_gym.
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--steps", type=int, default=80)
     ap.add_argument("--out", default="docs")
+    ap.add_argument("--urdf", default=None, help="a robot URDF of your own (gym.make's urdf_path)")
     a = ap.parse_args()
-    for kind, p in record_episode(a.env, a.out, a.seed, a.steps).items():
+    extra = {"urdf_path": a.urdf} if a.urdf else {}
+    for kind, p in record_episode(a.env, a.out, a.seed, a.steps, **extra).items():
         print(f"{kind}: {p}")

@@ -24,7 +24,7 @@ proximity       ``-w_proximity * p``, ``p = max_bodies max(relu(1 - c_self / sel
                 c_obs: its clearance to the obstacles): a dense warning before a contact
 joints          ``-w_joints * mean(a_joints^2)``          (normalised joint commands; keeps the
                                                           arm from drifting into itself)
-action_rate     ``-w_action_rate * mean((a - a_prev)^2)`` (all 12 normalised commands, a_prev = 0 at
+action_rate     ``-w_action_rate * mean((a - a_prev)^2)`` (all 6 + n normalised commands, a_prev = 0 at
                                                           reset; in [-4 w, 0]: a chattering command
                                                           saturates the thrusters and never holds station)
 success         ``+w_success`` on the success step, else 0
@@ -118,11 +118,14 @@ GOAL_FREE_TERMS = ("fuel", "collision", "limits", "proximity", "joints", "action
 SHAPE_FIELDS = ("d_cap", "self_margin", "precision_scale", "precision_target")
 
 
-def alive_reward_floor(weights: RewardWeights, robot: RobotParams, agent_dt: float) -> float:
-    """``R_lo``: no step that leaves the episode running earns less than ``-R_lo`` (module docstring)."""
+def alive_reward_floor(
+    weights: RewardWeights, robot: RobotParams, agent_dt: float, n_joints: int | None = None
+) -> float:
+    """``R_lo``: no step that leaves the episode running earns less than ``-R_lo`` (module docstring);
+    ``n_joints`` the arm's joints (default: the paper robot's six)."""
     from cfsr_gym.fuel import fuel_rate
 
-    n_joints = len(robot.joint_axes)
+    n_joints = len(robot.joint_axes) if n_joints is None else int(n_joints)
     m_max = agent_dt * fuel_rate(
         np.full(3, robot.max_base_force),
         np.full(3, robot.max_base_torque),
@@ -150,11 +153,14 @@ def proximity(
     return float(max(p_self.max(initial=0.0), p_obs.max(initial=0.0)))
 
 
-def max_safe_discount(weights: RewardWeights, robot: RobotParams, agent_dt: float = 0.1) -> float:
+def max_safe_discount(
+    weights: RewardWeights, robot: RobotParams, agent_dt: float = 0.1, n_joints: int | None = None
+) -> float:
     """γ_max: for every discount γ <= γ_max, ending an episode by a collision is worth no more than
-    staying alive without progress (module docstring). 0 if no discount qualifies."""
+    staying alive without progress (module docstring). 0 if no discount qualifies. ``n_joints``: the
+    arm's joints (default: the paper robot's six; each joint is one more possible limit violation)."""
     margin = weights.collision - weights.progress * weights.d_cap
-    r_lo = alive_reward_floor(weights, robot, agent_dt)
+    r_lo = alive_reward_floor(weights, robot, agent_dt, n_joints)
     if margin <= r_lo:
         return 0.0
     return 1.0 - r_lo / margin
@@ -233,17 +239,22 @@ class Episode:
 
 
 def sample_episode(
-    config: TaskConfig, scenario: ScenarioParams, robot: RobotParams, rng: np.random.Generator
+    config: TaskConfig,
+    scenario: ScenarioParams,
+    robot: RobotParams,
+    rng: np.random.Generator,
+    n_joints: int = 6,
 ) -> Episode:
-    """Draw the grasp point and initial pose (before the collision-free check the env does)."""
-    q0 = scenario.q0.copy()
+    """Draw the grasp point and initial pose (before the collision-free check the env does) for an arm
+    of ``n_joints`` joints (the paper robot's six by default)."""
+    q0 = scenario.q0_for(n_joints)
     goal = np.array(scenario.grasp_point, dtype=float)
     if config.randomize:
         goal[1:] += rng.uniform(-config.grasp_face_halfwidth, config.grasp_face_halfwidth, 2)
         q0[:3] += goal - np.array(scenario.grasp_point)  # keep the same relative start
         q0[:3] += rng.uniform(-config.base_position_noise, config.base_position_noise, 3)
         q0[3:6] += rng.uniform(-config.base_attitude_noise, config.base_attitude_noise, 3)
-        q0[6:] += rng.uniform(-config.joint_noise, config.joint_noise, 6)
+        q0[6:] += rng.uniform(-config.joint_noise, config.joint_noise, n_joints)
     obstacles: list[Obstacle] = []
     if config.paper_obstacle:
         obstacles.append(PAPER_OBSTACLE)
