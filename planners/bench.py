@@ -51,7 +51,7 @@ def _episode(env_id: str, n_steps: int, warm_start: bool) -> dict:
     for q, st in contexts:
         ctx = planner.context(q, goal, copy.deepcopy(st))
         prob = StepProblem(planner.evaluator, ctx)
-        x = prob.xl + rng.random((planner.pop_size, 12)) * (prob.xu - prob.xl)
+        x = prob.xl + rng.random((planner.pop_size, len(prob.xl))) * (prob.xu - prob.xl)
         planner.evaluator.evaluate(ctx, x)  # warm caches
         t = time.perf_counter()
         reps = 20

@@ -42,6 +42,7 @@ log = logging.getLogger(__name__)
 
 _BASE_POS = ("x", "y", "z")
 _BASE_ATT = ("phi_z", "phi_y", "phi_x")
+#: Labels of the joint columns; :func:`_lines` numbers them theta1 .. theta<n> for an arm of n joints.
 _JOINTS = tuple(f"theta{i}" for i in range(1, 7))
 
 
@@ -66,6 +67,8 @@ def _save(fig, path: str | Path) -> Path:
 
 
 def _lines(ax, t, y, labels, ylabel):
+    if labels is _JOINTS:
+        labels = tuple(f"theta{i}" for i in range(1, y.shape[1] + 1))
     for i, lab in enumerate(labels):
         ax.plot(t, y[:, i], label=lab)
     ax.set_xlabel("time (s)")
@@ -252,7 +255,8 @@ def _clearance_axes(ax, data: dict, title: str) -> bool:
     if got is None:
         return False
     t, c = got
-    _lines(ax, t, c, ("base", "link1", "link2", "link3", "link4", "link5")[: c.shape[1]], "clearance (m)")
+    names = data.get("body_names") or ("base", *(f"link{i}" for i in range(1, c.shape[1])))
+    _lines(ax, t, c, tuple(names)[: c.shape[1]], "clearance (m)")
     th = data.get("thresholds", {})
     for name, style in (("d_sphere", "--"), ("d_critical", ":")):
         if name in th:

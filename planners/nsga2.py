@@ -122,7 +122,6 @@ from pymoo.core.termination import NoTermination
 from pymoo.decomposition.asf import ASF
 from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 
-from cfsr_gym.conventions import NQ
 from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_SAFETY, ObservationLayout
 from cfsr_gym.envs.task import segment_of
 from cfsr_gym.kinematics import BatchKinematics
@@ -161,13 +160,13 @@ class PlannerState:
     """Mutable per-episode state of the planner (returned by :meth:`NSGA2Planner.predict`)."""
 
     qdot_cmd: np.ndarray
-    """Last command qdot (12,) (= action times velocity limits)."""
+    """Last command qdot (nq,) (= action times velocity limits; nq = 6 + n, 12 for the paper robot)."""
     base_total: np.ndarray
     """Last total base velocity (6,): the command, plus the coupling velocity in DCT."""
     qdot_entry: np.ndarray | None = None
     """|command| on entering the safety segment; None outside it."""
     pareto_x: np.ndarray | None = None
-    """Previous step's final non-dominated set (M, 12) in box coordinates ([-1, 1] over its search box),
+    """Previous step's final non-dominated set (M, nq) in box coordinates ([-1, 1] over its search box),
     for the warm start."""
     step: int = 0
     episode: int = 0
@@ -233,7 +232,7 @@ class NSGA2Planner:
         random_fraction: share of uniform samples in a warm-started population.
         ceiling_floor: safety-ceiling floor as a fraction of the velocity limits (0 = SPEC §8's ceiling).
         safety_rate: per-step rate bound kept in the safety segment: ``"auto"`` (eps1 for r_T_dot, eps2
-            for the rest), None (none, as Table 1), a number or 12 numbers (m/s, rad/s per step).
+            for the rest), None (none, as Table 1), a number or nq = 6 + n numbers (m/s, rad/s per step).
         fuel_weight: weight of f7 (fuel of the base-command change) in the choice; 0 disables f7.
         fuel_modes: tracking modes in which f7 is used.
         avoid_obstacles: False ignores obstacles (no f6, no keep-out rows, never collision-avoidance):
@@ -351,12 +350,17 @@ class NSGA2Planner:
         v = self.view
         self.scenario = v.scenario
         self.robot_params = v.robot_params
-        self.vmax = np.asarray(getattr(v, "velocity_limits", v.robot_params.velocity_limits), dtype=float)
+        vlim = getattr(v, "velocity_limits", None)
+        if vlim is None:
+            vlim = v.robot_params.velocity_limits_for(v.nominal.n_joints)
+        self.vmax = np.asarray(vlim, dtype=float)
         self.dt = float(v.agent_dt)
         self.tracking = self.tracking_arg or getattr(v, "tracking", "DT")
         self.layout: ObservationLayout = getattr(v, "layout", None) or ObservationLayout()
         self.nominal = v.nominal
         self.kin = BatchKinematics(self.nominal)
+        #: Decision variables per step: 6 base + n joint velocities.
+        self.nq = self.nominal.nq
         self.weights = (
             self.weights_arg if self.weights_arg is not None else np.asarray(self.scenario.weights, float)
         )
@@ -389,7 +393,7 @@ class NSGA2Planner:
             safety_keepout=self.safety_keepout,
         )
         self._episode += 1
-        q0 = np.zeros(NQ) if qdot0 is None else np.asarray(qdot0, dtype=float)
+        q0 = np.zeros(self.nq) if qdot0 is None else np.asarray(qdot0, dtype=float)
         self._state = PlannerState(qdot_cmd=q0.copy(), base_total=q0[:6].copy(), episode=self._episode)
         return self._state
 
@@ -413,13 +417,19 @@ class NSGA2Planner:
         if isinstance(self.safety_rate, str):
             if self.safety_rate != "auto":
                 raise ValueError(
-                    f"safety_rate must be 'auto', None, a number or 12 numbers, got {self.safety_rate!r}"
+                    f"safety_rate must be 'auto', None, a number or {self.nq} numbers, "
+                    f"got {self.safety_rate!r}"
                 )
             sc = self.scenario
-            return np.array([sc.eps1] * 3 + [sc.eps2] * 9)
-        return (
-            None if self.safety_rate is None else np.broadcast_to(np.asarray(self.safety_rate, float), (NQ,))
-        )
+            return np.array([sc.eps1] * 3 + [sc.eps2] * (self.nq - 3))
+        if self.safety_rate is None:
+            return None
+        rate = np.asarray(self.safety_rate, float)
+        if rate.ndim and rate.shape != (self.nq,):
+            raise ValueError(
+                f"safety_rate must be a number or {self.nq} numbers (6 + n), got shape {rate.shape}"
+            )
+        return np.broadcast_to(rate, (self.nq,))
 
     def _make_distance_fn(self, scene):
         mode = self.distance_mode
@@ -475,7 +485,7 @@ class NSGA2Planner:
         xl, xu = problem.xl, problem.xu
         n = self.pop_size
         if not self.warm_start:
-            return xl + rng.random((n, NQ)) * (xu - xl)
+            return xl + rng.random((n, self.nq)) * (xu - xl)
         seeds = [np.clip(state.qdot_cmd, xl, xu)[None]]
         if state.pareto_x is not None and len(state.pareto_x):
             k = min(len(state.pareto_x), n // 2)
@@ -485,8 +495,8 @@ class NSGA2Planner:
         x = np.concatenate(seeds)
         n_rand = max(int(round(self.random_fraction * n)), n - len(x) - (n // 4))
         n_jit = max(n - len(x) - n_rand, 0)
-        jit = np.clip(state.qdot_cmd + rng.normal(size=(n_jit, NQ)) * 0.25 * (xu - xl), xl, xu)
-        rand = xl + rng.random((n - len(x) - n_jit, NQ)) * (xu - xl)
+        jit = np.clip(state.qdot_cmd + rng.normal(size=(n_jit, self.nq)) * 0.25 * (xu - xl), xl, xu)
+        rand = xl + rng.random((n - len(x) - n_jit, self.nq)) * (xu - xl)
         return np.concatenate([x, jit, rand])[:n]
 
     def _choose(self, F: np.ndarray) -> int:
@@ -523,7 +533,7 @@ class NSGA2Planner:
         """One NSGA-II step from configuration ``q`` towards ``goal``; updates ``state`` in place.
 
         Returns:
-            The normalised action (12,) float32 and the step's diagnostics.
+            The normalised action (nq,) float32 and the step's diagnostics.
         """
         t0 = time.perf_counter()
         ctx = self.context(np.asarray(q, float), np.asarray(goal, float), state)

@@ -1,7 +1,8 @@
 r"""One agent step of the paper's trajectory generator as a vectorised pymoo ``Problem`` (paper §2, Table 1).
 
 Conventions (q, qdot, frames, units) are those of :mod:`cfsr_gym.conventions`. The decision variable is
-the commanded ``qdot(t+1)`` in R^12 (= the env's action times the velocity limits). Everything that is
+the commanded ``qdot(t+1)`` in R^(6 + n) for an arm of n joints (R^12 for the paper robot; = the env's
+action times the velocity limits). Everything that is
 fixed during one agent step (current configuration, previous command, segment, coupling matrix, obstacle
 geometry) lives in a frozen :class:`StepContext`; :class:`StepProblem` evaluates a whole population at once
 with :class:`~cfsr_gym.kinematics.BatchKinematics` (no Python loop over candidates).
@@ -38,18 +39,18 @@ Constraints (``G <= 0`` is feasible; each row is divided by its tolerance so tha
 violation that pymoo sums and that picks the least-infeasible solution compares like with like):
 
 * **obstacle-free** (segment 0): rate (8a)/(8b), 6 rows ``(|X_dot_tot(t+1) - X_dot_tot(t)| - eps1)/eps1``
-  with ``X_dot_tot = X_dot`` (DT) or ``X_dot + X_dot_coup`` (DCT); (8c), 6 rows for theta_dot;
+  with ``X_dot_tot = X_dot`` (DT) or ``X_dot + X_dot_coup`` (DCT); (8c), n rows for theta_dot;
   ``||r_T(t+1) - target_center|| > d_impact`` (SPEC §2.2: the paper's frame is at the target CoM);
   ``d(t+1) - d(t) < 0`` (SPEC §8: Table 1's sign contradicts its own text); the approach angle (9) as
   ``cos(sigma) ||r_d|| - r_d . e_p <= tol`` (angle between r_d = r_ef - r_e(t+1) and e_p at most sigma,
   SPEC §8; smooth and free of the cross-product's sign ambiguity; ``tol = angle_tolerance`` = 1 mm because
-  the angle is undefined as r_d -> 0); joint and attitude limits ``|q_i(t+1)| <= q_max_i``, 9 rows
+  the angle is undefined as r_d -> 0); joint and attitude limits ``|q_i(t+1)| <= q_max_i``, 3 + n rows
   (**our addition**: the paper relies on f3 alone).
 * **collision avoidance** (segment 1, any body within ``d_sphere`` of an obstacle at t): as segment 0
   without the d-decrease row, plus (10) ``d_ob - d_critical > 0`` for every (body, obstacle) pair.
 * **safety** (segment 2, ``d(t) < d_safe``; it takes precedence over collision avoidance, as in
   :func:`cfsr_gym.envs.task.segment_of`, which env and planner share): SPEC §8's reading of (12) relaxed by
-  (14): a velocity ceiling ``|qdot_i(t+1)| <= |qdot_i,entry| f(s) + eps2`` (12 rows, base part total in
+  (14): a velocity ceiling ``|qdot_i(t+1)| <= |qdot_i,entry| f(s) + eps2`` (6 + n rows, base part total in
   DCT) with ``f(s) = 1/(1 + nu s^2)``, ``s = (d_safe - d(t+1))/d_safe`` and ``qdot_entry`` the command on
   entering the segment; (13) relaxed by (14) with ``d_step = eps2``: ``|(d(t) - d(t+1)) - eps2| <= eps2``,
   i.e. per-step progress in ``[0, 2 eps2]``; the rate rows (8) are dropped, as in Table 1 (the ceiling
@@ -96,7 +97,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymoo.core.problem import Problem
 
-from cfsr_gym.conventions import NQ
 from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
 from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch
 from cfsr_gym.params import RobotParams, ScenarioParams
@@ -129,7 +129,8 @@ DistanceFn = Callable[[KinematicsBatch], np.ndarray]
 def com_distances(fk: KinematicsBatch, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Paper's point model: CoM of base and links to each obstacle centre, minus its bounding radius.
 
-    Returns (N, 6, K) distances (m); K = 0 gives an empty last axis.
+    Returns (N, B, K) distances (m), B = 1 + the arm bodies with mass (6 for the paper robot); K = 0 gives an
+    empty last axis.
     """
     c = np.asarray(centers, dtype=float).reshape(-1, 3)
     d = np.linalg.norm(fk.com_pos[:, :, None, :] - c[None, None], axis=-1)
@@ -184,9 +185,9 @@ class StepContext:
     """Everything fixed during one agent step (arrays are copied in :meth:`make`)."""
 
     q: np.ndarray
-    """Current configuration q(t), (12,)."""
+    """Current configuration q(t), (nq,) (nq = 6 + n; 12 for the paper robot)."""
     qdot_prev: np.ndarray
-    """Previous command qdot(t) (the planner's own reference, not the measurement), (12,)."""
+    """Previous command qdot(t) (the planner's own reference, not the measurement), (nq,)."""
     base_total_prev: np.ndarray
     """Previous total base velocity X_dot(t): the command in DT, command + coupling in DCT, (6,)."""
     goal: np.ndarray
@@ -200,9 +201,9 @@ class StepContext:
     n_obstacles: int
     """Number of obstacles K (columns of the distance function)."""
     coupling: np.ndarray | None
-    """K = -D_sc^-1 D_scm at q(t) (6×6), DCT only."""
+    """K = -D_sc^-1 D_scm at q(t) (6×n), DCT only."""
     qdot_entry: np.ndarray | None
-    """|command| on entering the safety segment, (12,); safety only."""
+    """|command| on entering the safety segment, (nq,); safety only."""
     tracking: str = "DT"
     """"DT" or "DCT" (paper eq. 8a/8b, 12a/12b)."""
     funnel_excess: tuple[float, float] = (0.0, 0.0)
@@ -244,7 +245,8 @@ class StepEvaluator:
         grasp_radius: radius (m) around r_ef in which the env accepts EE-target contact (the scene's).
         ceiling_floor: the safety ceiling uses ``max(|qdot_entry|, ceiling_floor * v_max)`` (0 = SPEC §8).
         safety_rate: per-step rate bound (m/s or rad/s) kept in the safety segment (None = none, Table 1).
-        velocity_limits: per-coordinate |qdot| limits (12,); default from ``robot_params``.
+        velocity_limits: per-coordinate |qdot| limits (nq,); default from ``robot_params`` for the
+            robot's n joints.
         thrust_objective: add f7 (fuel of the base-command change).
         align_funnel: ``(d_funnel, tilt_near, tilt_far, cone_near)`` (m, rad) or None (no funnel rows).
         limit_rows: the joint/attitude-limit rows (our addition; the paper relies on f3 alone).
@@ -273,7 +275,8 @@ class StepEvaluator:
         safety_keepout: bool = True,
     ) -> None:
         self.kin = kin
-
+        #: Decision variables: the command qdot(t+1), 6 base + n joint velocities.
+        self.nq = nq = kin.nq
         self.limit_rows = bool(limit_rows)
         self.tool_clearance_row = bool(tool_clearance)
         self.safety_keepout = bool(safety_keepout)
@@ -291,14 +294,18 @@ class StepEvaluator:
         self.distance_fn = distance_fn
         self.angle_tolerance = float(angle_tolerance)
         self.vmax = (
-            robot_params.velocity_limits if velocity_limits is None else np.asarray(velocity_limits, float)
+            robot_params.velocity_limits_for(kin.n_joints)
+            if velocity_limits is None
+            else np.asarray(velocity_limits, float)
         )
+        if self.vmax.shape != (nq,):
+            raise ValueError(f"velocity_limits must have shape ({nq},) for this robot, got {self.vmax.shape}")
         self.qmax = np.concatenate(
-            [np.full(3, robot_params.base_attitude_limit), np.full(6, robot_params.joint_limit)]
+            [np.full(3, robot_params.base_attitude_limit), np.full(kin.n_joints, robot_params.joint_limit)]
         )
         self.target_center = np.asarray(scenario.target_center, dtype=float)
         self.e_p = np.asarray(scenario.approach_direction, dtype=float)
-        self.ee_body = kin.robot.body_names[-1]
+        self.ee_body = kin.robot.ee_body
         shape = kin.robot.body_shapes[self.ee_body]
         self.ee_radius = (
             float(shape.size[0])
@@ -310,7 +317,7 @@ class StepEvaluator:
         self.tool_tolerance = float(tool_tolerance)
         self.ceiling_floor = float(ceiling_floor)
         self.safety_rate = (
-            None if safety_rate is None else np.broadcast_to(np.asarray(safety_rate, float), (NQ,)).copy()
+            None if safety_rate is None else np.broadcast_to(np.asarray(safety_rate, float), (nq,)).copy()
         )
         self.grasp_radius = float(grasp_radius)
         self.grasp_margin = 2e-3
@@ -361,11 +368,11 @@ class StepEvaluator:
         return xl, xu
 
     def ceiling(self, ctx: StepContext, d_next: np.ndarray | float) -> np.ndarray:
-        """Safety-segment velocity ceiling ``|qdot_entry| f(s) + eps2`` for d(t+1), (..., 12)."""
+        """Safety-segment velocity ceiling ``|qdot_entry| f(s) + eps2`` for d(t+1), (..., nq)."""
         sc = self.scenario
         s = (sc.d_safe - np.asarray(d_next, dtype=float)) / sc.d_safe
         f = 1.0 / (1.0 + sc.nu * s**2)
-        entry = np.zeros(NQ) if ctx.qdot_entry is None else np.abs(ctx.qdot_entry)
+        entry = np.zeros(self.nq) if ctx.qdot_entry is None else np.abs(ctx.qdot_entry)
         entry = np.maximum(entry, self.ceiling_floor * self.vmax)
         return np.asarray(f)[..., None] * entry + sc.eps2
 
@@ -407,12 +414,13 @@ class StepEvaluator:
     def constraint_names(self, ctx: StepContext) -> list[str]:
         """Row names of G for this context, in order."""
         names: list[str] = []
+        nq = self.nq
         if ctx.segment == SEGMENT_SAFETY:
-            names += [f"ceiling[{i}]" for i in range(NQ)]
+            names += [f"ceiling[{i}]" for i in range(nq)]
             if self.safety_rate is not None:
-                names += [f"safety_rate[{i}]" for i in range(NQ)]
+                names += [f"safety_rate[{i}]" for i in range(nq)]
         else:
-            names += [f"rate_base[{i}]" for i in range(6)] + [f"rate_arm[{i}]" for i in range(6)]
+            names += [f"rate_base[{i}]" for i in range(6)] + [f"rate_arm[{i}]" for i in range(nq - 6)]
         names.append("impact")
         if ctx.segment == SEGMENT_FREE:
             names.append("d_decrease")
@@ -420,7 +428,7 @@ class StepEvaluator:
             names.append("progress")
         names.append("approach_angle")
         if self.limit_rows:
-            names += [f"limit[{i}]" for i in range(3, NQ)]
+            names += [f"limit[{i}]" for i in range(3, nq)]
         if self.align_funnel is not None:
             names += ["funnel_tilt", "funnel_cone"]
         if self._keepout_active(ctx):
@@ -445,7 +453,7 @@ class StepEvaluator:
 
     # ------------------------------------------------------------------------------ evaluation
     def evaluate(self, ctx: StepContext, x: np.ndarray) -> Evaluation:
-        """Objectives ``F`` (N, 5 or 6) and constraints ``G`` (N, n_g) of commands ``x`` (N, 12)."""
+        """Objectives ``F`` (N, 5 or 6) and constraints ``G`` (N, n_g) of commands ``x`` (N, nq)."""
         sc = self.scenario
         x = np.atleast_2d(np.asarray(x, dtype=float))
         n = x.shape[0]
@@ -478,7 +486,7 @@ class StepEvaluator:
 
         g = []
         if ctx.segment == SEGMENT_SAFETY:
-            ceil = self.ceiling(ctx, d1)  # (N, 12)
+            ceil = self.ceiling(ctx, d1)  # (N, nq)
             g.append((np.abs(v_tot) - ceil) / sc.eps2)
             if self.safety_rate is not None:
                 prev = np.concatenate([ctx.base_total_prev, ctx.qdot_prev[6:]])
@@ -547,7 +555,7 @@ class StepProblem(Problem):
         n_obj = (6 if evaluator.f6_active(ctx) else 5) + int(evaluator.thrust_objective)
         n_g = len(evaluator.constraint_names(ctx))
         self.n_evals = 0
-        super().__init__(n_var=NQ, n_obj=n_obj, n_ieq_constr=n_g, xl=xl, xu=xu, elementwise=False)
+        super().__init__(n_var=evaluator.nq, n_obj=n_obj, n_ieq_constr=n_g, xl=xl, xu=xu, elementwise=False)
 
     def _evaluate(self, X, out, *args, **kwargs):
         ev = self.evaluator.evaluate(self.ctx, X)

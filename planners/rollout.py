@@ -38,7 +38,7 @@ class PlanningViewData:
 
     def __post_init__(self) -> None:
         if self.velocity_limits is None:
-            self.velocity_limits = self.robot_params.velocity_limits
+            self.velocity_limits = self.robot_params.velocity_limits_for(self.nominal.n_joints)
 
 
 def make_view(
@@ -46,17 +46,20 @@ def make_view(
     obstacles: list | tuple = (),
     tracking: str = "DT",
     with_scene: bool = True,
+    urdf_path: str | None = None,
 ) -> PlanningViewData:
-    """A planning view of the paper robot for ``scenario`` with optional obstacles (collision objects)."""
+    """A planning view of the paper robot (or of the robot in ``urdf_path``) for ``scenario`` with optional
+    obstacles (collision objects)."""
     params = RobotParams()
     sc = scenario or ScenarioParams()
-    robot = RobotModel(params)
+    robot = RobotModel(params, urdf_path)
     scene = None
     if with_scene:
         from cfsr_gym.collision import CollisionScene
 
         scene = CollisionScene.from_robot(robot, sc, list(obstacles))
-    return PlanningViewData(params, sc, robot, scene, list(obstacles), tracking=tracking)
+    layout = ObservationLayout.for_robot(robot)
+    return PlanningViewData(params, sc, robot, scene, list(obstacles), layout=layout, tracking=tracking)
 
 
 def observation(
@@ -82,15 +85,15 @@ def observation(
         goal_vec=goal - ee,
         distance=np.linalg.norm(goal - ee),
         manipulability=kin.manipulability(q[None], fk)[0],
-        clearance=np.ones(6),
-        self_clearance=np.ones(5),
+        clearance=np.ones(layout.n_bodies),
+        self_clearance=np.ones(layout.n_arm_bodies),
         ee_clearance=1.0,
         approach_vec=(av := approach_vector(goal - ee, np.asarray(view.scenario.approach_direction, float))),
         approach_dir=approach_direction(av),
         obstacles=obs_slots,
         fuel=view.robot_params.fuel_mass,
         segment=0,
-        last_action=np.zeros(12),
+        last_action=np.zeros(layout.nq),
     )
     values.update(extra)
     return layout.encode(**values)
@@ -106,8 +109,8 @@ def kinematic_rollout(
         ``steps``, ``final_d``.
     """
     kin = BatchKinematics(view.nominal)
-    q = view.scenario.q0.copy()
-    qdot = np.zeros(12)
+    q = view.scenario.q0_for(view.nominal.n_joints)
+    qdot = np.zeros(kin.nq)
     vmax = np.asarray(view.velocity_limits)
     goal = np.asarray(view.scenario.grasp_point, float)
     log: dict[str, list] = {"q": [], "d": [], "action": [], "segment": [], "time_s": [], "n_gen": []}

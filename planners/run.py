@@ -122,6 +122,7 @@ def run_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None
         },
         obstacle_centers=planner._centers,
         obstacle_radii=planner._radii,
+        body_names=list(view.nominal.body_names),
         summary={
             "success": bool(info.get("is_success", False)),
             "collision": bool(info.get("is_collision", False)),
