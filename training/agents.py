@@ -61,7 +61,7 @@ class GreedyReachAgent:
         gain: proportional gain on d (1/s).
         v_max: EE speed ceiling (m/s).
         damping: λ of the damped least squares (in m/s of EE speed per unit action).
-        base_weight: weight of the 6 base coordinates relative to the joints (1).
+        base_weight: weight of the 6 base coordinates relative to the n joints (1).
         standoff: largest offset (m) of the aim point before the goal along the approach direction e_p.
         standoff_gain: aim-point offset per metre of lateral error (1); the offset is
             ``min(standoff, standoff_gain * lateral)``, so the EE lines up with e_p, then closes in.
@@ -89,7 +89,7 @@ class GreedyReachAgent:
         self.model = view.nominal
         self.layout: ObservationLayout = view.layout
         self.vlim = np.asarray(view.velocity_limits, dtype=float)
-        self.w = np.r_[np.full(6, self.base_weight), np.ones(6)]
+        self.w = np.r_[np.full(6, self.base_weight), np.ones(self.model.n_joints)]
         e_p = np.asarray(view.scenario.approach_direction, dtype=float)
         self.e_p = e_p / np.linalg.norm(e_p)
 
@@ -270,5 +270,25 @@ def make_agent(spec: str, env: Any, seed: int = 0, planner_kwargs: dict | None =
         return GreedyReachAgent(env)
     if spec.startswith(BUNDLED_PREFIX):
         spec_env = getattr(env, "spec", None)
-        return load_bundled(spec[len(BUNDLED_PREFIX) :], env_id=spec_env.id if spec_env is not None else None)
-    return load_model(spec)
+        agent = load_bundled(
+            spec[len(BUNDLED_PREFIX) :], env_id=spec_env.id if spec_env is not None else None
+        )
+    else:
+        agent = load_model(spec)
+    _check_spaces(spec, agent, env)
+    return agent
+
+
+def _check_spaces(spec: str, agent: SB3Agent, env: Any) -> None:
+    """A clear error when a saved policy does not fit the env's spaces (e.g. a policy of the 6-joint paper
+    robot, 82-float observation and 12 actions, on an arm with another number of joints)."""
+    for what in ("observation_space", "action_space"):
+        want = getattr(agent.model, what, None)
+        have = getattr(env, what, None)
+        shape_w, shape_h = getattr(want, "shape", None), getattr(have, "shape", None)
+        if shape_w is not None and shape_h is not None and tuple(shape_w) != tuple(shape_h):
+            raise ValueError(
+                f"agent {spec!r} was trained with {what.split('_')[0]}s of shape {tuple(shape_w)}, this "
+                f"env's are {tuple(shape_h)} (a different robot: the bundled policies are for the 6-joint "
+                "paper robot's 82-float observation and 12 actions)"
+            )

@@ -5,6 +5,7 @@ Usage::
     cfsr-evaluate                                   # default task set (see DEFAULT_TASKS)
     cfsr-evaluate --agents planner bundled:ppo greedy logs/ppo/CFSR-RandomReach-v0_1/best_model.zip \\
         --envs CFSR/Reach-v0 CFSR/RandomReach-v0 --seeds 0 1 2 --tracking DT DCT --workers 2 -o eval_out
+    cfsr-evaluate --agents greedy planner --envs CFSR/Reach-v0 --urdf my_arm.urdf   # a robot of your own
 
 Every agent runs through the one function :func:`run_episode` (``agent.predict(obs, state,
 episode_start, deterministic=True)``), on ``gym.make(env_id, tracking=..., **env_kwargs)`` reset with the
@@ -36,7 +37,8 @@ Metric definitions (per episode; the table averages them over episodes unless st
 * ``min_obstacle_clearance_m``: smallest ``info["min_obstacle_clearance"]`` (every body's surface distance
   to the obstacles only, not the target, which the arm must approach; at agent steps) over the episode; the
   keep-out zone is breached where it falls below d_critical (0.1 m). 1e6 without obstacles (the table: —).
-* ``fuel_kg``: fuel used at the end. ``joint_disp_rad``: Σ_t Σ_j |Δθ_j|. ``base_disp_m`` / ``base_rot_rad``:
+* ``fuel_kg``: fuel used at the end. ``joint_disp_rad``: Σ_t Σ_j |Δθ_j| (over the arm's n joints).
+  ``base_disp_m`` / ``base_rot_rad``:
   path length of r_T and of the Euler angles (Σ_t ‖Δr_T‖, Σ_t ‖Δφ‖). ``ee_path_m``: Σ_t ‖Δr_e‖.
 * ``peak_force_n`` / ``peak_base_torque_nm`` / ``peak_joint_torque_nm``: largest per-axis magnitude over
   all inner steps (``info["effort_max"]``).
@@ -67,13 +69,14 @@ import numpy as np
 
 from training.cli import CLIError, check_env_id, parse_key_values
 
-#: Per-step info keys of the closed loop's step result (and their sizes), logged by :func:`run_episode`.
+#: Per-step info keys of the closed loop's step result (and their sizes, ``"nq"``: the robot's 6 + n, 12 for
+#: the paper robot), logged by :func:`run_episode`.
 STEP_RESULT_KEYS = (
-    ("effort", 12),
-    ("effort_max", 12),
+    ("effort", "nq"),
+    ("effort_max", "nq"),
     ("coupling_wrench", 6),
     ("coupling_velocity", 6),
-    ("tracking_error", 12),
+    ("tracking_error", "nq"),
 )
 SUCCESS_THRESHOLDS = {"2.5mm": 0.0025, "5mm": 0.005, "1cm": 0.01, "5cm": 0.05}
 PAPER_ENVS = ("CFSR/Reach-v0", "CFSR/ReachObstacle-v0")
@@ -216,6 +219,7 @@ def run_episode(
         log.ee_speed.append(float(info["ee_speed"]))
 
     record_state(info, 0.0)
+    nq = len(log.q[0])
     state, episode_start = None, np.array([True])
     t_start = time.perf_counter()
     step = 0
@@ -234,6 +238,7 @@ def run_episode(
         log.action.append(_tolist(action.astype(float)))
         log.reward.append(float(reward))
         for key, size in STEP_RESULT_KEYS:
+            size = nq if size == "nq" else size
             # absent on the step where the closed loop diverged (the env has no step result): NaN
             value = info.get(key)
             row = [math.nan] * size if value is None else _tolist(np.asarray(value, float))
@@ -258,7 +263,8 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
     d = log.array("d")
     q = log.array("q")
     ee = log.array("ee")
-    em = log.array("effort_max").reshape(-1, 12)
+    nq = q.shape[1]  # 6 + n joints (12 for the paper robot)
+    em = log.array("effort_max").reshape(-1, nq)
     em = em[np.isfinite(em).all(axis=1)]  # a diverged last step has no efforts
     comp = log.array("compute_s") * 1e3
     final_d = float(d[-1])
@@ -283,13 +289,13 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
         min_clearance_m=float(np.min(log.min_clearance)),
         min_obstacle_clearance_m=float(np.min(log.min_obstacle_clearance or [1e6])),
         fuel_kg=float(log.fuel_used[-1]),
-        joint_disp_rad=float(np.abs(np.diff(q[:, 6:12], axis=0)).sum()),
+        joint_disp_rad=float(np.abs(np.diff(q[:, 6:], axis=0)).sum()),
         base_disp_m=float(np.linalg.norm(np.diff(q[:, 0:3], axis=0), axis=1).sum()),
         base_rot_rad=float(np.linalg.norm(np.diff(q[:, 3:6], axis=0), axis=1).sum()),
         ee_path_m=float(np.linalg.norm(np.diff(ee, axis=0), axis=1).sum()),
         peak_force_n=float(em[:, 0:3].max()) if em.size else 0.0,
         peak_base_torque_nm=float(em[:, 3:6].max()) if em.size else 0.0,
-        peak_joint_torque_nm=float(em[:, 6:12].max()) if em.size else 0.0,
+        peak_joint_torque_nm=float(em[:, 6:].max()) if em.size else 0.0,
         compute_ms_mean=float(comp.mean()) if comp.size else 0.0,
         compute_ms_p95=float(np.percentile(comp, 95)) if comp.size else 0.0,
         wall_s=float(log.wall_s),
@@ -676,6 +682,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-episodes", type=int, default=None, help="seeds 0..N-1 (instead of --seeds)")
     p.add_argument("--tracking", nargs="+", default=["DT"], choices=("DT", "DCT"), help="tracking modes")
     p.add_argument("--env-kwargs", nargs="*", metavar="KEY:VALUE", help="extra gym.make kwargs")
+    p.add_argument(
+        "--urdf",
+        default=None,
+        metavar="PATH",
+        help="a robot URDF of your own (any number of revolute arm joints): gym.make's urdf_path",
+    )
     p.add_argument("--planner-kwargs", nargs="*", metavar="KEY:VALUE", help="NSGA2Planner kwargs")
     p.add_argument("--max-steps", type=int, default=None, help="cap episodes at N steps")
     p.add_argument(
@@ -741,7 +753,15 @@ def build_jobs(args: argparse.Namespace) -> list[Job]:
         tasks = [(e, s) for e in envs for s in (seeds if seeds is not None else [0])]
     for env_id in dict.fromkeys(e for e, _ in tasks):
         check_env_id(env_id)
-    env_kwargs = tuple(sorted(parse_key_values(args.env_kwargs, "--env-kwargs").items()))
+    kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+    if args.urdf is not None:
+        if "urdf_path" in kwargs:
+            raise CLIError("give the robot by --urdf or by --env-kwargs urdf_path:..., not both")
+        urdf = Path(args.urdf).expanduser().resolve()
+        if not urdf.is_file():
+            raise CLIError(f"--urdf: no such file {args.urdf!r}")
+        kwargs["urdf_path"] = str(urdf)
+    env_kwargs = tuple(sorted(kwargs.items()))
     planner_kwargs = tuple(sorted(parse_key_values(args.planner_kwargs, "--planner-kwargs").items()))
     return [
         Job(agent, env_id, tracking, seed, env_kwargs, planner_kwargs, args.max_steps)

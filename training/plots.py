@@ -163,17 +163,18 @@ def plot_episode(log, path: Path) -> None:
     t = log.array("t")
     ts = t[1:]
     q, v = log.array("q"), log.array("v")
-    eff = log.array("effort").reshape(-1, 12)
+    nq = q.shape[1]  # 6 + n joints
+    eff = log.array("effort").reshape(-1, nq)
     cw = log.array("coupling_wrench").reshape(-1, 6)
     cv = log.array("coupling_velocity").reshape(-1, 6)
-    te = log.array("tracking_error").reshape(-1, 12)
+    te = log.array("tracking_error").reshape(-1, nq)
     clr = log.array("clearance")
     ee = log.array("ee")
     fig = plt.figure(figsize=(18, 12))
     panels = [
         ("d (m)", lambda ax: ax.semilogy(t, np.maximum(log.array("d"), 1e-5))),
-        ("joint angles θ (rad)", lambda ax: ax.plot(t, q[:, 6:12])),
-        ("joint torques (N·m)", lambda ax: ax.plot(ts, eff[:, 6:12])),
+        ("joint angles θ (rad)", lambda ax: ax.plot(t, q[:, 6:])),
+        ("joint torques (N·m)", lambda ax: ax.plot(ts, eff[:, 6:])),
         ("base position r_T (m)", lambda ax: ax.plot(t, q[:, 0:3])),
         ("base attitude φ (rad)", lambda ax: ax.plot(t, q[:, 3:6])),
         ("base force (N)", lambda ax: ax.plot(ts, eff[:, 0:3])),
