@@ -80,7 +80,7 @@ class RewardWeights:
 
     distance: float = 1.0
     precision: float = 1.0
-    """The steep pull within a few cm that lets PPO settle on the goal (docs/choices.md); 0 switches it off."""
+    """The steep pull within a few cm that lets PPO settle on the goal (docs/choices.md); 0 = off."""
     progress: float = 10.0
     fuel: float = 10.0
     collision: float = 350.0
