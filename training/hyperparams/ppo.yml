@@ -5,7 +5,7 @@
 # collision is never worth more than staying alive (tests/test_rl_task.py checks every file).
 CFSR/RandomReach-v0: &reach
   n_envs: 4
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 6e5
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': True}"
   n_steps: 512
@@ -13,7 +13,9 @@ CFSR/RandomReach-v0: &reach
   gamma: 0.99
   gae_lambda: 0.95
   n_epochs: 10
-  learning_rate: !!float 3e-4
+  # Linear decay to 0: at a constant 3e-4 the validation success peaked at 300k steps (10/10 within 5 cm)
+  # and collapsed to 0/10 by 550k (docs/results/ppo_constant_lr_curve.csv).
+  learning_rate: lin_3e-4
   ent_coef: 0.0
   clip_range: 0.2
   max_grad_norm: 0.5
