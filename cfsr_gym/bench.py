@@ -305,6 +305,51 @@ def bench_vec(lines: list[str], n_steps: int, sizes: tuple[int, ...] = (1, 2, 4)
     lines.append("")
 
 
+def bench_geometry(lines: list[str], n_steps: int) -> None:
+    """Collision geometry as the URDF declares it (exact primitives) against meshes everywhere."""
+    import gymnasium as gym
+
+    import cfsr_gym  # noqa: F401
+    from cfsr_gym.collision import CollisionScene, SphereObstacle
+    from cfsr_gym.dynamics import RobotModel
+    from cfsr_gym.params import ScenarioParams
+
+    q = ScenarioParams().q0 + np.r_[np.zeros(6), 0.1 * np.ones(6)]
+    obstacle = SphereObstacle((0.56, 0.13, 0.6), 0.02, "obstacle0")
+    cols = {}
+    for mode in ("urdf", "mesh"):
+        robot = RobotModel(collision_geometry=mode)
+        scene = CollisionScene.from_robot(robot, obstacles=[obstacle])
+        scene.update(robot.body_placements(q))
+        env = gym.make("CFSR/ReachObstacle-v0", collision_geometry=mode).unwrapped
+        sps = n_steps / _run_env(env, n_steps)
+        cols[mode] = (
+            _fmt_us(_per_call(scene.check)),
+            _fmt_us(_per_call(scene.distances)),
+            _fmt_us(_per_call(scene.self_distances)),
+            f"{sps:,.0f}",
+        )
+    names = (
+        "collision query (`scene.check`)",
+        "body-object distances (`scene.distances`)",
+        "self distances (`scene.self_distances`)",
+        "`CFSR/ReachObstacle-v0` env steps/s (unwrapped, DT)",
+    )
+    lines += [
+        "## Collision geometry: primitives vs meshes",
+        "",
+        '`collision_geometry="urdf"` (the default: the shipped robot\'s box and cylinders as exact fcl '
+        'primitives) against `"mesh"` (every body, the target and the obstacle tessellated, fcl BVHs), '
+        "paper obstacle, the same configuration.",
+        "",
+        '| operation | `"urdf"` (primitives) | `"mesh"` |',
+        "|---|---|---|",
+    ]
+    rows = zip(names, cols["urdf"], cols["mesh"], strict=True)
+    lines += [f"| {n} | {a} | {b} |" for n, a, b in rows]
+    lines.append("")
+
+
 def bench_planner(lines: list[str], n_steps: int) -> None:
     try:
         from planners.bench import planner_benchmark_lines
@@ -321,6 +366,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip-planner", action="store_true")
     parser.add_argument("--skip-vec", action="store_true", help="skip the vectorised-env section")
     parser.add_argument("--output", "-o", help="write the report (Markdown) to this file")
+    parser.add_argument(
+        "--only",
+        choices=("core", "env", "geometry", "vec", "planner"),
+        help="run one section only (for a quick look; BENCHMARKS.md is the full run)",
+    )
     args = parser.parse_args(argv)
     if args.env_steps < 10 or args.planner_steps < 1:
         parser.error("--env-steps must be >= 10 and --planner-steps >= 1")
@@ -335,12 +385,18 @@ def main(argv: list[str] | None = None) -> int:
         f"Pinocchio {pinocchio.__version__}, numpy {np.__version__}; single process.",
         "",
     ]
-    bench_core(lines)
-    bench_env(lines, args.env_steps)
-    if not args.skip_vec:
-        bench_vec(lines, max(args.env_steps // 4, 10))
-    if not args.skip_planner:
-        bench_planner(lines, args.planner_steps)
+    sections = {
+        "core": lambda: bench_core(lines),
+        "env": lambda: bench_env(lines, args.env_steps),
+        "geometry": lambda: bench_geometry(lines, max(args.env_steps // 4, 10)),
+        "vec": lambda: bench_vec(lines, max(args.env_steps // 4, 10)),
+        "planner": lambda: bench_planner(lines, args.planner_steps),
+    }
+    skip = {"vec"} if args.skip_vec else set()
+    skip |= {"planner"} if args.skip_planner else set()
+    for name, run in sections.items():
+        if (args.only is None and name not in skip) or args.only == name:
+            run()
     text = "\n".join(lines) + "\n"
     print(text)
     if args.output:
