@@ -115,8 +115,8 @@ Presets
     smoothing fallback) and the limit, tool-clearance and safety-segment keep-out rows of
     :mod:`planners.problem` are off. ``preset="default"`` keeps them. Measured with ``cfsr-plan
     --compare-tracking`` at nu = 1 mm on Reach-v0 (seed 0): paper DT 0.34 mm in 149 steps, 0.0230 kg, DCT
-    0.91 mm in 139 steps, 0.0225 kg; default DT 0.98 mm in 246 steps, 0.0142 kg, DCT 0.37 mm in 278
-    steps, 0.0156 kg (docs/planner_results.md).
+    0.91 mm in 139 steps, 0.0225 kg; default DT 0.98 mm in 246 steps, 0.0142 kg, DCT 0.81 mm in 367
+    steps, 3.4e-4 kg (docs/planner_results.md).
 
 Determinism
     Each step's pymoo seed and initial-population draws come from ``SeedSequence((seed, episode, step))``,

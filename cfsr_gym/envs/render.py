@@ -3,17 +3,20 @@
 * :class:`SceneRenderer` draws the base, the arm, the target, obstacles and the grasp point into an
   RGB array (``render_mode="rgb_array"``) or a window (``"human"``).
 * :func:`save_gif` writes frames as an animated GIF (Pillow).
-* :func:`export_replay_html` writes one HTML file with the trajectory embedded as JSON and a small
-  canvas viewer (drag to rotate, slider / play button): it opens in any browser, offline.
+* :func:`record_episode` saves a first frame (PNG), a GIF and a 3-D HTML replay of an episode; the replay
+  itself (:func:`record_frame`, :func:`export_replay_html`, plotly) lives in :mod:`cfsr_gym.envs.replay`.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from cfsr_gym.envs.replay import export_replay_html, record_frame
+
+__all__ = ["SceneRenderer", "export_replay_html", "record_episode", "record_frame", "save_gif"]
 
 _BOX_EDGES = [(0, 1), (1, 3), (3, 2), (2, 0), (4, 5), (5, 7), (7, 6), (6, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
 
@@ -158,79 +161,6 @@ def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> P
     path = Path(path)
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
     images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
-    return path
-
-
-_HTML = """<!DOCTYPE html>
-<html><head><meta charset="utf-8"><title>cfsr-gym replay</title>
-<style>body{font-family:sans-serif;margin:10px}canvas{border:1px solid #ccc;cursor:grab}</style></head>
-<body><h3>cfsr-gym replay: __TITLE__</h3>
-<canvas id="c" width="720" height="540"></canvas><br>
-<button id="play">play</button> <input id="s" type="range" min="0" value="0" style="width:600px">
-<span id="lbl"></span><p>Drag to rotate, wheel to zoom. Gold: base, blue: arm, grey: target,
-red: obstacles, green square: grasp point, purple: end-effector path.</p>
-<script>
-const D = __DATA__;
-const cv = document.getElementById('c'), g = cv.getContext('2d');
-const col = {base:'#d4a017', link:'#1f4e9c', target:'#777', obstacle:'#c0392b'};
-let az = -0.9, el = 0.35, zoom = 330, k = 0, playing = false;
-const s = document.getElementById('s'); s.max = D.frames.length - 1;
-const ctr = D.center;
-function proj(p) {
-  const x = p[0]-ctr[0], y = p[1]-ctr[1], z = p[2]-ctr[2];
-  const xr = Math.cos(az)*x - Math.sin(az)*y, yr = Math.sin(az)*x + Math.cos(az)*y;
-  const yv = Math.cos(el)*z - Math.sin(el)*yr;
-  return [cv.width/2 + zoom*xr, cv.height/2 - zoom*yv];
-}
-function line(a, b, c, w) { const p = proj(a), q = proj(b); g.strokeStyle = c; g.lineWidth = w;
-  g.beginPath(); g.moveTo(p[0], p[1]); g.lineTo(q[0], q[1]); g.stroke(); }
-function draw() {
-  g.clearRect(0, 0, cv.width, cv.height);
-  for (const [a, b, kd] of D.static) line(a, b, col[kd], 1);
-  const f = D.frames[k];
-  for (const [a, b, kd] of f.seg) line(a, b, col[kd], kd === 'link' ? 5 : 1.5);
-  for (let i = 1; i <= k; i++) line(D.frames[i-1].ee, D.frames[i].ee, '#8e44ad', 1);
-  const gp = proj(D.goal); g.fillStyle = '#27ae60'; g.fillRect(gp[0]-4, gp[1]-4, 8, 8);
-  const txt = 't = ' + f.t.toFixed(1) + ' s, d = ' + (f.d*1000).toFixed(1) + ' mm';
-  document.getElementById('lbl').textContent = txt;
-}
-let drag = null;
-cv.onmousedown = e => drag = [e.clientX, e.clientY];
-window.onmouseup = () => drag = null;
-cv.onmousemove = e => { if (!drag) return; az += (e.clientX-drag[0])*0.01; el += (e.clientY-drag[1])*0.01;
-  drag = [e.clientX, e.clientY]; draw(); };
-cv.onwheel = e => { e.preventDefault(); zoom *= e.deltaY < 0 ? 1.1 : 0.9; draw(); };
-s.oninput = () => { k = +s.value; draw(); };
-document.getElementById('play').onclick = () => { playing = !playing; };
-setInterval(() => { if (playing) { k = (k + 1) % D.frames.length; s.value = k; draw(); } }, 100);
-draw();
-</script></body></html>
-"""
-
-
-def _r(a) -> list:
-    return np.round(np.asarray(a, dtype=float), 4).tolist()
-
-
-def record_frame(env) -> dict:
-    """Snapshot of the env's geometry for :func:`export_replay_html`."""
-    seg = [(_r(a), _r(b), k) for a, b, k in scene_segments(env)["robot"]]
-    return {"t": round(float(env.sim.t), 3), "d": float(env.d), "ee": _r(env.ee), "seg": seg}
-
-
-def export_replay_html(env, frames: Sequence[dict], path: str | Path, title: str = "") -> Path:
-    """Write a self-contained HTML replay of recorded frames (:func:`record_frame`) of ``env``'s episode."""
-    if not frames:
-        raise ValueError("export_replay_html needs at least one recorded frame")
-    data = {
-        "frames": list(frames),
-        "static": [(_r(a), _r(b), k) for a, b, k in static_segments(env)],
-        "goal": _r(env.goal),
-        "center": _r(0.5 * (env.goal + np.asarray(frames[0]["ee"]))),
-    }
-    html = _HTML.replace("__DATA__", json.dumps(data, separators=(",", ":"))).replace("__TITLE__", title)
-    path = Path(path)
-    path.write_text(html)
     return path
 
 
