@@ -215,7 +215,7 @@ class HInfController:
         self.anti_windup = bool(anti_windup)
         self.model = model
         p = model.params
-        self._c = p.base_side**2 / 6.0
+        self._c = p.base_unit_inertia
         self._fmax, self._nmax, self._tmax = p.max_base_force, p.max_base_torque, p.max_joint_torque
         self.reset()
 

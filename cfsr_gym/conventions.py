@@ -35,7 +35,7 @@ Dynamics
     Euler rates; the physical base torque (in W) ``n_sc`` relates by ``tau_phi = E(phi)^T n_sc``.
 
 Time
-    Agent step 0.1 s (10 Hz); controller and dynamics run at the inner rate (default 200 Hz).
+    Agent step 0.1 s (10 Hz); controller and dynamics run at the inner rate (default 100 Hz, step 0.01 s).
 """
 
 from __future__ import annotations

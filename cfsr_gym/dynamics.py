@@ -244,7 +244,7 @@ class RobotModel:
         self.geom_data = self.geom_model.createData()
         self._base_joint = 1
         self._base_com = self.model.inertias[self._base_joint].lever.copy()
-        self._unit_cube_inertia = np.eye(3) * self.params.base_side**2 / 6.0
+        self._unit_cube_inertia = np.eye(3) * self.params.base_unit_inertia
         self.fuel = float(self.params.fuel_mass if fuel is None else fuel)
         self.set_fuel(self.fuel)
 
@@ -387,10 +387,6 @@ class RobotModel:
         return pin.computeFrameJacobian(
             self.model, self.data, q, self.ee_frame, pin.LOCAL_WORLD_ALIGNED
         ).copy()
-
-    def ee_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """EE linear velocity in W (m/s)."""
-        return self.ee_jacobian(q)[:3] @ v
 
     def body_placements(self, q: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """4×4 world placement of each collision body's geometry frame (after :meth:`forward` if q None)."""

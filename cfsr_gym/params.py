@@ -174,8 +174,12 @@ class RobotParams:
         Both the dry base and the fuel are uniform cubes of side ``base_side`` centred at the base CoM,
         so ``I = m a^2 / 6 * I3`` with ``m = base_dry_mass + fuel``.
         """
-        m = self.base_dry_mass + fuel
-        return np.eye(3) * m * self.base_side**2 / 6.0
+        return np.eye(3) * (self.base_dry_mass + fuel) * self.base_unit_inertia
+
+    @property
+    def base_unit_inertia(self) -> float:
+        """``a^2 / 6`` (m^2): a uniform cube's principal inertia per kg of mass (side ``base_side``)."""
+        return self.base_side**2 / 6.0
 
     @property
     def velocity_limits(self) -> np.ndarray:

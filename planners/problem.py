@@ -97,6 +97,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymoo.core.problem import Problem
 
+from cfsr_gym.conventions import G0
 from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
 from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch
 from cfsr_gym.params import RobotParams, ScenarioParams
@@ -287,10 +288,10 @@ class StepEvaluator:
         self.thrust_objective = bool(thrust_objective)
         self.align_funnel = align_funnel
         m_b = robot_params.base_dry_mass + robot_params.fuel_mass
-        g_isp = robot_params.isp * 9.80665
+        g_isp = robot_params.isp * G0
         # Fuel (kg) per unit change of the commanded base velocity: force impulse m_b |dv| and torque
         # impulse I_b |dw| / lever arm (cfsr_gym.fuel), uniform-cube inertia I_b = m_b a^2 / 6.
-        i_b = m_b * robot_params.base_side**2 / 6.0
+        i_b = m_b * robot_params.base_unit_inertia
         self.thrust_per_dv = np.r_[np.full(3, m_b), np.full(3, i_b / robot_params.thruster_lever_arm)] / g_isp
         self.robot_params = robot_params
         self.scenario = scenario

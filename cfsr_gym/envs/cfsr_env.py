@@ -290,9 +290,6 @@ class CFSREnv(gym.Env):
         self.urdf_path = urdf_path
         self.collision_geometry = collision_geometry
         self.inner_dt = float(inner_dt)
-        self._disturbance_spec = disturbance
-        self._mismatch_spec = mismatch
-        self._controller_kwargs = controller_kwargs
         self.sim = ClosedLoop(
             tracking=tracking,
             nominal=RobotModel(self.robot_params, urdf_path, collision_geometry=collision_geometry),
@@ -404,7 +401,6 @@ class CFSREnv(gym.Env):
         self.steps = 0
         self._update_geometry()
         self.d_prev = self.d_approach
-        self.history: list[dict] = []
 
     def _start_ok(self) -> bool:
         report = self.scene.check()
@@ -673,15 +669,6 @@ class CFSREnv(gym.Env):
             tracking=self.tracking,
             velocity_limits=self.velocity_limits.copy(),
         )
-
-    def snapshot(self) -> dict:
-        """Geometry of the current state for rendering and replay export."""
-        return {
-            "t": self.sim.t,
-            "q": self.sim.q.copy(),
-            "placements": self.plant.body_placements(),
-            "ee": self.ee.copy(),
-        }
 
     def render(self):
         if self.render_mode is None:
