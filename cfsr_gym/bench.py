@@ -1,4 +1,6 @@
-"""Benchmarks (``cfsr-bench`` / ``python -m cfsr_gym.bench``): per-call costs and env throughput.
+"""Benchmarks of the core: per-call costs and env throughput (``cfsr-bench``, which
+:func:`planners.bench.main` runs with its planner section added; ``python -m cfsr_gym.bench`` runs the core
+sections alone).
 
 Prints a Markdown report; ``--output BENCHMARKS.md`` writes it with the command that made it. Speed is
 measured here, never asserted in tests.
@@ -350,16 +352,9 @@ def bench_geometry(lines: list[str], n_steps: int) -> None:
     lines.append("")
 
 
-def bench_planner(lines: list[str], n_steps: int) -> None:
-    try:
-        from planners.bench import planner_benchmark_lines
-    except ImportError as exc:
-        lines += ["## Planner", "", f"not measured ({exc})", ""]
-        return
-    lines += planner_benchmark_lines(n_steps)
-
-
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, planner_section: Callable[[int], list[str]] | None = None) -> int:
+    """``cfsr-bench``. The core does not know the planner: ``planner_section(n_steps)`` (given by
+    :func:`planners.bench.main`, the installed ``cfsr-bench``) adds its section; without it there is none."""
     parser = argparse.ArgumentParser(prog="cfsr-bench", description=__doc__.splitlines()[0])
     parser.add_argument("--env-steps", type=int, default=2000, help="env steps per throughput run")
     parser.add_argument("--planner-steps", type=int, default=60, help="planner steps to time")
@@ -390,8 +385,9 @@ def main(argv: list[str] | None = None) -> int:
         "env": lambda: bench_env(lines, args.env_steps),
         "geometry": lambda: bench_geometry(lines, max(args.env_steps // 4, 10)),
         "vec": lambda: bench_vec(lines, max(args.env_steps // 4, 10)),
-        "planner": lambda: bench_planner(lines, args.planner_steps),
     }
+    if planner_section is not None:
+        sections["planner"] = lambda: lines.extend(planner_section(args.planner_steps))
     skip = {"vec"} if args.skip_vec else set()
     skip |= {"planner"} if args.skip_planner else set()
     for name, run in sections.items():

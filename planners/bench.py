@@ -104,3 +104,14 @@ def planner_benchmark_lines(n_steps: int) -> list[str]:
 
 
 __all__ = ["planner_benchmark_lines"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``cfsr-bench``: the core benchmarks of :mod:`cfsr_gym.bench` plus this planner section."""
+    from cfsr_gym.bench import main as core_main
+
+    return core_main(argv, planner_section=planner_benchmark_lines)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
