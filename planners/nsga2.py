@@ -142,9 +142,9 @@ from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_SAFETY, ObservationLayout
 from cfsr_gym.envs.task import segment_of
 from cfsr_gym.kinematics import BatchKinematics
+from cfsr_gym.simulation import TRACKING_MODES
 from planners.problem import (
     DISTANCE_MODES,
-    TRACKING_MODES,
     StepContext,
     StepEvaluator,
     StepProblem,

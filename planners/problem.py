@@ -108,7 +108,6 @@ SEGMENT_NAMES = {
     SEGMENT_SAFETY: "safety",
 }
 DISTANCE_MODES = ("mesh", "com", "capsule")
-TRACKING_MODES = ("DT", "DCT")
 
 #: Scale of length-type constraint rows (m): a violation of 1 mm counts 1.
 LENGTH_SCALE = 1e-3
@@ -582,7 +581,6 @@ class StepProblem(Problem):
 __all__ = [
     "DISTANCE_MODES",
     "SEGMENT_NAMES",
-    "TRACKING_MODES",
     "Evaluation",
     "StepContext",
     "StepEvaluator",
