@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from cfsr_gym.util import jsonable
 from planners.nsga2 import NSGA2Planner
 
 log = logging.getLogger("cfsr-plan")
@@ -50,22 +51,6 @@ INFO_KEYS = (
     "coupling_velocity",
     "tracking_error",
 )
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return None if not math.isfinite(float(x)) else float(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
 
 
 def run_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None = None) -> dict[str, Any]:
@@ -231,7 +216,7 @@ def _summary_line(tracking: str, seed: int, s: dict, path: Path) -> str:
 
 def _write_log(path: Path, data: dict) -> Path:
     """Write an episode log as JSON (numpy arrays as lists) and return its path."""
-    path.write_text(json.dumps(_jsonable(data)))
+    path.write_text(json.dumps(jsonable(data)))
     return path
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import re
 from typing import Any
 
 
@@ -32,6 +33,12 @@ def parse_key_values(items: list[str] | None, what: str) -> dict[str, Any]:
 def env_name(env_id: str) -> str:
     """File-system name of an env id (``CFSR/RandomReach-v0`` → ``CFSR-RandomReach-v0``)."""
     return env_id.replace("/", "-")
+
+
+def slug(text: str) -> str:
+    """``text`` as a file-name part: each run of characters other than letters, digits, ``.``, ``_``, ``-``
+    becomes one ``-`` (``CFSR/Reach-v0`` → ``CFSR-Reach-v0``)."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-")
 
 
 def valid_env_ids() -> list[str]:

@@ -67,7 +67,8 @@ from typing import Any
 
 import numpy as np
 
-from training.cli import CLIError, check_env_id, parse_key_values
+from cfsr_gym.util import jsonable
+from training.cli import CLIError, check_env_id, parse_key_values, slug
 
 #: Per-step info keys of the closed loop's step result (and their sizes, ``"nq"``: the robot's 6 + n, 12 for
 #: the paper robot), logged by :func:`run_episode`.
@@ -151,23 +152,13 @@ class EpisodeLog:
         return np.asarray(getattr(self, name), dtype=float)
 
 
-def _tolist(x: Any) -> Any:
-    if isinstance(x, np.ndarray):
-        return np.where(np.isfinite(x), x, np.nan).tolist() if x.dtype.kind == "f" else x.tolist()
-    if isinstance(x, (np.floating, float)):
-        return float(x)
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    return x
-
-
 def _obstacle_summary(obstacles: list) -> list[dict]:
     out = []
     for o in obstacles:
         entry: dict[str, Any] = {"type": type(o).__name__, "name": getattr(o, "name", "")}
         for key in ("center", "radius", "extents"):
             if hasattr(o, key):
-                entry[key] = _tolist(np.asarray(getattr(o, key), dtype=float))
+                entry[key] = jsonable(np.asarray(getattr(o, key), dtype=float), math.nan)
         out.append(entry)
     return out
 
@@ -198,22 +189,24 @@ def run_episode(
         env_id=spec.id if spec is not None else type(u).__name__,
         tracking=str(getattr(u, "tracking", "")),
         seed=int(seed),
-        env_kwargs={k: _tolist(v) for k, v in ((spec.kwargs if spec is not None else {}) or {}).items()},
+        env_kwargs={
+            k: jsonable(v, math.nan) for k, v in ((spec.kwargs if spec is not None else {}) or {}).items()
+        },
         dt=float(u.dt),
-        goal=_tolist(np.asarray(u.goal, dtype=float)),
+        goal=jsonable(np.asarray(u.goal, dtype=float), math.nan),
         obstacles=_obstacle_summary(getattr(u, "obstacles", [])),
     )
 
     def record_state(info: dict, t: float) -> None:
         log.t.append(t)
         log.d.append(float(info["d"]))
-        log.ee.append(_tolist(np.asarray(u.ee, dtype=float)))
-        log.q.append(_tolist(np.asarray(u.sim.q, dtype=float)))
-        log.v.append(_tolist(np.asarray(u.sim.v, dtype=float)))
+        log.ee.append(jsonable(np.asarray(u.ee, dtype=float), math.nan))
+        log.q.append(jsonable(np.asarray(u.sim.q, dtype=float), math.nan))
+        log.v.append(jsonable(np.asarray(u.sim.v, dtype=float), math.nan))
         log.fuel_used.append(float(info["fuel_used"]))
         log.min_clearance.append(float(min(info["min_clearance"], 1e6)))
         log.min_obstacle_clearance.append(float(min(info.get("min_obstacle_clearance", math.inf), 1e6)))
-        log.clearance.append(_tolist(np.minimum(np.asarray(info["clearance"], dtype=float), 1e6)))
+        log.clearance.append(jsonable(np.minimum(np.asarray(info["clearance"], dtype=float), 1e6), math.nan))
         log.segment.append(int(info["segment"]))
         log.manipulability.append(float(info["manipulability"]))
         log.ee_speed.append(float(info["ee_speed"]))
@@ -235,13 +228,13 @@ def run_episode(
         step += 1
         if max_steps is not None and step >= max_steps:
             truncated = True
-        log.action.append(_tolist(action.astype(float)))
+        log.action.append(jsonable(action.astype(float), math.nan))
         log.reward.append(float(reward))
         for key, size in STEP_RESULT_KEYS:
             size = nq if size == "nq" else size
             # absent on the step where the closed loop diverged (the env has no step result): NaN
             value = info.get(key)
-            row = [math.nan] * size if value is None else _tolist(np.asarray(value, float))
+            row = [math.nan] * size if value is None else jsonable(np.asarray(value, float), math.nan)
             getattr(log, key).append(row)
         record_state(info, step * log.dt)
         if terminated or truncated:
@@ -655,12 +648,8 @@ def _no_obstacle_dash(value: float) -> float:
     return math.nan if value >= 1e6 else float(value)
 
 
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-")
-
-
 def episode_filename(log: EpisodeLog) -> str:
-    return f"{_slug(log.agent)}__{_slug(log.env_id)}__{log.tracking}__seed{log.seed}.json"
+    return f"{slug(log.agent)}__{slug(log.env_id)}__{log.tracking}__seed{log.seed}.json"
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import csv
-import re
 from pathlib import Path
 from typing import Any
 
@@ -22,9 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-")
+from training.cli import slug  # noqa: E402
 
 
 def read_curve(csv_path: str | Path) -> dict[str, np.ndarray]:
@@ -215,7 +212,7 @@ def evaluation_plots(logs: list, summary: list[dict[str, Any]], out_dir: Path) -
     for log in logs:
         tasks.setdefault(_task_key(log), []).append(log)
     for (env_id, tracking, seed), group in tasks.items():
-        name = f"{_slug(env_id)}__{tracking}__seed{seed}"
+        name = f"{slug(env_id)}__{tracking}__seed{seed}"
         title = f"{env_id} {tracking} seed {seed}"
         plot_distance(group, out_dir / f"d_vs_time__{name}.png", title)
         plot_ee_paths(group, out_dir / f"ee_path__{name}.png", title)
@@ -223,7 +220,7 @@ def evaluation_plots(logs: list, summary: list[dict[str, Any]], out_dir: Path) -
     plot_bars(summary, "fuel (kg)", out_dir / "fuel.png", "fuel used (kg)")
     first = next(iter(tasks.values()))
     for log in first:
-        plot_episode(log, out_dir / f"episode__{_slug(log.agent)}__{_slug(log.env_id)}__seed{log.seed}.png")
+        plot_episode(log, out_dir / f"episode__{slug(log.agent)}__{slug(log.env_id)}__seed{log.seed}.png")
     return out_dir
 
 

@@ -57,8 +57,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from training.cli import CLIError, env_name, parse_key_values
-from training.evaluate import BACKENDS, RAY_MAX_RETRIES, _slug, ray_session, run_tasks
+from training.cli import CLIError, env_name, parse_key_values, slug
+from training.evaluate import BACKENDS, RAY_MAX_RETRIES, ray_session, run_tasks
 
 
 @dataclass(frozen=True)
@@ -166,7 +166,7 @@ def build_trials(args: argparse.Namespace, rest: list[str]) -> list[Trial]:
             overrides = [kv for a, _, kv in params if a in (None, algo)] + [f"{k}:{v!r}" for k, v in varied]
             label = " ".join([algo] + [f"{k}={v}" for k, v in varied])
             for seed in seeds:
-                name = _slug("_".join([algo] + [f"{k}-{v}" for k, v in varied] + [f"seed{seed}"]))
+                name = slug("_".join([algo] + [f"{k}-{v}" for k, v in varied] + [f"seed{seed}"]))
                 argv = ["--algo", algo, "--env", args.env, "--seed", str(seed)]
                 if args.n_timesteps is not None:
                     argv += ["-n", str(args.n_timesteps)]
