@@ -10,8 +10,9 @@ An *agent spec* is a string (the ``--agents`` of ``cfsr-evaluate``):
 ``bundled:<algo>``             per task, the bundle of that algorithm trained on it (``bundled:ppo``:
                                ``ppo-RandomReachObstacle-v0`` on the obstacle tasks, ``ppo-RandomReach-v0``
                                on the others), see :func:`resolve_bundled`
-``path/to/model.zip``          any SB3 model saved by ``cfsr-train`` (algo from ``config.yml`` next to
-                               it, else tried as SAC, TD3, PPO; ``vecnormalize.pkl`` applied if present)
+``path/to/model.zip``          any SB3 model saved by ``cfsr-train`` (algo from ``args.yml``/``config.yml``
+                               next to it, else tried as PPO, SAC, TQC, TD3 of zoo's table,
+                               :func:`training.train.zoo_algos`; ``vecnormalize.pkl`` applied if present)
 =============================  ===================================================================
 
 Every agent is built *from an env instance* (:func:`make_agent`), so each evaluation worker builds its own.
