@@ -1,6 +1,6 @@
 """A planning view and an ideal-tracking rollout without the env (for tests, benchmarks and quick studies).
 
-:func:`make_view` builds the same fields the env's ``planning_view()`` offers (robot parameters, scenario,
+:func:`make_view` builds the env's :class:`~cfsr_gym.envs.cfsr_env.PlanningView` (robot parameters, scenario,
 nominal model, collision scene, obstacles, layout, agent dt, tracking, velocity limits).
 :func:`kinematic_rollout` runs a planner on *perfect* tracking: the configuration advances by the total
 commanded velocity times dt (plus the coupling velocity in DCT), so planner behaviour can be studied
@@ -10,35 +10,16 @@ apart from the controller and the dynamics.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from cfsr_gym.dynamics import RobotModel
+from cfsr_gym.envs.cfsr_env import PlanningView
 from cfsr_gym.envs.observation import ObservationLayout
 from cfsr_gym.envs.task import approach_direction, approach_vector
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.params import RobotParams, ScenarioParams
-
-
-@dataclass
-class PlanningViewData:
-    """Stand-in for the env's planning view (same attribute names)."""
-
-    robot_params: RobotParams
-    scenario: ScenarioParams
-    nominal: RobotModel
-    scene: Any = None
-    obstacles: list = field(default_factory=list)
-    layout: ObservationLayout = field(default_factory=ObservationLayout)
-    agent_dt: float = 0.1
-    tracking: str = "DT"
-    velocity_limits: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        if self.velocity_limits is None:
-            self.velocity_limits = self.robot_params.velocity_limits_for(self.nominal.n_joints)
 
 
 def make_view(
@@ -47,7 +28,7 @@ def make_view(
     tracking: str = "DT",
     with_scene: bool = True,
     urdf_path: str | None = None,
-) -> PlanningViewData:
+) -> PlanningView:
     """A planning view of the paper robot (or of the robot in ``urdf_path``) for ``scenario`` with optional
     obstacles (collision objects)."""
     params = RobotParams()
@@ -59,11 +40,11 @@ def make_view(
 
         scene = CollisionScene.from_robot(robot, sc, list(obstacles))
     layout = ObservationLayout.for_robot(robot)
-    return PlanningViewData(params, sc, robot, scene, list(obstacles), layout=layout, tracking=tracking)
+    return PlanningView(params, sc, robot, scene, list(obstacles), layout=layout, tracking=tracking)
 
 
 def observation(
-    view: PlanningViewData, kin: BatchKinematics, q: np.ndarray, qdot: np.ndarray, **extra
+    view: PlanningView, kin: BatchKinematics, q: np.ndarray, qdot: np.ndarray, **extra
 ) -> np.ndarray:
     """Flat observation for (q, qdot) on the view's nominal model (clearance and fuel are placeholders)."""
     layout = view.layout
@@ -100,7 +81,7 @@ def observation(
 
 
 def kinematic_rollout(
-    planner, view: PlanningViewData, n_steps: int = 600, success_d: float = 0.005
+    planner, view: PlanningView, n_steps: int = 600, success_d: float = 0.005
 ) -> dict[str, Any]:
     """Run ``planner`` on ideal tracking from the scenario's q0; stop at ``d < success_d``.
 
@@ -140,4 +121,4 @@ def kinematic_rollout(
     return out
 
 
-__all__ = ["PlanningViewData", "kinematic_rollout", "make_view", "observation"]
+__all__ = ["kinematic_rollout", "make_view", "observation"]

@@ -102,7 +102,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import gymnasium as gym
@@ -145,17 +145,25 @@ AGENT_DT = 0.1
 
 @dataclass
 class PlanningView:
-    """What a planner may know (SPEC §8): the nominal model and the scene, never the hidden truth."""
+    """What a planner may know (SPEC §8): the nominal model and the scene, never the hidden truth.
+
+    :meth:`CFSREnv.planning_view` fills every field; the defaults serve views built without an env
+    (:func:`planners.rollout.make_view`): no scene, no obstacles, the paper layout, the agent step, DT and
+    the robot's joint velocity limits."""
 
     robot_params: RobotParams
     scenario: ScenarioParams
     nominal: RobotModel
-    scene: CollisionScene
-    obstacles: list
-    layout: ObservationLayout
-    agent_dt: float
-    tracking: str
-    velocity_limits: np.ndarray
+    scene: CollisionScene | None = None
+    obstacles: list = field(default_factory=list)
+    layout: ObservationLayout = field(default_factory=ObservationLayout)
+    agent_dt: float = AGENT_DT
+    tracking: str = "DT"
+    velocity_limits: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.velocity_limits is None:
+            self.velocity_limits = self.robot_params.velocity_limits_for(self.nominal.n_joints)
 
 
 def _obstacle_from_spec(spec: Any, index: int) -> Obstacle:
