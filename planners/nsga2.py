@@ -139,8 +139,8 @@ from pymoo.core.termination import NoTermination
 from pymoo.decomposition.asf import ASF
 from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 
-from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_SAFETY, ObservationLayout
-from cfsr_gym.envs.task import segment_of
+from cfsr_gym.envs.observation import ObservationLayout
+from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_SAFETY, segment_of
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.simulation import TRACKING_MODES
 from planners.problem import (

@@ -98,7 +98,7 @@ import numpy as np
 from pymoo.core.problem import Problem
 
 from cfsr_gym.conventions import G0
-from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
+from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
 from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch
 from cfsr_gym.params import RobotParams, ScenarioParams
 

@@ -15,7 +15,7 @@ import pytest
 import cfsr_gym  # noqa: F401  (registers the env ids)
 from cfsr_gym.collision import SphereObstacle
 from cfsr_gym.dynamics import RobotModel
-from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
+from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.params import RobotParams, ScenarioParams
 from planners.nsga2 import NSGA2Planner

@@ -47,6 +47,9 @@ from functools import cached_property
 
 import numpy as np
 
+# The segment field's values; the task owns them (re-exported for older imports).
+from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY  # noqa: F401
+
 #: Field names and sizes of the paper robot (n = 6 joints, 6 bodies); -1: 4 per obstacle slot. Other
 #: robots: :meth:`ObservationLayout.fields`.
 FIELDS: tuple[tuple[str, int], ...] = (
@@ -68,8 +71,6 @@ FIELDS: tuple[tuple[str, int], ...] = (
     ("segment", 1),
     ("last_action", 12),
 )
-
-SEGMENT_FREE, SEGMENT_AVOID, SEGMENT_SAFETY = 0, 1, 2
 
 
 #: Fields whose size follows the robot: nq = 6 + n, the bodies B and the arm bodies B_a.

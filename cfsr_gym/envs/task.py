@@ -57,7 +57,6 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from cfsr_gym.collision import Obstacle, SphereObstacle
-from cfsr_gym.envs.observation import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
 from cfsr_gym.params import RobotParams, ScenarioParams, check_positive
 
 #: The paper-scenario obstacle of ``CFSR/ReachObstacle-v0``: a 2 cm-radius sphere beside the straight
@@ -293,6 +292,10 @@ def sample_obstacle(
         if in_front and goal_clear:
             break
     return SphereObstacle(center=tuple(center), radius=float(radius), name=f"obstacle{index}")
+
+
+#: The paper's Table 1 segments (the observation's ``segment`` field, the planner's constraint sets).
+SEGMENT_FREE, SEGMENT_AVOID, SEGMENT_SAFETY = 0, 1, 2
 
 
 def segment_of(d: float, obstacle_clearance: float, scenario: ScenarioParams) -> int:
