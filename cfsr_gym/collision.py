@@ -628,6 +628,14 @@ class CollisionScene:
         """Current 4×4 placement of every robot body (copies)."""
         return {n: self._T[i].copy() for i, n in enumerate(self.body_names)}
 
+    @property
+    def object_radius(self) -> np.ndarray:
+        """(n_objects,) radius of each object's bounding sphere about its AABB centre (m), in
+        :attr:`object_names` order (read-only)."""
+        view = self._obj_radius.view()
+        view.flags.writeable = False
+        return view
+
     def update(self, placements: Mapping[str, np.ndarray]) -> None:
         """Move the robot bodies to the given 4×4 world placements of their geometry frames (in place)."""
         for i, name in enumerate(self.body_names):

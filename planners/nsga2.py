@@ -219,6 +219,12 @@ class StepDiagnostics:
         return out
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
 def _planning_view(source: Any) -> Any:
     """The planning view of an env, a wrapped env, an SB3 VecEnv or a view itself."""
     if hasattr(source, "robot_params") and hasattr(source, "nominal"):
@@ -431,6 +437,16 @@ class NSGA2Planner:
         q0 = np.zeros(self.nq) if qdot0 is None else np.asarray(qdot0, dtype=float)
         self._state = PlannerState(qdot_cmd=q0.copy(), base_total=q0[:6].copy(), episode=self._episode)
         return self._state
+
+    @property
+    def obstacle_centers(self) -> np.ndarray:
+        """(K, 3) centres of the obstacles the planner avoids, as :meth:`reset` read them (read-only)."""
+        return _read_only(self._centers)
+
+    @property
+    def obstacle_radii(self) -> np.ndarray:
+        """(K,) radii of those obstacles (0 for non-spheres; read-only)."""
+        return _read_only(self._radii)
 
     def _apply_paper_preset(self) -> None:
         """Switch every addition of :data:`PAPER_PRESET` off; one given a non-default, non-paper value

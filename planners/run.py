@@ -105,8 +105,8 @@ def run_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None
             "d_critical": scenario.d_critical,
             "d_safe": scenario.d_safe,
         },
-        obstacle_centers=planner._centers,
-        obstacle_radii=planner._radii,
+        obstacle_centers=planner.obstacle_centers,
+        obstacle_radii=planner.obstacle_radii,
         body_names=list(view.nominal.body_names),
         summary={
             "success": bool(info.get("is_success", False)),

@@ -497,7 +497,7 @@ class CFSREnv(gym.Env):
         for k, ob in enumerate(self.obstacles[: self.layout.max_obstacles]):
             idx = self.scene.object_names.index(ob.name)
             slots[k, :3] = ob.center_point
-            slots[k, 3] = self.scene._obj_radius[idx]
+            slots[k, 3] = self.scene.object_radius[idx]
         return slots
 
     def _get_obs(self):
