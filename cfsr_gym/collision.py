@@ -341,11 +341,6 @@ class DistanceReport:
     """Row of the EE body, or None."""
 
     @property
-    def min_clearance(self) -> np.ndarray:
-        """(n_bodies,) distance of each body to its closest object (m); inf without objects."""
-        return self.distance.min(axis=1, initial=np.inf)
-
-    @property
     def clearance_to_obstacles(self) -> np.ndarray:
         """(n_bodies,) distance of each body to its closest obstacle, the target excluded (m)."""
         cols = [k for k in range(len(self.object_names)) if k != self.target_column]
@@ -622,11 +617,6 @@ class CollisionScene:
         self.__dict__.update(state)
         self._T = np.array(self._T)
         self._build_fcl()
-
-    @property
-    def placements(self) -> dict[str, np.ndarray]:
-        """Current 4×4 placement of every robot body (copies)."""
-        return {n: self._T[i].copy() for i, n in enumerate(self.body_names)}
 
     @property
     def object_radius(self) -> np.ndarray:

@@ -80,5 +80,12 @@ def test_reach_client_env_starts_free_and_a_straight_approach_collides_with_the_
 @pytest.mark.parametrize("kw", [{"target_mesh": "cfsr_gym:client"}])
 def test_target_mesh_keyword_names_the_shipped_client(kw):
     env = gym.make("CFSR/Reach-v0", **kw)
-    assert env.unwrapped.target_mesh_path == str(client_path())
+    env.reset(seed=0)
+    scene = env.unwrapped.scene
+    target = scene.object_meshes[scene.object_names.index("target")]
+    shipped = trimesh.load(client_path(), force="mesh")
+    assert len(target.faces) == len(shipped.faces)
+    # the shipped mesh, moved so that its bounding-box centre is the target centre
+    np.testing.assert_allclose(target.extents, shipped.extents, atol=1e-9)
+    np.testing.assert_allclose(0.5 * (target.bounds[0] + target.bounds[1]), SC.target_center, atol=1e-9)
     env.close()

@@ -230,7 +230,7 @@ def test_q0_distances(robot, scene):
     assert not d.exact[base, col]
     assert np.isnan(d.nearest_points_body[base, col]).all()
     assert 0.2 <= d.distance[base, col] <= 0.65 + 1e-9
-    assert d.min_clearance[ee] == d.distance[ee, col]
+    assert d.distance.min(axis=1)[ee] == d.distance[ee, col]
     assert d.clearance_to_target[ee] == d.distance[ee, col]
     assert np.isinf(d.clearance_to_obstacles).all()
     assert d.overall_clearance() == pytest.approx(0.158, abs=1e-6)

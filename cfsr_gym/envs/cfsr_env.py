@@ -291,7 +291,6 @@ class CFSREnv(gym.Env):
             from cfsr_gym.client import client_path
 
             target_mesh = str(client_path())
-        self.target_mesh_path = target_mesh
         self._target_mesh = load_mesh(target_mesh) if target_mesh is not None else None
         self.success_threshold = float(success_threshold)
         self.success_speed = float(success_speed)
@@ -423,7 +422,7 @@ class CFSREnv(gym.Env):
         rng = self.np_random
         cfg = self.task_config
         for _attempt in range(200):
-            ep = task_mod.sample_episode(cfg, self.scenario0, self.robot_params, rng, n_joints=self.n_joints)
+            ep = task_mod.sample_episode(cfg, self.scenario0, rng, n_joints=self.n_joints)
             obstacles = list(self.user_obstacles) + ep.obstacles
             if cfg.random_obstacles:
                 start_ee = self.plant.ee_position(ep.q0)

@@ -113,7 +113,6 @@ class SceneRenderer:
         self.fig = plt.figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
         self.ax = self.fig.add_subplot(111, projection="3d")
         self.trail: list[np.ndarray] = []
-        self._static = None
         if human:
             plt.ion()
             self.fig.show()

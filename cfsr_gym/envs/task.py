@@ -240,7 +240,6 @@ class Episode:
 def sample_episode(
     config: TaskConfig,
     scenario: ScenarioParams,
-    robot: RobotParams,
     rng: np.random.Generator,
     n_joints: int = 6,
 ) -> Episode:
