@@ -4,7 +4,8 @@ Per agent step (paper Table 1, SPEC §8) the planner reads the observation (q, g
 :class:`~cfsr_gym.envs.observation.ObservationLayout`), builds a :class:`~planners.problem.StepProblem` for
 the current segment and runs pymoo's NSGA-II on ``qdot(t+1)``. The problem, its objectives, constraints,
 segment rules and every interpretation of the paper are documented in :mod:`planners.problem`. This
-module adds:
+module adds the mechanisms below; the measurements that chose their defaults and the variants tried and
+rejected are in ``docs/planner_design.md``.
 
 Choice (paper §3 "weighted objectives")
     One solution from the final non-dominated feasible set: objectives are normalised to [0, 1] over that
@@ -15,96 +16,63 @@ Choice (paper §3 "weighted objectives")
     With no feasible candidate pymoo's optimum is the least-infeasible one (smallest summed,
     tolerance-scaled violation); it is used and ``feasible=False`` / ``cv`` are recorded. In the
     collision-avoidance segment, where Table 1 drops the d-decrease constraint, the choice is made among
-    the feasible candidates of the final population that do decrease d, when there are any (our choice:
-    without it the f1/f6 compromise drifted away from a grasp point that itself lies in the warning zone,
-    ReachObstacle-v0: d 0.30 -> 0.39 m in 60 s).
+    the feasible candidates of the final population that do decrease d, when there are any
+    (``prefer_progress``, default on; our choice: without it the f1/f6 compromise drifts away from a grasp
+    point that lies in the warning zone).
 
 Fuel-aware choice (our addition, ``fuel_weight``, default 0.1)
-    Every change of the commanded base velocity costs thrust: the thrusters supply ``m_b |dv| + I_b |dw| /
-    l`` of impulse for it (:mod:`cfsr_gym.fuel`), and the choice among the Pareto set otherwise lands
-    anywhere in the ±eps1 box from step to step. The planner therefore adds a seventh objective ``f7 =
-    (m_b ||dv_cmd||_1 + I_b ||dw_cmd||_1 / l) / (I_sp g0)``, the fuel (kg) of the command change
-    ``qdot_cmd(t+1) - qdot_cmd(t)`` over the base channels (m_b = dry + full tank, uniform-cube I_b), and
-    weights it with ``fuel_weight`` in the choice (the other weights keep their ratios). It is the
-    *commanded* part in both tracking modes (``fuel_modes``): in DCT that is all the thrusters supply (the
-    coupling velocity is free); in DT the thrusters also cancel the reaction, which the planner does not
-    model, so DT still pays for the coupling. ``fuel_weight=0`` restores the paper's six objectives.
-    Measured on Reach-v0 (seed 0, all other defaults as they are): DT 0.0238 -> 0.0152 kg and 218 -> 264
-    steps, DCT 0.0227 -> 0.0111 kg and 218 -> 360 steps (docs/planner_results.md). Why DCT stays near DT
-    here: with a zero base command the arm's reaction costs DT only ~1e-3 kg over an episode's arm motion
-    (DCT ~1e-5 kg), so both modes are dominated by the commanded base motion, which the same planner
-    produces in both. Tried and rejected (DCT, seed 0): a separate smoothing of the base channels (alpha
-    0.05-0.1: fuel 0.008-0.010 kg but 380-540 steps); a per-step rate box on the base command of 2e-4 m/s
-    (fuel 5e-4 kg, but the base barely moves and the arm alone, held by the safety ceiling, stalls at ~35
-    mm in 600 steps); moving the base's share of the EE motion onto the arm (pseudo-inverse of the
-    generalised Jacobian) while 90 % of the progress is kept (obstacle-free segment nearly free, 1.7e-4
-    kg, but the safety ceiling on the arm blocks it where the base does the final approach).
+    A seventh objective ``f7 = (m_b ||dv_cmd||_1 + I_b ||dw_cmd||_1 / l) / (I_sp g0)``: the fuel (kg) the
+    thrusters spend on the change ``qdot_cmd(t+1) - qdot_cmd(t)`` of the base command (:mod:`cfsr_gym.fuel`;
+    m_b = dry + full tank, uniform-cube I_b), weighted with ``fuel_weight`` in the choice (the other weights
+    keep their ratios). It is the *commanded* part in both tracking modes (``fuel_modes``): in DCT that is
+    all the thrusters supply; in DT they also cancel the reaction, which the planner does not model. Why:
+    the Pareto choice otherwise jumps anywhere in the ±eps1 box from step to step, and every jump costs
+    thrust. ``fuel_weight=0`` restores the paper's six objectives.
 
 DCT that moves the base by the coupling (our reading of eq. 8b/12b, ``dct_base_cap``, ``dct_ceiling_floor``)
     In DCT the closed loop adds ``X_dot_coup = K theta_dot`` to the base reference, so the base drifts with
-    the arm's reaction at no thrust; what the thrusters pay for is the *commanded* base motion. With the
-    search box of the base command clipped to ``dct_base_cap`` (1e-3) of its limits the arm does the reach
-    and the base follows the coupling; the safety ceiling (12) then has to let the arm move, since its entry
-    speeds were sized for a base-and-arm approach: in DCT the arm's ceiling is floored at
-    ``dct_ceiling_floor`` (0.3) of the joint limits. Measured at nu = 1 mm (seed 0): Reach-v0 DCT 0.81 mm
-    in 367 steps with 3.4e-4 kg (DT 0.0143 kg: 2.4 %), ReachObstacle-v0 DCT 0.96 mm in 519 steps with
-    4.6e-4 kg (DT 0.0292 kg: 1.6 %); the paper's Table 2: DCT 7e-4-1.1e-3 kg. Tried: a cap of 2e-3 (4.3 %
-    on Reach-v0 with floor 0.2, but ReachObstacle-v0 then stops at 8.5 mm), floors 0.4-0.5 (faster, but
-    the larger reaction costs 6-9 % on Reach-v0), lifting the cap in the avoidance segment (12 %), no
-    floor (the arm alone, held by the ceiling, stalls 28-74 mm short).
+    the arm's reaction at no thrust; what the thrusters pay for is the *commanded* base motion. The search
+    box of the base command is therefore clipped to ``dct_base_cap`` (default 1e-3) of its limits, so the
+    arm does the reach and the base follows the coupling, and the arm's safety ceiling (12) is floored at
+    ``dct_ceiling_floor`` (default 0.3) of the joint limits, since its entry speeds were sized for a
+    base-and-arm approach and would stall the arm alone.
 
-Keep-out margin (our addition, ``keepout_margin`` = 3 mm)
-    The keep-out rows (10) hold at the one-step first-order prediction; the tracked motion lands a few mm
-    closer (ReachObstacle-v0 DCT touched 99.7 mm with no margin). The margin plans to 103 mm.
+Keep-out margin (our addition, ``keepout_margin``, default 3 mm)
+    The keep-out rows (10) are planned this much beyond d_critical: they hold at the one-step first-order
+    prediction, and the tracked motion lands a few mm closer.
 
-Approach funnel (our addition, ``align_funnel``)
+Approach funnel (our addition, ``align_funnel``, default on)
     Two constraint rows in every segment (:meth:`planners.problem.StepEvaluator.funnel_excess`): the
     tilt of the EE link from e_p stays below 15°, and the angle of r_d from e_p below a bound that shrinks
-    linearly with d from sigma = 60° at ``d >= 0.3 m`` to 30° at the grasp point (at 30° and a 15° tilt
-    the 4 cm-radius tip disc clears the face down to ~1.2 cm and then lands within the grasp radius).
-    Once more than 0.02 rad (1.1°) outside a bound, the excess may not grow (the tolerance because the
-    start of Reach-v0 lies on the cone bound while the rate rows ramp the velocity up; an allowed growth
-    of 1 mrad per step instead leaked: the tilt crept from 25° to 49° on RandomReachObstacle-v0 seed 4).
-    Without the funnel a start outside the 60° cone (RandomReach-v0 seed 0) arrived along the cone's edge
-    with the EE link tilted ~74°, and the link hit the face 1–5 cm from r_ef. A tilt bound that shrinks
-    with d (30° -> 10°) was tried first: the tilt overshoots it early and the bound then paces the whole
-    safety segment (Reach-v0 DT 360 steps vs 268, ReachObstacle-v0 DT 459 vs 347). ``align_funnel=None``
+    linearly with d from sigma = 60° at ``d >= 0.3 m`` to 30° at the grasp point. Once more than 0.02 rad
+    (1.1°) outside a bound, the excess may not grow. Why: without it a start outside the cone arrives along
+    the cone's edge with the EE link tilted, and the link hits the grasp face. ``align_funnel=None``
     disables it; ``(d_funnel, tilt_near, tilt_far, cone_near)`` sets the bounds.
 
 Smoothing (paper §2.4, exponential smoothing)
     ``qdot_cmd(t+1) = alpha qdot_sel + (1 - alpha) qdot_cmd(t)``, ``alpha = smoothing`` (default 0.3; 1
-    disables it), then clipped to the step's search box. alpha = 0.3 was chosen on Reach-v0 /
-    ReachObstacle-v0 (DT and DCT): it halves the fuel of alpha = 0.7 (the choice among the Pareto set
-    jitters from step to step, and every base-velocity jitter costs thrust) at ~15 % more steps. The
-    convex combination keeps the rate constraints; if it is *more* infeasible than the selected solution
-    (e.g. it loses the d-decrease), the first of the blends ``x_smooth + lam (x_sel - x_smooth)``,
-    ``lam = 0.1, 0.2, ..., 1``, that is not is sent (``smoothed=False`` in the diagnostics). Sending
-    ``x_sel`` itself, as before, was a full jump back to the selection: on Reach-v0 DCT those 18 % of the
-    safety-segment steps burnt 65 % of its fuel. (The safety box now uses the ceiling at the nearest
-    d(t+1) the progress row allows, so the ceiling rows no longer break the smoothing; see
-    :mod:`planners.problem`.)
+    disables it), then clipped to the step's search box; 0.3 damps the step-to-step jitter of the Pareto
+    choice, which costs thrust, at a few more steps. The convex combination keeps the rate constraints; if
+    it is *more* infeasible than the selected solution (e.g. it loses the d-decrease), the first of the
+    blends ``x_smooth + lam (x_sel - x_smooth)``, ``lam = 0.1, 0.2, ..., 1``, that is not is sent
+    (``smoothing_fallback``, default on; ``smoothed=False`` in the diagnostics), rather than a full jump
+    back to the selection.
 
 Safety-segment rate bound (our addition, ``safety_rate="auto"``)
-    Table 1 drops the rate rows (8) in the safety segment; then the chosen base velocity jumps by up to
-    ~0.009 m/s per step, and with the env's cosine reference blend that asks 219 kg for ~30 N, three
-    times the 10 N thrust limit (measured: saturated thrust spikes, ~40 % of the episode's fuel). A step of
-    ``10 N / 219 kg * 0.1 s / (pi/2) = 0.0029 m/s`` is what the thrusters can follow, so the safety
-    segment keeps ``|r_T_dot(t+1) - r_T_dot(t)| <= eps1`` and ``<= eps2`` for the attitude and joint
-    rates (eps2 lets the ceiling fall fast enough). Measured on Reach-v0 DT (seed 0): peak thrust
-    10 N (saturated) -> 2.2 N; fuel 0.021 -> 0.029 kg and 141 -> 151 steps, i.e. it buys a reference the
-    thrusters can follow with a little fuel. ``safety_rate=None`` restores Table 1.
+    Table 1 drops the rate rows (8) in the safety segment; the planner keeps
+    ``|r_T_dot(t+1) - r_T_dot(t)| <= eps1`` and ``<= eps2`` for the attitude and joint rates there (eps2
+    lets the ceiling fall fast enough). Why: without them the base velocity jumps by up to ~0.009 m/s per
+    step, which asks about three times the 10 N thrust limit of the reference; ~0.0029 m/s is what the
+    thrusters can follow. ``safety_rate=None`` restores Table 1.
 
-Warm start (our improvement)
+Warm start (our improvement, ``warm_start``, default on)
     The initial population of step t+1 is the previous step's final non-dominated set, mapped to the same
-    relative place in the new search box (the box moves with the command every step; clipping the old
-    points into it piles them up on its faces and made the warm start *worse* than a uniform start), the
-    previous command, Gaussian jitter around it (sigma = a quarter of the box width) and at least
-    ``random_fraction`` uniform samples. ``warm_start=False`` gives a uniform initialisation. Measured on
-    the Reach-v0 DT episode (151 steps, the same per-step problems solved both ways for 20 generations):
-    the best feasible f1 after 1 warm generation is 45 µm above the best found, vs 192 µm cold (84 µm
-    after 10 cold generations); reaching within 10 µm of it takes 7.5 generations warm vs > 20 cold.
-    The run stops after ``n_gen`` generations or earlier, once at least ``min_gen`` have run, a feasible
-    candidate exists and the best feasible f1 improved by less than ``f1_tol`` over the last ``patience``
+    relative place in the new search box (the box moves with the command every step), the previous
+    command, Gaussian jitter around it (sigma = a quarter of the box width) and at least
+    ``random_fraction`` (default 0.25) uniform samples; it reaches a given f1 in far fewer generations than
+    a uniform start. ``warm_start=False`` gives a uniform initialisation. The run stops after ``n_gen``
+    (default 10) generations or earlier, once at least ``min_gen`` (2) have run, a feasible candidate
+    exists and the best feasible f1 improved by less than ``f1_tol`` (1e-6) over the last ``patience`` (2)
     generations.
 
 Presets
@@ -113,10 +81,7 @@ Presets
     (10) in collision avoidance, ceiling (12) and progress (13)-(14) in safety) and plain exponential
     smoothing; every addition above (f7, the funnel, the safety-rate rows, prefer-progress, the
     smoothing fallback) and the limit, tool-clearance and safety-segment keep-out rows of
-    :mod:`planners.problem` are off. ``preset="default"`` keeps them. Measured with ``cfsr-plan
-    --compare-tracking`` at nu = 1 mm on Reach-v0 (seed 0): paper DT 0.34 mm in 149 steps, 0.0230 kg, DCT
-    0.91 mm in 139 steps, 0.0225 kg; default DT 0.98 mm in 246 steps, 0.0142 kg, DCT 0.81 mm in 367
-    steps, 3.4e-4 kg (docs/planner_results.md).
+    :mod:`planners.problem` are off. ``preset="default"`` keeps them.
 
 Determinism
     Each step's pymoo seed and initial-population draws come from ``SeedSequence((seed, episode, step))``,
