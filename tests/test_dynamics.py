@@ -183,11 +183,54 @@ def test_coupling_wrench_is_base_reaction(robot: RobotModel) -> None:
     np.testing.assert_allclose(f, -(d[:6, 6:] @ thdd + robot.nonlinear_effects(q, v)[:6]), atol=1e-10)
 
 
-def test_manipulability_positive_at_zero_pose(robot: RobotModel) -> None:
-    m = robot.manipulability(Q0)
-    assert 0.0 < m < 10.0
-    j = robot.ee_jacobian(Q0)[:, 3:]
-    assert m == pytest.approx(np.sqrt(np.linalg.det(j @ j.T)))
+def _fd_ee_jacobian(robot: RobotModel, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """6×nq EE Jacobian ``[r_e_dot; omega_e]`` by central differences of the forward kinematics alone
+    (nq = nv and qdot = dq/dt, conventions): omega from ``dR R^T``."""
+
+    def pose(qq):
+        robot.forward(qq)
+        tf = robot.data.oMf[robot.ee_frame]
+        return tf.translation.copy(), tf.rotation.copy()
+
+    jac = np.zeros((6, robot.nq))
+    for k in range(robot.nq):
+        dq = np.zeros(robot.nq)
+        dq[k] = h
+        (p1, r1), (p0, r0) = pose(q + dq), pose(q - dq)
+        s = (r1 - r0) / (2 * h) @ pose(q)[1].T
+        jac[:3, k] = (p1 - p0) / (2 * h)
+        jac[3:, k] = [s[2, 1], s[0, 2], s[1, 0]]
+    return jac
+
+
+def test_manipulability_from_forward_kinematics(robot: RobotModel) -> None:
+    """Paper eq. (3) on a Jacobian differentiated from the FK, not on the model's analytic one."""
+    rng = np.random.default_rng(11)
+    for q in (Q0, random_q(rng), random_q(rng)):
+        j_rot = _fd_ee_jacobian(robot, q)[:, 3:]
+        expected = np.sqrt(np.linalg.det(j_rot @ j_rot.T))
+        assert 0.0 < expected < 10.0
+        assert robot.manipulability(q) == pytest.approx(expected, rel=1e-6)
+        # M depends on the arm and the base attitude, not on where the base is nor on its yaw (R_z first).
+        moved = q.copy()
+        moved[:3] += [0.7, -1.3, 0.4]
+        moved[3] += 0.9
+        assert robot.manipulability(moved) == pytest.approx(robot.manipulability(q), rel=1e-9)
+
+
+def test_manipulability_vanishes_at_the_wrist_singularity(robot: RobotModel) -> None:
+    """theta2 = theta4 = pi/2 (theta5 = 0) puts the axes of joints 4 and 6 on one line through the EE:
+    their Jacobian columns coincide, J_rot drops to rank 5 and M to 0; leaving the pose restores M."""
+    q = Q0.copy()
+    q[6:] = [0.0, np.pi / 2, 0.0, np.pi / 2, 0.0, 0.0]
+    jac = _fd_ee_jacobian(robot, q)
+    np.testing.assert_allclose(jac[:, 9], jac[:, 11], atol=1e-8)
+    assert np.linalg.matrix_rank(jac[:, 3:], tol=1e-6) == 5
+    assert robot.manipulability(q) < 1e-7
+    for k, delta in ((7, 0.1), (9, 0.1), (10, 0.3)):  # theta2, theta4 off pi/2, theta5 off 0
+        off = q.copy()
+        off[k] += delta
+        assert robot.manipulability(off) > 1e-3
 
 
 def test_batched_kinematics_equal_single(robot: RobotModel) -> None:
