@@ -332,12 +332,16 @@ def test_reach_v0_decreases_d_in_the_obstacle_free_segment_and_succeeds():
     assert ds[0] == pytest.approx(D0, abs=1e-4)
     assert info["is_success"] and not info["is_collision"]
     assert info["d"] < 0.005 and len(segs) < 300
-    times = np.array([h.time_s for h in planner.history])
     # Table 1's rows hold in the obstacle-free segment; only our approach funnel may be exceeded (the
     # paper start lies on its cone bound and the rate rows ramp the velocity up slowly).
     for h in planner.history[: len(free)]:
         assert set(h.violated) <= {"funnel_tilt", "funnel_cone"}, h.violated
-    assert times.mean() < 0.1
+    # The cost of a step, in evaluations rather than wall time (that is BENCHMARKS.md's): one population
+    # per generation, min_gen..n_gen generations, and the early stop ends most steps well before n_gen.
+    gens = np.array([h.n_gen for h in planner.history])
+    assert all(h.n_evals == planner.pop_size * h.n_gen for h in planner.history)
+    assert gens.min() >= planner.min_gen and gens.max() <= planner.n_gen
+    assert gens.mean() < 0.5 * planner.n_gen
 
 
 def test_cli_writes_log_and_figures(tmp_path):
