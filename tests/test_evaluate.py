@@ -11,7 +11,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import read_csv
+from conftest import assert_png_drawn, read_csv
 
 import cfsr_gym  # noqa: F401
 from training import evaluate as ev
@@ -94,7 +94,7 @@ def test_outputs_exist_and_match_the_logs(eval_run):
         assert cell["min clear (m)"] == f"{min(log.min_clearance):.3f}"
         assert cell["ms/step p95"] == f"{np.percentile(1e3 * np.asarray(log.compute_s), 95):.2f}"
     for name in ("success_5mm.png", "fuel.png"):
-        assert (eval_run / "plots" / name).stat().st_size > 5000
+        assert_png_drawn(eval_run / "plots" / name)
     pngs = sorted(p.name for p in (eval_run / "plots").glob("*.png"))
     assert sum(p.startswith("d_vs_time__") for p in pngs) == 2
     assert sum(p.startswith("ee_path__") for p in pngs) == 2

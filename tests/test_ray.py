@@ -12,7 +12,7 @@ import time
 
 import pytest
 import yaml
-from conftest import read_csv
+from conftest import assert_png_drawn, read_csv
 
 from training import evaluate as ev
 from training import sweep
@@ -210,5 +210,5 @@ def test_sweep_of_two_trials_on_ray(ray_local, tmp_path, capsys):
     assert "![learning curves](learning_curves.png)" in md and "| steps trained | wall-clock (s) |" in md
     assert "| ppo_seed0 | ppo | 0 | — | 256 |" in md and "| ppo_seed1 | ppo | 1 | — | 256 |" in md
     assert "Failed trials" not in md and md.count("cfsr-train --algo ppo") == 2
-    assert (out / "learning_curves.png").stat().st_size > 10_000
+    assert_png_drawn(out / "learning_curves.png")
     assert "2 trials on CFSR/RandomReach-v0 as Ray tasks" in capsys.readouterr().out

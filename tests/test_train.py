@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import read_csv
+from conftest import assert_png_drawn, read_csv
 
 from training import train as train_mod
 from training.callbacks import CURVE_FIELDS
@@ -108,8 +108,9 @@ def test_cfsr_train_is_zoo_with_our_defaults(sac_run):
     assert Path(args["conf_file"]).name == "sac.yml"
     curve = read_csv(sac_run / "reach_curve.csv")
     assert [int(r["timesteps"]) for r in curve] == [1, 151, 301]
-    for r in curve:
-        assert 0.0 <= float(r["success_5cm"]) <= 1.0 and float(r["final_d_mean_m"]) > 0.0
+    for r in curve:  # one validation episode per row: its success is its final distance below 5 cm
+        assert r["n"] == "1" and float(r["final_d_mean_m"]) > 0.0
+        assert float(r["success_5cm"]) == float(float(r["final_d_mean_m"]) < 0.05)
 
 
 def test_short_episodes_through_zoo_env_wrapper(sac_run):
@@ -224,7 +225,7 @@ def test_learning_curve_plot(sac_run, tmp_path):
     assert agg["timesteps"].tolist() == [1.0, 151.0, 301.0] and int(agg["n_seeds"]) == 2
     np.testing.assert_allclose(agg["success_5cm_min"], agg["success_5cm_max"])
     png = plot_reach_curves({"sac": [csv_path]}, tmp_path / "curve.png", title="t")
-    assert png.stat().st_size > 10_000
+    assert_png_drawn(png)
 
 
 def test_curves_of_different_steps_are_interpolated(tmp_path):
