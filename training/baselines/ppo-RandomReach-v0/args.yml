@@ -20,7 +20,7 @@
   - - hyperparams
     - null
   - - log_folder
-    - /work/runs/s3/logs
+    - /work/runs/final2/logs
   - - log_interval
     - -1
   - - max_total_trials
@@ -34,7 +34,7 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - 700000
+    - -1
   - - n_trials
     - 500
   - - no_optim_plots
@@ -56,7 +56,7 @@
   - - save_replay_buffer
     - false
   - - seed
-    - 0
+    - 2
   - - storage
     - null
   - - study_name
