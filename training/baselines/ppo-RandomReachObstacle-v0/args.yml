@@ -18,12 +18,9 @@
   - - gym_packages
     - - cfsr_gym
   - - hyperparams
-    - callback:
-      - training.callbacks.ReachCurveCallback:
-          eval_freq: 25000
-          n_episodes: 10
+    - null
   - - log_folder
-    - /work/runs/s3/logs_obs
+    - /work/runs/obs0/logs
   - - log_interval
     - -1
   - - max_total_trials
@@ -37,7 +34,7 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - 300000
+    - -1
   - - n_trials
     - 500
   - - no_optim_plots
@@ -69,7 +66,7 @@
   - - track
     - false
   - - trained_agent
-    - /work/runs/s3/init_obs/model.zip
+    - ''
   - - trial_id
     - null
   - - truncate_last_trajectory

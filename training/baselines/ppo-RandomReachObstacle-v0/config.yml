@@ -3,7 +3,7 @@
     - 256
   - - callback
     - - training.callbacks.ReachCurveCallback:
-          eval_freq: 25000
+          eval_freq: 50000
           n_episodes: 10
   - - clip_range
     - 0.2
@@ -14,7 +14,7 @@
   - - gamma
     - 0.99
   - - learning_rate
-    - 0.0003
+    - lin_3e-4
   - - max_grad_norm
     - 0.5
   - - n_envs
@@ -24,7 +24,7 @@
   - - n_steps
     - 512
   - - n_timesteps
-    - 1000000.0
+    - 600000.0
   - - normalize
     - '{''norm_obs'': True, ''norm_reward'': True}'
   - - policy
