@@ -18,9 +18,12 @@
   - - gym_packages
     - - cfsr_gym
   - - hyperparams
-    - null
+    - callback:
+      - training.callbacks.ReachCurveCallback:
+          eval_freq: 25000
+          n_episodes: 10
   - - log_folder
-    - /work/runs/obs0/logs
+    - /work/runs/obs2/logs
   - - log_interval
     - -1
   - - max_total_trials
@@ -34,7 +37,7 @@
   - - n_startup_trials
     - 10
   - - n_timesteps
-    - -1
+    - 250000
   - - n_trials
     - 500
   - - no_optim_plots
@@ -66,7 +69,7 @@
   - - track
     - false
   - - trained_agent
-    - ''
+    - /work/runs/init_obs2/model.zip
   - - trial_id
     - null
   - - truncate_last_trajectory

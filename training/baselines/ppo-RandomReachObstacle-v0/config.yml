@@ -3,7 +3,7 @@
     - 256
   - - callback
     - - training.callbacks.ReachCurveCallback:
-          eval_freq: 50000
+          eval_freq: 25000
           n_episodes: 10
   - - clip_range
     - 0.2
