@@ -23,6 +23,7 @@ Coupling (paper §2.2.1, SPEC §4): with ``X = [r_T, phi]`` and the block split
 from __future__ import annotations
 
 import copy
+import functools
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,6 +64,17 @@ class BodyShape:
     size: tuple[float, ...]
     mesh: object = field(default=None, compare=False, repr=False)
     source: str = ""
+
+    @functools.cached_property
+    def bounding_radius(self) -> float:
+        """Radius (m) of a sphere about the geometry-frame origin that holds the body (computed once)."""
+        if self.kind == "sphere":
+            return float(self.size[0])
+        if self.kind == "cylinder":
+            return float(np.hypot(self.size[0], 0.5 * self.size[1]))
+        if self.kind == "box":
+            return float(0.5 * np.linalg.norm(self.size))
+        return float(np.max(np.linalg.norm(self.mesh.vertices, axis=1)))
 
     def __post_init__(self) -> None:
         if self.kind not in BODY_KINDS:

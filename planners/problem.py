@@ -155,7 +155,7 @@ def primitive_distances(
         rel = c[None, :, :] - pos[:, None, :]  # (N, K, 3)
         shape = shapes[name]
         if shape.kind in ("sphere", "mesh"):  # a bounding sphere about the geometry frame (conservative)
-            out[:, b] = np.linalg.norm(rel, axis=-1) - _bounding_radius(shape) - r[None, :]
+            out[:, b] = np.linalg.norm(rel, axis=-1) - shape.bounding_radius - r[None, :]
             continue
         if shape.kind == "box":
             local = np.einsum("nji,nkj->nki", rot, rel)  # R^T rel
@@ -170,13 +170,6 @@ def primitive_distances(
             closest = pos[:, None, :] + along[..., None] * axis[:, None, :]
             out[:, b] = np.linalg.norm(c[None] - closest, axis=-1) - radius - r[None, :]
     return out
-
-
-def _bounding_radius(shape) -> float:
-    """Radius (m) of a sphere about the geometry-frame origin that holds a sphere or mesh body."""
-    if shape.kind == "sphere":
-        return float(shape.size[0])
-    return float(np.max(np.linalg.norm(shape.mesh.vertices, axis=1)))
 
 
 # ------------------------------------------------------------------------------------------ context
@@ -385,9 +378,8 @@ class StepEvaluator:
         f = 1.0 / (1.0 + sc.nu * s**2)
         entry = np.zeros(self.nq) if ctx.qdot_entry is None else np.abs(ctx.qdot_entry)
         floor = self.ceiling_floor * self.vmax
-        if ctx.tracking == "DCT" and self.dct_ceiling_floor > 0:
-            floor = np.maximum(floor, self.dct_ceiling_floor * self.vmax)
-            floor[:6] = self.ceiling_floor * self.vmax[:6]  # the arm's floor: it does the approach in DCT
+        if ctx.tracking == "DCT" and self.dct_ceiling_floor > 0:  # the arm makes the approach in DCT
+            floor[6:] = np.maximum(floor[6:], self.dct_ceiling_floor * self.vmax[6:])
         return np.maximum(np.asarray(f)[..., None] * entry, floor) + sc.eps2
 
     def funnel_excess(self, fk: KinematicsBatch, goal: np.ndarray) -> np.ndarray:
