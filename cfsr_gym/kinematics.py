@@ -9,6 +9,7 @@ Pinocchio configuration by configuration. Conventions: :mod:`cfsr_gym.convention
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -170,3 +171,85 @@ class BatchKinematics:
         j_rot = self.ee_jacobian(q, fk)[:, :, 3:]
         det = np.linalg.det(j_rot @ np.swapaxes(j_rot, 1, 2))
         return np.sqrt(np.maximum(det, 0.0))
+
+    def grasp_posture(
+        self,
+        q0: np.ndarray,
+        point: np.ndarray,
+        axis: np.ndarray,
+        weights: np.ndarray | None = None,
+        tilt: float = np.radians(1.0),
+    ) -> np.ndarray | None:
+        """The configuration nearest ``q0`` that puts the end effector at ``point`` with its link along
+        ``axis`` (within ``tilt`` rad): ``min sum w (q - q0)^2`` s.t. ``r_e(q) = point``,
+        ``z_ee(q) . axis >= cos(tilt)`` (scipy SLSQP from q0; the position rows use the analytic
+        Jacobian). ``weights`` default: 1 on the base's 6 coordinates, 0.3 on the joints.
+
+        Returns:
+            q (nq,), or None where SLSQP does not converge to the point within 0.1 mm.
+        """
+        from scipy.optimize import minimize  # only the env's goal-pose check needs it
+
+        q0 = np.asarray(q0, dtype=float).reshape(self.nq)
+        point = np.asarray(point, dtype=float).reshape(3)
+        axis = np.asarray(axis, dtype=float).reshape(3)
+        w = np.r_[np.ones(6), np.full(self.n_joints, 0.3)] if weights is None else np.asarray(weights, float)
+        ee_body = self.robot.ee_body
+
+        def position(q):
+            return self.ee_position(q[None])[0] - point
+
+        def position_jac(q):
+            return self.ee_jacobian(q[None])[0, :3]
+
+        def alignment(q):
+            return np.array([self.forward(q[None]).body_placements[ee_body][0, :3, 2] @ axis - np.cos(tilt)])
+
+        res = minimize(
+            lambda q: float(np.sum(w * (q - q0) ** 2)),
+            q0,
+            jac=lambda q: 2.0 * w * (q - q0),
+            method="SLSQP",
+            constraints=[
+                {"type": "eq", "fun": position, "jac": position_jac},
+                {"type": "ineq", "fun": alignment},
+            ],
+            options={"maxiter": 200, "ftol": 1e-10},
+        )
+        q = np.asarray(res.x, dtype=float)
+        return q if np.linalg.norm(position(q)) < 1e-4 and alignment(q)[0] >= -1e-6 else None
+
+
+def primitive_distances(
+    fk: KinematicsBatch, shapes: dict, centers: np.ndarray, radii: np.ndarray, body_names: Sequence[str]
+) -> np.ndarray:
+    """Analytic surface distances: base box / link capsules to obstacle bounding spheres, (N, B, K) (m).
+
+    A cylinder link is treated as the capsule around it (segment along its geometry z, the cylinder's
+    radius), which is exact on its side and conservative at its flat ends.
+    """
+    c = np.asarray(centers, dtype=float).reshape(-1, 3)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    n = fk.q.shape[0]
+    out = np.empty((n, len(body_names), len(c)))
+    for b, name in enumerate(body_names):
+        t = fk.body_placements[name]
+        rot, pos = t[:, :3, :3], t[:, :3, 3]
+        rel = c[None, :, :] - pos[:, None, :]  # (N, K, 3)
+        shape = shapes[name]
+        if shape.kind in ("sphere", "mesh"):  # a bounding sphere about the geometry frame (conservative)
+            out[:, b] = np.linalg.norm(rel, axis=-1) - shape.bounding_radius - r[None, :]
+            continue
+        if shape.kind == "box":
+            local = np.einsum("nji,nkj->nki", rot, rel)  # R^T rel
+            half = np.asarray(shape.size, dtype=float) / 2.0
+            excess = np.maximum(np.abs(local) - half, 0.0)
+            inside = np.minimum(np.max(np.abs(local) - half, axis=-1), 0.0)
+            out[:, b] = np.linalg.norm(excess, axis=-1) + inside - r[None, :]
+        else:
+            radius, length = shape.size
+            axis = rot[:, :, 2]  # (N, 3)
+            along = np.clip(np.einsum("nkj,nj->nk", rel, axis), -length / 2, length / 2)
+            closest = pos[:, None, :] + along[..., None] * axis[:, None, :]
+            out[:, b] = np.linalg.norm(c[None] - closest, axis=-1) - radius - r[None, :]
+    return out

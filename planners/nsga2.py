@@ -134,6 +134,7 @@ PAPER_PRESET: dict[str, Any] = {
     "dct_base_cap": None,
     "dct_ceiling_floor": 0.0,
     "keepout_margin": 0.0,
+    "detour": False,
 }
 PRESETS = ("default", "paper")
 #: Blend factors from the smoothed command (0) to the selected one (1) tried when smoothing breaks a row.
@@ -281,6 +282,8 @@ class NSGA2Planner:
         tool_clearance: bool = True,
         safety_keepout: bool = True,
         smoothing_fallback: bool = True,
+        detour: bool = True,
+        detour_pad: float = 0.01,
         preset: str = "default",
     ) -> None:
         if preset not in PRESETS:
@@ -326,6 +329,8 @@ class NSGA2Planner:
         self.tool_clearance = bool(tool_clearance)
         self.safety_keepout = bool(safety_keepout)
         self.smoothing_fallback = bool(smoothing_fallback)
+        self.detour = bool(detour)
+        self.detour_pad = float(detour_pad)
         if preset == "paper":
             self._apply_paper_preset()
         self.history: list[StepDiagnostics] = []
@@ -397,6 +402,8 @@ class NSGA2Planner:
             limit_rows=self.limit_rows,
             tool_clearance=self.tool_clearance,
             safety_keepout=self.safety_keepout,
+            detour_spheres=self._detour_spheres(v),
+            detour_pad=self.detour_pad,
         )
         self._episode += 1
         q0 = np.zeros(self.nq) if qdot0 is None else np.asarray(qdot0, dtype=float)
@@ -447,6 +454,16 @@ class NSGA2Planner:
             )
         return np.broadcast_to(rate, (self.nq,))
 
+    def _detour_spheres(self, view: Any) -> tuple[np.ndarray, np.ndarray] | None:
+        """Bounding spheres (centres, radii) of the obstacles f1 goes round; None without a detour."""
+        if not (self.detour and self.avoid_obstacles and self._n_obstacles > 0):
+            return None
+        obstacles = list(getattr(view, "obstacles", None) or [])
+        if not obstacles:  # only the observation's slots: centre and bounding radius
+            return self._centers.copy(), self._radii.copy()
+        spheres = [_bounding_sphere(o) for o in obstacles]
+        return np.array([c for c, _ in spheres]).reshape(-1, 3), np.array([r for _, r in spheres])
+
     def _make_distance_fn(self, scene):
         mode = self.distance_mode
         if mode == "mesh":
@@ -480,6 +497,7 @@ class NSGA2Planner:
                 state.qdot_entry = np.abs(np.concatenate([state.base_total, state.qdot_cmd[6:]]))
         else:
             state.qdot_entry = None
+        d_path = float(self.evaluator.path_length(fk.ee_pos, goal)[0]) if self.evaluator.detour else None
         coupling = self.nominal.coupling_matrix(q) if self.tracking == "DCT" else None
         excess = tuple(self.evaluator.funnel_excess(fk, goal)[0]) if self.align_funnel else (0.0, 0.0)
         return StepContext.make(
@@ -495,6 +513,7 @@ class NSGA2Planner:
             qdot_entry=state.qdot_entry,
             tracking=self.tracking,
             funnel_excess=excess,
+            d_path=d_path,
         )
 
     def initial_population(self, problem: StepProblem, state: PlannerState, rng: np.random.Generator):
@@ -536,7 +555,7 @@ class NSGA2Planner:
         """
         feas = pop.get("CV")[:, 0] <= 0
         Xp, Fp = pop.get("X")[feas], pop.get("F")[feas]
-        closer = Fp[:, 0] < ctx.d
+        closer = Fp[:, 0] < ctx.progress_reference
         if not closer.any():
             return X, F
         Xc, Fc = Xp[closer], Fp[closer]
@@ -668,6 +687,15 @@ class NSGA2Planner:
         action, _ = self.plan(fields["q"], goal, state)
         self._state = state
         return (action[None] if batched else action), state
+
+
+def _bounding_sphere(o: Any) -> tuple[np.ndarray, float]:
+    """Centre and radius (m) of a sphere holding obstacle ``o`` (its own for a sphere)."""
+    center = _center(o)
+    radius = getattr(o, "radius", None)
+    if radius is None:
+        radius = float(np.max(np.linalg.norm(o.world_mesh().vertices - center[None], axis=1)))
+    return center, float(radius)
 
 
 def _center(o: Any) -> np.ndarray:

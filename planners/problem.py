@@ -17,7 +17,9 @@ Prediction
 
 Objectives (all minimised)
     ========  ====================================================================================
-    f1        ``||r_ef - r_e(t+1)||`` (m), eq. (2).
+    f1        ``||r_ef - r_e(t+1)||`` (m), eq. (2); with ``detour_spheres`` (**our addition**) the length
+              of the shortest path from r_e(t+1) to r_ef round the inflated keep-out spheres
+              (:mod:`planners.detour`), which has no local minimum beside an obstacle.
     f2        ``1 / (1 + M(t+1))``, ``M = sqrt(det(J_rot J_rot^T))``, J_rot the 6×9 EE Jacobian over
               ``[phi, theta]``, eq. (3).
     f3        ``1 / (1 + ||m||)``, eq. (4) reinterpreted (**our choice**): the paper's literal
@@ -41,7 +43,8 @@ violation that pymoo sums and that picks the least-infeasible solution compares 
 * **obstacle-free** (segment 0): rate (8a)/(8b), 6 rows ``(|X_dot_tot(t+1) - X_dot_tot(t)| - eps1)/eps1``
   with ``X_dot_tot = X_dot`` (DT) or ``X_dot + X_dot_coup`` (DCT); (8c), n rows for theta_dot;
   ``||r_T(t+1) - target_center|| > d_impact`` (SPEC §2.2: the paper's frame is at the target CoM);
-  ``d(t+1) - d(t) < 0`` (SPEC §8: Table 1's sign contradicts its own text); the approach angle (9) as
+  ``d(t+1) - d(t) < 0`` (SPEC §8: Table 1's sign contradicts its own text; f1's path length with a
+  detour); the approach angle (9) as
   ``cos(sigma) ||r_d|| - r_d . e_p <= tol`` (angle between r_d = r_ef - r_e(t+1) and e_p at most sigma,
   SPEC §8; smooth and free of the cross-product's sign ambiguity; ``tol = angle_tolerance`` = 1 mm because
   the angle is undefined as r_d -> 0); joint and attitude limits ``|q_i(t+1)| <= q_max_i``, 3 + n rows
@@ -91,7 +94,7 @@ distance (base as its box, links as capsules around their cylinders, obstacles a
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,8 +102,9 @@ from pymoo.core.problem import Problem
 
 from cfsr_gym.conventions import G0
 from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
-from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch
+from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch, primitive_distances
 from cfsr_gym.params import RobotParams, ScenarioParams
+from planners.detour import detour_length
 
 SEGMENT_NAMES = {
     SEGMENT_FREE: "obstacle-free",
@@ -137,41 +141,6 @@ def com_distances(fk: KinematicsBatch, centers: np.ndarray, radii: np.ndarray) -
     return d - np.asarray(radii, dtype=float).reshape(-1)[None, None, :]
 
 
-def primitive_distances(
-    fk: KinematicsBatch, shapes: dict, centers: np.ndarray, radii: np.ndarray, body_names: Sequence[str]
-) -> np.ndarray:
-    """Analytic surface distances: base box / link capsules to obstacle bounding spheres, (N, B, K) (m).
-
-    A cylinder link is treated as the capsule around it (segment along its geometry z, the cylinder's
-    radius), which is exact on its side and conservative at its flat ends.
-    """
-    c = np.asarray(centers, dtype=float).reshape(-1, 3)
-    r = np.asarray(radii, dtype=float).reshape(-1)
-    n = fk.q.shape[0]
-    out = np.empty((n, len(body_names), len(c)))
-    for b, name in enumerate(body_names):
-        t = fk.body_placements[name]
-        rot, pos = t[:, :3, :3], t[:, :3, 3]
-        rel = c[None, :, :] - pos[:, None, :]  # (N, K, 3)
-        shape = shapes[name]
-        if shape.kind in ("sphere", "mesh"):  # a bounding sphere about the geometry frame (conservative)
-            out[:, b] = np.linalg.norm(rel, axis=-1) - shape.bounding_radius - r[None, :]
-            continue
-        if shape.kind == "box":
-            local = np.einsum("nji,nkj->nki", rot, rel)  # R^T rel
-            half = np.asarray(shape.size, dtype=float) / 2.0
-            excess = np.maximum(np.abs(local) - half, 0.0)
-            inside = np.minimum(np.max(np.abs(local) - half, axis=-1), 0.0)
-            out[:, b] = np.linalg.norm(excess, axis=-1) + inside - r[None, :]
-        else:
-            radius, length = shape.size
-            axis = rot[:, :, 2]  # (N, 3)
-            along = np.clip(np.einsum("nkj,nj->nk", rel, axis), -length / 2, length / 2)
-            closest = pos[:, None, :] + along[..., None] * axis[:, None, :]
-            out[:, b] = np.linalg.norm(c[None] - closest, axis=-1) - radius - r[None, :]
-    return out
-
-
 # ------------------------------------------------------------------------------------------ context
 @dataclass(frozen=True)
 class StepContext:
@@ -201,6 +170,14 @@ class StepContext:
     """"DT" or "DCT" (paper eq. 8a/8b, 12a/12b)."""
     funnel_excess: tuple[float, float] = (0.0, 0.0)
     """Approach-funnel excesses at q(t) (rad; :meth:`StepEvaluator.funnel_excess`)."""
+    d_path: float | None = None
+    """The path length to the goal round the keep-out spheres at t (m; :meth:`StepEvaluator.path_length`);
+    None = d (no detour)."""
+
+    @property
+    def progress_reference(self) -> float:
+        """What f1 and the d-decrease row compare with: ``d_path`` with a detour, else d(t)."""
+        return self.d if self.d_path is None else self.d_path
 
     @staticmethod
     def make(**kw) -> StepContext:
@@ -247,6 +224,10 @@ class StepEvaluator:
         tool_clearance: the safety segment's tool-clearance row (our addition).
         safety_keepout: keep-out rows (10) in the safety segment when an obstacle is near (our
             addition; the paper's safety segment ignores obstacles).
+        detour_spheres: ``(centers (K, 3), bounding radii (K,))`` of the obstacles f1 goes round (our
+            addition), each inflated by d_critical + keepout_margin + the EE link's radius + ``detour_pad``;
+            None = the straight d.
+        detour_pad: extra inflation (m) of the detour spheres.
     """
 
     def __init__(
@@ -270,6 +251,8 @@ class StepEvaluator:
         limit_rows: bool = True,
         tool_clearance: bool = True,
         safety_keepout: bool = True,
+        detour_spheres: tuple[np.ndarray, np.ndarray] | None = None,
+        detour_pad: float = 0.01,
     ) -> None:
         self.kin = kin
         #: Decision variables: the command qdot(t+1), 6 base + n joint velocities.
@@ -321,6 +304,24 @@ class StepEvaluator:
         )
         self.grasp_radius = float(grasp_radius)
         self.grasp_margin = 2e-3
+        self.detour_centers = self.detour_radii = None
+        if detour_spheres is not None and len(detour_spheres[0]):
+            centers, radii = (np.asarray(a, dtype=float) for a in detour_spheres)
+            # What the EE point must keep from a centre for the EE link to stay out of the keep-out zone.
+            inflate = scenario.d_critical + self.keepout_margin + self.ee_radius + float(detour_pad)
+            self.detour_centers = centers.reshape(-1, 3).copy()
+            self.detour_radii = radii.reshape(-1) + inflate
+
+    @property
+    def detour(self) -> bool:
+        """f1 is the path length round the keep-out spheres (:mod:`planners.detour`), not the straight d."""
+        return self.detour_centers is not None
+
+    def path_length(self, ee_pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """f1's length (m), (N,): round the inflated keep-out spheres with a detour, else straight."""
+        if not self.detour:
+            return np.linalg.norm(np.atleast_2d(ee_pos) - np.asarray(goal)[None], axis=1)
+        return detour_length(ee_pos, goal, self.detour_centers, self.detour_radii)
 
     # ------------------------------------------------------------------------------ pieces
     def base_total(self, ctx: StepContext, x: np.ndarray) -> np.ndarray:
@@ -472,7 +473,7 @@ class StepEvaluator:
         manip = self.kin.manipulability(q1, fk)
         margin = np.clip(1.0 - np.abs(q1[:, 3:]) / self.qmax, 0.0, 1.0)
         f = [
-            d1,
+            self.path_length(fk.ee_pos, ctx.goal) if self.detour else d1,
             1.0 / (1.0 + manip),
             1.0 / (1.0 + np.linalg.norm(margin, axis=1)),
             np.linalg.norm(x[:, 3:], axis=1),
@@ -503,7 +504,7 @@ class StepEvaluator:
         r_tc = np.linalg.norm(q1[:, :3] - self.target_center[None, :], axis=1)
         g.append(((sc.d_impact - r_tc) / LENGTH_SCALE)[:, None])
         if ctx.segment == SEGMENT_FREE:
-            g.append(((d1 - ctx.d + STRICT_MARGIN) / LENGTH_SCALE)[:, None])
+            g.append(((f[0] - ctx.progress_reference + STRICT_MARGIN) / LENGTH_SCALE)[:, None])
         if ctx.segment == SEGMENT_SAFETY:
             progress = ctx.d - d1
             g.append(((np.abs(progress - sc.eps2) - sc.eps2) / LENGTH_SCALE)[:, None])

@@ -130,6 +130,7 @@ from cfsr_gym.disturbance import (
 from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs import task as task_mod
 from cfsr_gym.envs.observation import ObservationLayout
+from cfsr_gym.kinematics import BatchKinematics, primitive_distances
 from cfsr_gym.params import RobotParams, ScenarioParams, replace_checked
 from cfsr_gym.simulation import TRACKING_MODES, ClosedLoop
 
@@ -140,6 +141,8 @@ SINGULAR_PITCH = np.radians(80.0)
 SHIPPED_CLIENT = "cfsr_gym:client"
 #: Random starts keep every body at least d_critical + this from every obstacle (m).
 START_MARGIN = 0.03
+#: Obstacle draws per sampled start before a new start is drawn (:meth:`CFSREnv._draw_obstacles`).
+OBSTACLE_REDRAWS = 20
 AGENT_DT = 0.1
 
 
@@ -307,6 +310,8 @@ class CFSREnv(gym.Env):
             controller_kwargs=controller_kwargs,
         )
         self.plant = self.sim.plant
+        self._batch_kin: BatchKinematics | None = None  # built on the first goal-pose check
+        self._q_goal: np.ndarray | None = None
         #: Arm joints n and generalized coordinates nq = 6 + n of the robot (12 for the paper robot).
         self.n_joints, self.nq = self.plant.n_joints, self.plant.nq
         self.scenario0.q0_for(self.n_joints)  # a wrong number of joint_angles is a ValueError here
@@ -409,29 +414,24 @@ class CFSREnv(gym.Env):
         self._update_geometry()
         self.d_prev = self.d_approach
 
-    def _start_ok(self) -> bool:
-        report = self.scene.check()
-        if report.is_collision:
-            return False
-        # Every body starts outside the keep-out zone with a 3 cm margin (the warning zone is allowed).
-        limit = self.scenario.d_critical + START_MARGIN
-        return not (self.obstacles and float(self.clearance_obstacles.min()) < limit)
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        rng = self.np_random
+    def _draw_obstacles(self, ep: task_mod.Episode, rng: np.random.Generator) -> bool:
+        """Set up ``ep`` with the user's obstacles and freshly sampled ones, redrawing the sampled ones up
+        to OBSTACLE_REDRAWS times until the start and the grasp posture keep out of their keep-out zones;
+        False if no draw does (the caller draws a new episode)."""
         cfg = self.task_config
-        for _attempt in range(200):
-            ep = task_mod.sample_episode(cfg, self.scenario0, rng, n_joints=self.n_joints)
+        for _redraw in range(OBSTACLE_REDRAWS if cfg.random_obstacles else 1):
             obstacles = list(self.user_obstacles) + ep.obstacles
             if cfg.random_obstacles:
                 start_ee = self.plant.ee_position(ep.q0)
-                obstacles += [
+                sampled = [
                     task_mod.sample_obstacle(
                         cfg, start_ee, ep.grasp_point, rng, len(obstacles) + k, self.scenario0
                     )
                     for k in range(cfg.random_obstacles)
                 ]
+                if not self._spheres_clear(ep, sampled):
+                    continue
+                obstacles += sampled
             self._reset_state(ep.q0, ep.grasp_point, obstacles)
             if not (cfg.randomize or cfg.random_obstacles):
                 if self.collision.is_collision:
@@ -439,8 +439,62 @@ class CFSREnv(gym.Env):
                         f"the start configuration is in collision ({self.collision.pairs}); move the "
                         "obstacles or the target away from the robot"
                     )
-                break
+                return True
             if self._start_ok():
+                return True
+        return False
+
+    def _spheres_clear(self, ep: task_mod.Episode, spheres: list) -> bool:
+        """Cheap pre-check of sampled spheres (before a collision scene is built for them): every body's
+        capsule (a bound on its cylinder) keeps ``d_critical + START_MARGIN`` from them at the start and
+        in the grasp posture (:meth:`_goal_pose_clearance` then checks the exact geometry)."""
+        kin = self._kinematics()
+        if self._q_goal is None:
+            e_p = np.asarray(self.scenario0.approach_direction, float)
+            q_goal = kin.grasp_posture(ep.q0, ep.grasp_point, e_p)
+            self._q_goal = np.full(self.nq, np.nan) if q_goal is None else q_goal
+        if not np.all(np.isfinite(self._q_goal)):
+            return False
+        centers = np.array([o.center for o in spheres], dtype=float)
+        radii = np.array([o.radius for o in spheres], dtype=float)
+        fk = kin.forward(np.stack([ep.q0, self._q_goal]))
+        dist = primitive_distances(fk, self.plant.body_shapes, centers, radii, self.plant.body_names)
+        return bool(dist.min() >= self.scenario0.d_critical + START_MARGIN)
+
+    def _kinematics(self) -> BatchKinematics:
+        if self._batch_kin is None:
+            self._batch_kin = BatchKinematics(self.plant)
+        return self._batch_kin
+
+    def _start_ok(self) -> bool:
+        report = self.scene.check()
+        if report.is_collision:
+            return False
+        # Every body starts outside the keep-out zone with a 3 cm margin (the warning zone is allowed).
+        limit = self.scenario.d_critical + START_MARGIN
+        if self.obstacles and float(self.clearance_obstacles.min()) < limit:
+            return False
+        return not (self.task_config.random_obstacles and self._goal_pose_clearance() < limit)
+
+    def _goal_pose_clearance(self) -> float:
+        """Obstacle clearance (m) of the robot in its grasp posture: the configuration nearest the start that
+        puts the EE on the grasp point with its link along e_p (:meth:`BatchKinematics.grasp_posture`);
+        -inf where there is none. A sampled obstacle closer than the keep-out zone to that posture makes a
+        task no planner can finish without breaching it (the arm trails 0.5 m behind the EE)."""
+        q_goal = self._q_goal
+        if q_goal is None or not np.all(np.isfinite(q_goal)):
+            return -math.inf
+        placements = self._kinematics().forward(q_goal[None]).body_placements
+        return float(np.min(self.scene.obstacle_distances_batch(placements)))
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        cfg = self.task_config
+        for _attempt in range(200):
+            ep = task_mod.sample_episode(cfg, self.scenario0, rng, n_joints=self.n_joints)
+            self._q_goal = None  # the grasp posture of this draw, computed on the first goal-pose check
+            if self._draw_obstacles(ep, rng):
                 break
         else:  # pragma: no cover - would mean the sampling ranges are inconsistent
             raise RuntimeError("could not sample a collision-free start in 200 tries")

@@ -1,0 +1,76 @@
+r"""Obstacle-aware path length to the goal: the planner's way round a keep-out zone.
+
+The paper's f1 is the straight distance ``||r_ef - r_e(t+1)||``. With an obstacle beside the straight
+approach, a one-step optimiser of it walks the end effector up to the keep-out boundary (10) and stays
+there: every candidate that lowers d breaks a keep-out row, every one that keeps the rows raises d. That
+is a local minimum of the straight distance, not of the task.
+
+The remedy here is a *navigation function*: the length of the shortest path from the end-effector point
+to the goal that stays outside every obstacle's keep-out sphere, inflated by what the end-effector link
+needs (its radius, d_critical, the keep-out margin and a pad),
+
+    ``R_k = r_k + d_critical + keepout_margin + r_link + pad``.
+
+Round a single sphere the shortest path is analytic (a taut string in the plane through p, g and the
+centre c): with ``a = |p - c|``, ``b = |g - c|``, ``theta`` the angle between ``p - c`` and ``g - c``,
+``alpha = arccos(R / a)``, ``beta = arccos(R / b)``,
+
+    ``L = |p - g|``                                                   if ``theta <= alpha + beta``,
+    ``L = sqrt(a^2 - R^2) + sqrt(b^2 - R^2) + R (theta - alpha - beta)``  otherwise
+
+(tangent, great-circle arc, tangent; continuous and C1 where the segment grazes the sphere). It has no
+local minimum but the goal, so descending it goes round the zone on the shorter side. For several
+spheres the detours are summed, ``L = |p - g| + sum_k (L_k - |p - g|)`` (exact when at most one sphere
+blocks the straight path, which the sampled tasks have). A point inside a sphere adds its radial way out
+(``R - a``) to the length from the surface point, so the function never rewards going deeper in; a sphere
+that holds the goal is shrunk to just exclude it (the keep-out rows, not this function, keep the robot
+out of the zone itself).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Fraction of ``|g - c|`` to which a sphere holding the goal is shrunk.
+SHRINK = 0.999
+
+
+def detour_length(points: np.ndarray, goal: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Shortest path length (m) from each of ``points`` (N, 3) to ``goal`` (3,) outside the spheres.
+
+    Args:
+        points: (N, 3) start points (the candidates' end-effector positions).
+        goal: (3,) the grasp point.
+        centers: (K, 3) sphere centres; K = 0 gives the straight distance.
+        radii: (K,) inflated radii R_k (m), >= 0.
+
+    Returns:
+        (N,) path lengths, >= the straight distance.
+    """
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    g = np.asarray(goal, dtype=float).reshape(3)
+    c = np.asarray(centers, dtype=float).reshape(-1, 3)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    straight = np.linalg.norm(p - g[None], axis=1)
+    if len(c) == 0:
+        return straight
+    u = p[:, None, :] - c[None]  # (N, K, 3)
+    w = g[None, :] - c  # (K, 3)
+    a = np.linalg.norm(u, axis=-1)  # (N, K)
+    b = np.linalg.norm(w, axis=-1)[None, :]  # (1, K)
+    R = np.broadcast_to(np.minimum(r[None, :], SHRINK * b), a.shape)
+    # A point inside a sphere counts its way out radially, then the path from the surface point.
+    a_out = np.maximum(a, R)
+    p_out = c[None] + u * (a_out / np.maximum(a, 1e-12))[..., None]  # (N, K, 3)
+    straight_out = np.linalg.norm(p_out - g[None, None, :], axis=-1)
+    cos_t = np.einsum("nkj,kj->nk", u, w) / np.maximum(a * b, 1e-12)
+    theta = np.arccos(np.clip(cos_t, -1.0, 1.0))
+    alpha = np.arccos(np.clip(R / np.maximum(a_out, 1e-12), -1.0, 1.0))
+    beta = np.arccos(np.clip(R / np.maximum(b, 1e-12), -1.0, 1.0))
+    wrap = theta - alpha - beta
+    around = np.sqrt(np.maximum(a_out**2 - R**2, 0.0)) + np.sqrt(np.maximum(b**2 - R**2, 0.0)) + R * wrap
+    length = (a_out - a) + np.where(wrap > 0.0, around, straight_out)
+    return straight + np.maximum(length - straight[:, None], 0.0).sum(axis=1)
+
+
+__all__ = ["detour_length"]
