@@ -81,6 +81,15 @@ import scipy.linalg
 from scipy.linalg.lapack import dpotrf as _dpotrf
 from scipy.linalg.lapack import dpotrs as _dpotrs
 
+from cfsr_gym.conventions import (
+    trig_e_mul,
+    trig_edot_mul,
+    trig_einvt_mul,
+    trig_et_mul,
+    trig_rate_matrix,
+    trig_rate_matrix_dot,
+    zyx_trig,
+)
 from cfsr_gym.dynamics import RobotModel
 
 _A = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -246,9 +255,8 @@ class HInfController:
         """Evaluate the nominal model at the measured state: ``D(m_0)``, ``C(m_0)`` and ``E(phi)`` terms."""
         mdl, dat = self.model.model, self.model.data
         self._D0 = pin.crba(mdl, dat, q).copy()
-        sz, cz = math.sin(q[3]), math.cos(q[3])
-        sy, cy = math.sin(q[4]), math.cos(q[4])
-        self._trig = (sz, cz, sy, cy, float(v[3]), float(v[4]), float(v[5]))
+        self._trig = zyx_trig(q[3], q[4])
+        self._rates = (float(v[3]), float(v[4]), float(v[5]))
         self._q, self._v = q, v
 
     def _coriolis_product(self, b: np.ndarray) -> np.ndarray:
@@ -265,33 +273,24 @@ class HInfController:
 
     def _base_term(self, x, y) -> list[float]:
         """``D_u x + C_u y`` (6 base entries, in the unit-base-mass model; module docstring)."""
-        sz, cz, sy, cy, wz, wy = self._trig[:6]
+        trig = self._trig
+        wz, wy, wx = self._rates
         c = self._c
-        # E x_phi + (E_dot(v) y_phi + E_dot(y) v_phi) / 2 with phi = [z, y, x]
-        # (conventions.euler_zyx_rate_matrix); E_dot(w) is E's time derivative along the rates w.
+        # c E^T (E x_phi + (E_dot(v) y_phi + E_dot(y) v_phi) / 2) with phi = [z, y, x]
+        # (cfsr_gym.conventions); E_dot(w) is E's time derivative along the rates w.
         xz, xy, xx = x[3], x[4], x[5]
         yz, yy, yx = y[3], y[4], y[5]
-        vx = self._trig[6]
-        w0 = -sz * xy + cz * cy * xx
-        w1 = cz * xy + sz * cy * xx
-        w2 = xz - sy * xx
-        # E_dot(v) y
-        w0 += 0.5 * (-cz * wz * yy + (-sz * wz * cy - cz * sy * wy) * yx)
-        w1 += 0.5 * (-sz * wz * yy + (cz * wz * cy - sz * sy * wy) * yx)
-        w2 += 0.5 * (-cy * wy * yx)
-        # E_dot(y) v
-        w0 += 0.5 * (-cz * yz * wy + (-sz * yz * cy - cz * sy * yy) * vx)
-        w1 += 0.5 * (-sz * yz * wy + (cz * yz * cy - sz * sy * yy) * vx)
-        w2 += 0.5 * (-cy * yy * vx)
-        # E^T @ w
-        return [
-            x[0],
-            x[1],
-            x[2],
-            c * w2,
-            c * (-sz * w0 + cz * w1),
-            c * (cz * cy * w0 + sz * cy * w1 - sy * w2),
-        ]
+        w0, w1, w2 = trig_e_mul(trig, xz, xy, xx)
+        a0, a1, a2 = trig_edot_mul(trig, wz, wy, yy, yx)
+        w0 += 0.5 * a0
+        w1 += 0.5 * a1
+        w2 += 0.5 * a2
+        a0, a1, a2 = trig_edot_mul(trig, yz, yy, wy, wx)
+        w0 += 0.5 * a0
+        w1 += 0.5 * a1
+        w2 += 0.5 * a2
+        tz, ty, tx = trig_et_mul(trig, w0, w1, w2)
+        return [x[0], x[1], x[2], c * tz, c * ty, c * tx]
 
     @property
     def mass_matrix(self) -> np.ndarray:
@@ -299,8 +298,7 @@ class HInfController:
         d = self._D0.copy()
         dm = self.base_mass_estimate - self.m0
         if dm != 0.0:
-            sz, cz, sy, cy = self._trig[:4]
-            e = np.array([[0.0, -sz, cz * cy], [0.0, cz, sz * cy], [1.0, 0.0, -sy]])
+            e = trig_rate_matrix(self._trig)
             d[0:3, 0:3] += dm * np.eye(3)
             d[3:6, 3:6] += (dm * self._c) * (e.T @ e)
         return d
@@ -327,15 +325,8 @@ class HInfController:
         ddot = (pin.crba(self.model.model, self.model.data, self._q + h * self._v)[:6] - d0[:6]) * (1.0 / h)
         dm = self.base_mass_estimate - self.m0
         if dm != 0.0:
-            sz, cz, sy, cy, wz, wy = self._trig[:6]
-            e = np.array([[0.0, -sz, cz * cy], [0.0, cz, sz * cy], [1.0, 0.0, -sy]])
-            edot = np.array(
-                [
-                    [0.0, -cz * wz, -sz * wz * cy - cz * sy * wy],
-                    [0.0, -sz * wz, cz * wz * cy - sz * sy * wy],
-                    [0.0, 0.0, -cy * wy],
-                ]
-            )
+            e = trig_rate_matrix(self._trig)
+            edot = trig_rate_matrix_dot(self._trig, *self._rates[:2])
             d_sc = d_sc.copy()
             d_sc[0, 0] += dm
             d_sc[1, 1] += dm
@@ -380,29 +371,46 @@ class HInfController:
         Raises:
             ValueError: wrong shape or non-finite input.
         """
-        nq = self.nq
         if validate:
-            for name, x in (("q", q), ("v", v), ("q_d", q_d), ("qdot_d", qd_d), ("qddot_d", qdd_d)):
-                if getattr(x, "shape", None) != (nq,):
-                    raise ValueError(f"{name} must be a numpy array of shape ({nq},), got {np.shape(x)}")
-            if not math.isfinite(q_d.sum() + qd_d.sum() + qdd_d.sum() + q.sum() + v.sum()):
-                raise ValueError(
-                    "controller input contains NaN or inf: "
-                    f"q={q}, v={v}, q_d={q_d}, qdot_d={qd_d}, qddot_d={qdd_d}"
-                )
-            if not (dt > 0 and math.isfinite(dt)):
-                raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+            self._validate(q, v, q_d, qd_d, qdd_d, dt)
         if not prepared or self._q is not q:
             self.prepare(q, v)
+        nq = self.nq
         e = q - q_d
         edot = v - qd_d
         # One matvec for the three feedback combinations (module docstring):
         # r = [kv edot + kp e + ki int e ; L1 e + L2 int e ; L1 edot + L2 e]
         r = self._W @ np.concatenate((edot, e, self.integral))
-        a = qdd_d - r[:nq]
         pe = r[nq : 2 * nq]
         qd_r = qd_d - pe
         s = edot + pe
+        tau = self._computed_torque(qdd_d - r[:nq], qd_r, base_actuated)
+        self.tau_unsat = tau
+        out, sat_base, sat_joint = self._saturate(tau, base_actuated)
+        if self.adaptation_gain > 0 and not (self.anti_windup and sat_base):
+            self._adapt(qdd_d - r[2 * nq :], qd_r, s, dt)
+        self._integrate(e, dt, sat_base or sat_joint)
+        self.e, self.s = e, s
+        self._q = None
+        return out
+
+    def _validate(self, q, v, q_d, qd_d, qdd_d, dt) -> None:
+        """:meth:`compute`'s input checks (shapes, finiteness, dt > 0)."""
+        nq = self.nq
+        for name, x in (("q", q), ("v", v), ("q_d", q_d), ("qdot_d", qd_d), ("qddot_d", qdd_d)):
+            if getattr(x, "shape", None) != (nq,):
+                raise ValueError(f"{name} must be a numpy array of shape ({nq},), got {np.shape(x)}")
+        if not math.isfinite(q_d.sum() + qd_d.sum() + qdd_d.sum() + q.sum() + v.sum()):
+            raise ValueError(
+                "controller input contains NaN or inf: "
+                f"q={q}, v={v}, q_d={q_d}, qdot_d={qd_d}, qddot_d={qdd_d}"
+            )
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+
+    def _computed_torque(self, a: np.ndarray, qd_r: np.ndarray, base_actuated: bool) -> np.ndarray:
+        """Unsaturated ``tau = D_hat a + C_hat qdot_r`` (``a = qddot_r - K_s s``, module docstring 2.);
+        without thrust the base rows are zeroed and the arm's torque takes the free base's reaction."""
         tau = self._D0 @ a + self._coriolis_product(qd_r)
         dm = self.base_mass_estimate - self.m0
         if dm != 0.0:
@@ -411,38 +419,33 @@ class HInfController:
             d = self.mass_matrix
             tau[6:] -= d[:6, 6:].T @ np.linalg.solve(d[:6, :6], tau[:6])
             tau[:6] = 0.0
-        self.tau_unsat = tau
-        out = tau.copy()
+        return tau
 
-        # --- saturation: base force per axis, physical base torque per axis, joints
+    def _saturate(self, tau: np.ndarray, base_actuated: bool) -> tuple[np.ndarray, bool, bool]:
+        """Clip ``tau`` at the physical limits (module docstring 4.); set :attr:`force`, :attr:`torque`
+        and :attr:`saturated`. Returns ``(applied tau, base saturated, a joint saturated)``."""
+        out = tau.copy()
         tl = tau.tolist()
         sat_base = False
-        sat_joint = False
         fmax = self._fmax
         f0, f1, f2 = tl[0], tl[1], tl[2]
         if abs(f0) > fmax or abs(f1) > fmax or abs(f2) > fmax:
             sat_base = True
             f0, f1, f2 = (min(max(x, -fmax), fmax) for x in (f0, f1, f2))
             out[0], out[1], out[2] = f0, f1, f2
-        sz, cz, sy, cy = self._trig[:4]
-        tz, ty, tx = tl[3], tl[4], tl[5]
-        # n = E^{-T} tau_phi (closed form for intrinsic Z-Y-X; singular only at cos(phi_y) = 0)
-        nx = (sy * cz * tz + cz * tx) / cy - sz * ty
-        ny = (sy * sz * tz + sz * tx) / cy + cz * ty
-        nz = tz
+        # the physical base torque n = E^-T tau_phi is what the thrusters limit
+        nx, ny, nz = trig_einvt_mul(self._trig, tl[3], tl[4], tl[5])
         nmax = self._nmax
         if abs(nx) > nmax or abs(ny) > nmax or abs(nz) > nmax:
             sat_base = True
             nx = min(max(nx, -nmax), nmax)
             ny = min(max(ny, -nmax), nmax)
             nz = min(max(nz, -nmax), nmax)
-            out[3] = nz
-            out[4] = -sz * nx + cz * ny
-            out[5] = cz * cy * nx + sz * cy * ny - sy * nz
+            out[3], out[4], out[5] = trig_et_mul(self._trig, nx, ny, nz)
         tmax = self._tmax
         tj = tl[6:]
-        if max(tj) > tmax or min(tj) < -tmax:
-            sat_joint = True
+        sat_joint = max(tj) > tmax or min(tj) < -tmax
+        if sat_joint:
             out[6:] = np.clip(out[6:], -tmax, tmax)
         self.force = [f0, f1, f2]
         self.torque = [nx, ny, nz]
@@ -451,7 +454,7 @@ class HInfController:
             self.force = [0.0, 0.0, 0.0]
             self.torque = [0.0, 0.0, 0.0]
         if sat_base or sat_joint:
-            sat = np.zeros(nq, dtype=bool)
+            sat = np.zeros(self.nq, dtype=bool)
             if sat_base:
                 sat[0:3] = (np.abs(tau[0:3]) > fmax) if base_actuated else True
                 sat[3:6] = True
@@ -460,33 +463,28 @@ class HInfController:
             self.saturated = sat
         else:
             self.saturated = self._NO_SAT
+        return out, sat_base, sat_joint
 
-        # --- adaptation (projected gradient) and integral (conditional integration)
-        if self.adaptation_gain > 0 and not (self.anti_windup and sat_base):
-            qdd_r = qdd_d - r[2 * nq :]
-            y = self._base_term(qdd_r, qd_r)
-            sl = s[:6].tolist()
-            ys = y[0] * sl[0] + y[1] * sl[1] + y[2] * sl[2] + y[3] * sl[3] + y[4] * sl[4] + y[5] * sl[5]
-            m = self.base_mass_estimate - self.adaptation_gain * ys * dt
-            lo, hi = self.base_mass_bounds
-            self.base_mass_estimate = min(max(m, lo), hi)
-        if self.anti_windup and (sat_base or sat_joint):
+    def _adapt(self, qdd_r: np.ndarray, qd_r: np.ndarray, s: np.ndarray, dt: float) -> None:
+        """Projected gradient step of the base-mass estimate, ``m_hat_dot = -Gamma Y_b^T s``."""
+        y = self._base_term(qdd_r, qd_r)
+        sl = s[:6].tolist()
+        ys = y[0] * sl[0] + y[1] * sl[1] + y[2] * sl[2] + y[3] * sl[3] + y[4] * sl[4] + y[5] * sl[5]
+        m = self.base_mass_estimate - self.adaptation_gain * ys * dt
+        lo, hi = self.base_mass_bounds
+        self.base_mass_estimate = min(max(m, lo), hi)
+
+    def _integrate(self, e: np.ndarray, dt: float, any_saturated: bool) -> None:
+        """Advance the error integral; with anti-windup the saturated coordinates hold theirs."""
+        if self.anti_windup and any_saturated:
             self.integral = self.integral + np.where(self.saturated, 0.0, e) * dt
         else:
             self.integral = self.integral + e * dt
-        self.e, self.s = e, s
-        self._q = None
-        return out
 
     def effort(self, tau: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Physical efforts ``[F_sc, n_sc, tau_m]`` (nq,) of a generalized torque at configuration ``q``."""
-        sz, cz = math.sin(q[3]), math.cos(q[3])
-        sy, cy = math.sin(q[4]), math.cos(q[4])
-        tz, ty, tx = tau[3], tau[4], tau[5]
         out = np.array(tau, dtype=float)
-        out[3] = (sy * cz * tz + cz * tx) / cy - sz * ty
-        out[4] = (sy * sz * tz + sz * tx) / cy + cz * ty
-        out[5] = tz
+        out[3], out[4], out[5] = trig_einvt_mul(zyx_trig(q[3], q[4]), tau[3], tau[4], tau[5])
         return out
 
     def closed_loop_matrices(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

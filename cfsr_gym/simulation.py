@@ -40,7 +40,6 @@ equal: 1e-15 in DT, ~1e-11 in DCT (the floor the Python path has itself, docs/ch
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 
@@ -48,7 +47,7 @@ import numpy as np
 import pinocchio as pin
 
 from cfsr_gym.controller import HInfController
-from cfsr_gym.conventions import ARM, G0, NQ
+from cfsr_gym.conventions import ARM, G0, NQ, trig_et_mul, zyx_trig
 from cfsr_gym.disturbance import (
     CompositeDisturbance,
     ConstantDisturbance,
@@ -606,13 +605,8 @@ def _build_fast(mod, nominal: RobotModel, plant: RobotModel):
 
 def _phys_to_generalized(w: np.ndarray, q: np.ndarray) -> np.ndarray:
     """``[F, n, tau_m] -> [F, E(phi)^T n, tau_m]``."""
-    sz, cz = math.sin(q[3]), math.cos(q[3])
-    sy, cy = math.sin(q[4]), math.cos(q[4])
-    nx, ny, nz = w[3], w[4], w[5]
     out = w.copy()
-    out[3] = nz
-    out[4] = -sz * nx + cz * ny
-    out[5] = cz * cy * nx + sz * cy * ny - sy * nz
+    out[3], out[4], out[5] = trig_et_mul(zyx_trig(q[3], q[4]), w[3], w[4], w[5])
     return out
 
 
