@@ -319,95 +319,133 @@ class ClosedLoop:
             if mode is not None:
                 return self._step_fast(qdot_cmd, mode)
         self.reference.set_command(qdot_cmd)
-        ctrl, plant, ref, tank = self.controller, self.plant, self.reference, self.tank
-        dt, n = self.inner_dt, self.n_inner
-        dct = self.tracking == "DCT"
-        dist = self.disturbance
-        no_dist = type(dist) is Disturbance
-        q, v = self.q, self.v
-        fuel0 = tank.used
-        nq = self.nq
-        effort_max = np.zeros(nq)
+        ctrl = self.controller
+        fuel0 = self.tank.used
+        rec = self._new_log() if log else None
+        effort_max = np.zeros(self.nq)
         saturated = False
-        if log:
-            rec = {
-                k: np.zeros((n, nq))
-                for k in ("q", "v", "q_d", "qdot_d", "qddot_d", "tau", "effort", "disturbance")
-            }
-            rec["t"] = np.zeros(n)
-            rec["fuel_used"] = np.zeros(n)
-            rec["base_mass_estimate"] = np.zeros(n)
-        for k in range(n):
-            t = self.t
-            q_d, qd_d, qdd_d = ref.sample()
-            ctrl.prepare(q, v)
-            off = None
-            if dct:
-                off, acc = ctrl.coupling_reference(qd_d[ARM], qdd_d[ARM])
-                qd_d[:6] += off
-                qdd_d[:6] += acc
-            tau = ctrl.compute(
-                q, v, q_d, qd_d, qdd_d, dt, prepared=True, validate=False, base_actuated=not tank.empty
-            )
-            force, torque = ctrl.force, ctrl.torque
-            scale = tank.burn(force, torque, dt)
-            if scale < 1.0:
-                tau[:6] *= scale
-                force = [x * scale for x in force]
-                torque = [x * scale for x in torque]
-            if self._plant_fuel - tank.remaining >= self.fuel_update_tol:
-                plant.set_fuel(tank.remaining)
-                self._plant_fuel = tank.remaining
-            if no_dist:
-                w = self._zero
-            else:
-                w = dist(t, q)
-                if not dist.generalized:
-                    w = _phys_to_generalized(w, q)
-            effort = np.concatenate([force, torque, tau[6:]])
+        q, v = self.q, self.v
+        for k in range(self.n_inner):
+            q, v, tau, effort = self._inner_step(q, v, k, rec)
             np.maximum(effort_max, np.abs(effort), out=effort_max)
             saturated = saturated or bool(ctrl.saturated.any())
-            if log:
-                rec["t"][k] = t
-                rec["q"][k], rec["v"][k] = q, v
-                rec["q_d"][k], rec["qdot_d"][k], rec["qddot_d"][k] = q_d, qd_d, qdd_d
-                rec["tau"][k], rec["effort"][k], rec["disturbance"][k] = tau, effort, w
-                rec["fuel_used"][k] = tank.used
-                rec["base_mass_estimate"][k] = ctrl.base_mass_estimate
-            q, v = plant.rk4_step(q, v, tau if no_dist else tau + w, dt)
-            ref.advance(off)
-            self._n_step += 1
-            self.t = self._n_step * dt
-        if self._plant_fuel != tank.remaining:
-            plant.set_fuel(tank.remaining)
-            self._plant_fuel = tank.remaining
+        if self._plant_fuel != self.tank.remaining:
+            self._set_plant_fuel()
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
             raise FloatingPointError(f"closed loop diverged: q={q}, v={v}")
         self.q, self.v, self.tau = q, v, tau
-        q_d, qd_d, _ = ref.sample()
-        if dct:
+        q_d, qd_d = self._end_reference(q, v)
+        plant = self.plant
+        acc = plant.forward_dynamics(q, v, tau)
+        return self._result(
+            q_d,
+            qd_d,
+            fuel0,
+            effort,
+            effort_max,
+            saturated,
+            plant.coupling_wrench(q, v, acc[ARM]),
+            plant.coupling_velocity(q, v[ARM]),
+            rec,
+        )
+
+    def _inner_step(
+        self, q: np.ndarray, v: np.ndarray, k: int, rec: dict | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Inner step ``k`` of the Python path (module docstring 1.-5.); returns the new ``q, v``, the
+        applied ``tau`` and the physical effort."""
+        ctrl, ref, tank, dt = self.controller, self.reference, self.tank, self.inner_dt
+        t = self.t
+        q_d, qd_d, qdd_d = ref.sample()
+        ctrl.prepare(q, v)
+        off = None
+        if self.tracking == "DCT":
+            off, acc = ctrl.coupling_reference(qd_d[ARM], qdd_d[ARM])
+            qd_d[:6] += off
+            qdd_d[:6] += acc
+        tau = ctrl.compute(
+            q, v, q_d, qd_d, qdd_d, dt, prepared=True, validate=False, base_actuated=not tank.empty
+        )
+        force, torque = ctrl.force, ctrl.torque
+        scale = tank.burn(force, torque, dt)
+        if scale < 1.0:  # the tank ran dry during this step: the thrusters gave what was left
+            tau[:6] *= scale
+            force = [x * scale for x in force]
+            torque = [x * scale for x in torque]
+        if self._plant_fuel - tank.remaining >= self.fuel_update_tol:
+            self._set_plant_fuel()
+        w = self._disturbance_torque(t, q)
+        effort = np.concatenate([force, torque, tau[6:]])
+        if rec is not None:
+            rec["t"][k] = t
+            rec["q"][k], rec["v"][k] = q, v
+            rec["q_d"][k], rec["qdot_d"][k], rec["qddot_d"][k] = q_d, qd_d, qdd_d
+            rec["tau"][k], rec["effort"][k], rec["disturbance"][k] = tau, effort, w
+            rec["fuel_used"][k] = tank.used
+            rec["base_mass_estimate"][k] = ctrl.base_mass_estimate
+        q, v = self.plant.rk4_step(q, v, tau if w is self._zero else tau + w, dt)
+        ref.advance(off)
+        self._n_step += 1
+        self.t = self._n_step * dt
+        return q, v, tau, effort
+
+    def _disturbance_torque(self, t: float, q: np.ndarray) -> np.ndarray:
+        """The disturbance as a generalized torque (``self._zero`` without one)."""
+        dist = self.disturbance
+        if type(dist) is Disturbance:
+            return self._zero
+        w = dist(t, q)
+        return w if dist.generalized else _phys_to_generalized(w, q)
+
+    def _set_plant_fuel(self) -> None:
+        """Give the plant the tank's fuel (its base mass and inertia)."""
+        self.plant.set_fuel(self.tank.remaining)
+        self._plant_fuel = self.tank.remaining
+
+    def _new_log(self) -> dict[str, np.ndarray]:
+        """Empty inner-rate log arrays of one agent step (:class:`StepResult` ``log``)."""
+        n, nq = self.n_inner, self.nq
+        rec = {
+            k: np.zeros((n, nq))
+            for k in ("q", "v", "q_d", "qdot_d", "qddot_d", "tau", "effort", "disturbance")
+        }
+        for k in ("t", "fuel_used", "base_mass_estimate"):
+            rec[k] = np.zeros(n)
+        return rec
+
+    def _end_reference(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Reference ``(q_d, qdot_d)`` at the end of the step (DCT: with the coupling at ``q, v``)."""
+        q_d, qd_d, _ = self.reference.sample()
+        if self.tracking == "DCT":
+            ctrl = self.controller
             ctrl.prepare(q, v)
             qd_d[:6] += ctrl.coupling_reference(qd_d[ARM], qd_d[ARM])[0]
-        acc = plant.forward_dynamics(q, v, tau)
+        return q_d, qd_d
+
+    def _result(
+        self, q_d, qd_d, fuel0, effort, effort_max, saturated, coupling_wrench, coupling_velocity, log=None
+    ) -> StepResult:
+        """The :class:`StepResult` of the step just taken (state, tank and estimate read from ``self``)."""
+        q, tank = self.q, self.tank
         return StepResult(
             q=q.copy(),
-            v=v.copy(),
+            v=self.v.copy(),
             q_d=q_d,
             qdot_d=qd_d,
             tracking_error=q - q_d,
             fuel_used_step=tank.used - fuel0,
             fuel_used=tank.used,
             fuel_remaining=tank.remaining,
-            tau=tau.copy(),
+            tau=self.tau.copy(),
             effort=effort,
             effort_max=effort_max,
             saturated=saturated,
-            coupling_wrench=plant.coupling_wrench(q, v, acc[ARM]),
-            coupling_velocity=plant.coupling_velocity(q, v[ARM]),
-            base_mass_estimate=ctrl.base_mass_estimate,
-            base_mass=plant.base_mass,
+            coupling_wrench=coupling_wrench,
+            coupling_velocity=coupling_velocity,
+            base_mass_estimate=self.controller.base_mass_estimate,
+            base_mass=self.plant.base_mass,
             t=self.t,
-            log=rec if log else None,
+            log=log,
         )
 
     def _step_fast(self, qdot_cmd: np.ndarray, mode: int) -> StepResult:
@@ -486,26 +524,7 @@ class ClosedLoop:
         if status == 2:
             raise FloatingPointError(f"closed loop diverged: q={q}, v={v}")
         self.q, self.v, self.tau = q, v, tau
-        return StepResult(
-            q=q.copy(),
-            v=v.copy(),
-            q_d=q_d,
-            qdot_d=qd_d,
-            tracking_error=q - q_d,
-            fuel_used_step=used - fuel0,
-            fuel_used=used,
-            fuel_remaining=remaining,
-            tau=tau.copy(),
-            effort=effort,
-            effort_max=effort_max,
-            saturated=bool(saturated),
-            coupling_wrench=cw,
-            coupling_velocity=cv,
-            base_mass_estimate=m_hat,
-            base_mass=plant.base_mass,
-            t=self.t,
-            log=None,
-        )
+        return self._result(q_d, qd_d, fuel0, effort, effort_max, bool(saturated), cw, cv)
 
     # ------------------------------------------------------------------------------------ pickling
     def __getstate__(self):
