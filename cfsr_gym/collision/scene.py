@@ -1,52 +1,26 @@
-"""Collision and clearance queries between the robot, the target and obstacles (trimesh + python-fcl).
-
-Semantics (SPEC §5). Every robot body (every URDF link with ``<collision>``: the paper robot's base cube and
-links 1..5) and every object (the target, obstacles) is an
-``fcl.CollisionObject`` built once (see *Geometry* below). The robot's objects are moved *in place* by
-:meth:`CollisionScene.update` (world placements of the body geometry frames, e.g. from
-:meth:`cfsr_gym.dynamics.RobotModel.body_placements`); the objects are static. Every query makes fresh fcl
-request/result objects (reused ones give stale answers).
-
-* **Collision** (:meth:`CollisionScene.check`): a robot body touching or penetrating an object, or two robot
-  bodies that are not adjacent in the kinematic chain touching each other, is a collision. Adjacent bodies
-  (and any extra excluded pairs) are never tested. One exception is the goal: the end-effector body
-  (``ee_body``: the body carrying the ``ee`` frame, :attr:`cfsr_gym.dynamics.RobotModel.ee_body`; the
-  paper robot's ``"link5"``) touching the **target** with every contact point within
-  ``grasp_radius`` (default :data:`DEFAULT_GRASP_RADIUS` = 0.05 m) of the grasp point ``r_ef`` is reported as
-  ``grasp_contact`` and is not a collision; the EE buried in the target (no surface crossing) is a collision.
-* **Distance** (:meth:`CollisionScene.distances`): for every robot body and object the minimum surface
-  distance (m) and the nearest points (world frame, m). The exact fcl distance is computed only for pairs
-  whose cheap lower bound (the larger of the bounding-sphere and the AABB distances) is below ``margin``
-  (default the scenario's ``d_sphere``); the others report that lower bound, with ``exact = False`` and NaN
-  nearest points. Overlapping or nested pairs report distance 0 (penetration depth is not computed;
-  that is collision's job).
-* **Geometry.** Robot bodies and sphere/box objects are queried as exact fcl primitives (``fcl.Box``,
-  ``fcl.Cylinder``, ``fcl.Sphere``; GJK/EPA, volumetric), which is exact and ~30x faster than mesh-mesh
-  distance (2 µs vs 50-300 µs per pair, measured). Every body and object also has a trimesh mesh wrapped as
-  an ``fcl.BVHModel``; it is used for mesh obstacles (:class:`MeshObstacle`) and for the EE-target contact
-  points of the grasp test, and its transform is synced lazily, only when such a query needs it. Cylinder
-  (``cylinder_sections`` facets, default 32) and sphere (icosphere, 3 subdivisions) meshes are
-  *circumscribed*: each facet is tangent to the true surface, so the mesh contains the true solid and
-  mesh-path distances are never larger than the true ones, smaller by at most the sag
-  ``r (1/cos(pi/sections) - 1)`` = 0.19 mm for the 0.04 m links. BVHs test surfaces only, so a body wholly
-  inside a mesh object (or the reverse) is caught by a separate winding-number test.
-
-Conventions (frames, units) are those of :mod:`cfsr_gym.conventions`: world frame W, metres, 4×4
-homogeneous placements ``[[R, t], [0, 1]]`` mapping geometry-frame coordinates to W.
-"""
+"""The collision scene: robot bodies, the target and obstacles as fcl objects, with the collision and
+distance queries of :mod:`cfsr_gym.collision` (its docstring states the semantics)."""
 
 from __future__ import annotations
 
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import fcl
 import numpy as np
 import trimesh
 
+from cfsr_gym.collision.meshes import DEFAULT_CYLINDER_SECTIONS, body_mesh, winding_inside
+from cfsr_gym.collision.obstacles import (
+    BoxObstacle,
+    MeshObstacle,
+    Obstacle,
+    SphereObstacle,
+    _vec,
+    default_target,
+)
+from cfsr_gym.collision.report import CollisionReport, DistanceReport
 from cfsr_gym.dynamics import BodyShape
 from cfsr_gym.params import ScenarioParams
 
@@ -63,232 +37,8 @@ DEFAULT_GRASP_RADIUS = 0.05
 #: Name of the paper robot's end-effector body (its tip is the EE point); :meth:`CollisionScene.from_robot`
 #: and the env take the robot model's own (``RobotModel.ee_body``).
 DEFAULT_EE_BODY = "link5"
-#: Facets around a cylinder; sag of the circumscribed polygon r (1/cos(pi/32) - 1) = 0.5 % of r.
-DEFAULT_CYLINDER_SECTIONS = 32
-#: Icosphere subdivisions for sphere obstacles (1280 facets).
-DEFAULT_SPHERE_SUBDIVISIONS = 3
 #: Most contacts fcl reports for the EE-target pair when testing the grasp exemption.
 _GRASP_MAX_CONTACTS = 1000
-_MESH_SUFFIXES = (".stl", ".obj", ".glb", ".gltf", ".ply", ".off")
-
-
-# ------------------------------------------------------------------------------------------ meshes
-def load_mesh(path: str | Path) -> trimesh.Trimesh:
-    """Load a closed triangle mesh (STL, OBJ, GLB/GLTF, PLY, OFF) as one ``trimesh.Trimesh``.
-
-    Raises:
-        FileNotFoundError: the file does not exist.
-        ValueError: the file cannot be read as a mesh, or the mesh is not a closed volume (not watertight,
-            inconsistent winding or non-positive volume).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"mesh file not found: {path}")
-    try:
-        mesh = trimesh.load(str(path), force="mesh", process=True)
-    except Exception as exc:  # trimesh raises many exception types for bad files
-        raise ValueError(
-            f"could not read mesh file {path} ({exc}); supported: {', '.join(_MESH_SUFFIXES)}"
-        ) from exc
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ValueError(f"mesh file {path} contains no triangles; supported: {', '.join(_MESH_SUFFIXES)}")
-    check_volume(mesh, str(path))
-    return mesh
-
-
-def check_volume(mesh: trimesh.Trimesh, what: str) -> None:
-    """Raise ``ValueError`` naming ``what`` unless ``mesh`` is a closed, consistently wound volume."""
-    if not mesh.is_volume:
-        raise ValueError(
-            f"mesh {what} is not a closed volume (watertight={mesh.is_watertight}, "
-            f"winding_consistent={mesh.is_winding_consistent}); collision needs a solid: close the holes "
-            "(e.g. trimesh's mesh.fill_holes() or a repair tool such as MeshLab/Blender 3D-print toolbox), "
-            "fix the normals (mesh.fix_normals()) and export again."
-        )
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise ValueError(f"mesh {what} has NaN or inf vertices")
-
-
-def box_mesh(extents: Sequence[float]) -> trimesh.Trimesh:
-    """Box centred at the origin with full edge lengths ``extents`` (m)."""
-    return trimesh.creation.box(extents=np.asarray(extents, dtype=float))
-
-
-def cylinder_mesh(radius: float, length: float, sections: int = DEFAULT_CYLINDER_SECTIONS) -> trimesh.Trimesh:
-    """Circumscribed prism around the cylinder (axis z, centred): every side facet is tangent to it."""
-    r_out = radius / math.cos(math.pi / sections)
-    return trimesh.creation.cylinder(radius=r_out, height=length, sections=sections)
-
-
-def sphere_mesh(radius: float, subdivisions: int = DEFAULT_SPHERE_SUBDIVISIONS) -> trimesh.Trimesh:
-    """Circumscribed icosphere around the sphere (centred): the closest facet plane is at ``radius``."""
-    unit = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
-    inscribed = float(np.min(np.einsum("ij,ij->i", unit.face_normals, unit.triangles[:, 0])))
-    return trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius / inscribed)
-
-
-def body_mesh(shape: BodyShape, cylinder_sections: int = DEFAULT_CYLINDER_SECTIONS) -> trimesh.Trimesh:
-    """Mesh of one robot body in its geometry frame (circumscribed for cylinders and spheres)."""
-    if shape.kind == "box":
-        return box_mesh(shape.size)
-    if shape.kind == "cylinder":
-        return cylinder_mesh(shape.size[0], shape.size[1], cylinder_sections)
-    if shape.kind == "sphere":
-        return sphere_mesh(shape.size[0])
-    if shape.kind == "mesh":
-        return shape.mesh
-    raise ValueError(
-        f"body '{shape.name}': unknown shape kind '{shape.kind}' (use box, cylinder, sphere, mesh)"
-    )
-
-
-def tessellation_bound(
-    radius: float,
-    cylinder_sections: int = DEFAULT_CYLINDER_SECTIONS,
-    sphere_subdivisions: int | None = None,
-) -> float:
-    """Largest gap (m) between a circumscribed tessellation and the true surface of a cylinder (its
-    ``cylinder_sections``-gon, ``r (1/cos(pi/n) - 1)``) or, with ``sphere_subdivisions``, of a sphere (the
-    icosphere's vertices stand ``r (1/inscribed - 1)`` out). Mesh-path distances of that body are smaller
-    than the primitive ones by at most this, and never larger."""
-    if sphere_subdivisions is None:
-        return radius * (1.0 / math.cos(math.pi / cylinder_sections) - 1.0)
-    unit = trimesh.creation.icosphere(subdivisions=sphere_subdivisions, radius=1.0)
-    inscribed = float(np.min(np.einsum("ij,ij->i", unit.face_normals, unit.triangles[:, 0])))
-    return radius * (1.0 / inscribed - 1.0)
-
-
-# ------------------------------------------------------------------------------------------ objects
-def _vec(owner: str, name: str, x, n: int = 3) -> tuple[float, ...]:
-    a = np.asarray(x, dtype=float)
-    if a.shape != (n,):
-        raise ValueError(f"{owner}.{name} must have {n} entries, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{owner}.{name} contains NaN or inf: {a}; pass finite numbers (m)")
-    return tuple(float(v) for v in a)
-
-
-def _rotation(owner: str, r) -> tuple[tuple[float, ...], ...]:
-    a = np.asarray(r, dtype=float)
-    if a.shape != (3, 3) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{owner}.rotation must be a finite 3x3 matrix, got shape {a.shape}")
-    if not np.allclose(a.T @ a, np.eye(3), atol=1e-6) or np.linalg.det(a) < 0:
-        raise ValueError(f"{owner}.rotation must be a proper rotation matrix (R^T R = I, det R = +1)")
-    return tuple(tuple(float(v) for v in row) for row in a)
-
-
-@dataclass(frozen=True)
-class SphereObstacle:
-    """A sphere of ``radius`` (m) centred at ``center`` (W, m)."""
-
-    center: tuple[float, float, float]
-    """Centre in W (m)."""
-    radius: float
-    """Radius (m), > 0."""
-    name: str = "sphere"
-    """Unique name used in reports."""
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _vec("SphereObstacle", "center", self.center))
-        if not (np.isfinite(self.radius) and self.radius > 0):
-            raise ValueError(f"SphereObstacle.radius must be finite and > 0 (m), got {self.radius!r}")
-        object.__setattr__(self, "radius", float(self.radius))
-
-    @property
-    def center_point(self) -> np.ndarray:
-        """Obstacle centre in W (m), used for the paper's CoM-to-centre distances."""
-        return np.array(self.center)
-
-    def world_mesh(self, subdivisions: int = DEFAULT_SPHERE_SUBDIVISIONS) -> trimesh.Trimesh:
-        """Closed mesh in W."""
-        return sphere_mesh(self.radius, subdivisions).apply_translation(self.center)
-
-
-@dataclass(frozen=True)
-class BoxObstacle:
-    """A box of full edge lengths ``extents`` (m), centred at ``center``, rotated by ``rotation`` (W)."""
-
-    center: tuple[float, float, float]
-    """Centre in W (m)."""
-    extents: tuple[float, float, float]
-    """Full edge lengths along the box axes (m), each > 0."""
-    rotation: tuple[tuple[float, ...], ...] | None = None
-    """3×3 rotation box frame -> W; ``None`` = axis-aligned."""
-    name: str = "box"
-    """Unique name used in reports."""
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _vec("BoxObstacle", "center", self.center))
-        ext = _vec("BoxObstacle", "extents", self.extents)
-        if min(ext) <= 0:
-            raise ValueError(f"BoxObstacle.extents must all be > 0 (m), got {ext}")
-        object.__setattr__(self, "extents", ext)
-        if self.rotation is not None:
-            object.__setattr__(self, "rotation", _rotation("BoxObstacle", self.rotation))
-
-    @property
-    def center_point(self) -> np.ndarray:
-        """Obstacle centre in W (m)."""
-        return np.array(self.center)
-
-    def world_mesh(self) -> trimesh.Trimesh:
-        """Closed mesh in W."""
-        t = np.eye(4)
-        if self.rotation is not None:
-            t[:3, :3] = self.rotation
-        t[:3, 3] = self.center
-        return box_mesh(self.extents).apply_transform(t)
-
-
-@dataclass(frozen=True)
-class MeshObstacle:
-    """A closed mesh (a file path or a ``trimesh.Trimesh``) placed in W by the 4×4 ``transform``."""
-
-    mesh: str | Path | trimesh.Trimesh = field(compare=False)
-    """Mesh file (STL/OBJ/GLB/PLY) or mesh, in its own frame (m)."""
-    transform: tuple[tuple[float, ...], ...] | None = None
-    """4×4 placement mesh frame -> W; ``None`` = identity."""
-    name: str = "mesh"
-    """Unique name used in reports."""
-    _loaded: trimesh.Trimesh = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        if isinstance(self.mesh, trimesh.Trimesh):
-            check_volume(self.mesh, f"of MeshObstacle '{self.name}'")
-            loaded = self.mesh.copy()
-        else:
-            loaded = load_mesh(self.mesh)
-        object.__setattr__(self, "_loaded", loaded)
-        if self.transform is not None:
-            t = np.asarray(self.transform, dtype=float)
-            if t.shape != (4, 4) or not np.all(np.isfinite(t)):
-                raise ValueError(f"MeshObstacle.transform must be a finite 4x4 matrix, got shape {t.shape}")
-            _rotation("MeshObstacle", t[:3, :3])
-            if not np.allclose(t[3], [0, 0, 0, 1]):
-                raise ValueError("MeshObstacle.transform's last row must be [0, 0, 0, 1]")
-            object.__setattr__(self, "transform", tuple(tuple(float(v) for v in row) for row in t))
-
-    @property
-    def center_point(self) -> np.ndarray:
-        """Volume centroid in W (m)."""
-        return np.asarray(self.world_mesh().center_mass, dtype=float)
-
-    def world_mesh(self) -> trimesh.Trimesh:
-        """Closed mesh in W."""
-        m = self._loaded.copy()
-        if self.transform is not None:
-            m.apply_transform(np.asarray(self.transform))
-        return m
-
-
-Obstacle = SphereObstacle | BoxObstacle | MeshObstacle
-
-
-def default_target(scenario: ScenarioParams | None = None) -> BoxObstacle:
-    """The paper's target: a cube of edge ``target_size`` at ``target_center``, named ``"target"``."""
-    sc = scenario or ScenarioParams()
-    s = float(sc.target_size)
-    return BoxObstacle(center=tuple(sc.target_center), extents=(s, s, s), name="target")
 
 
 def adjacent_body_pairs(robot) -> set[tuple[str, str]]:
@@ -308,61 +58,6 @@ def adjacent_body_pairs(robot) -> set[tuple[str, str]]:
     return pairs
 
 
-# ------------------------------------------------------------------------------------------ reports
-@dataclass(frozen=True)
-class CollisionReport:
-    """Result of :meth:`CollisionScene.check`."""
-
-    is_collision: bool
-    """Any contact other than the grasp contact."""
-    pairs: list[tuple[str, str]]
-    """Colliding pairs: ``(robot body, object)`` and ``(robot body, robot body)`` (non-adjacent)."""
-    grasp_contact: bool
-    """The EE body touches the target only within ``grasp_radius`` of the grasp point (the goal)."""
-
-
-@dataclass(frozen=True)
-class DistanceReport:
-    """Result of :meth:`CollisionScene.distances`; rows are bodies, columns are objects (target first)."""
-
-    body_names: tuple[str, ...]
-    object_names: tuple[str, ...]
-    distance: np.ndarray
-    """(n_bodies, n_objects) minimum surface distance (m); 0 on overlap; a lower bound where not exact."""
-    nearest_points_body: np.ndarray
-    """(n_bodies, n_objects, 3) nearest point on the body (W, m); NaN where not exact or overlapping."""
-    nearest_points_object: np.ndarray
-    """(n_bodies, n_objects, 3) nearest point on the object (W, m); NaN where not exact or overlapping."""
-    exact: np.ndarray
-    """(n_bodies, n_objects) True where fcl computed the distance, False where it is the broad-phase bound."""
-    target_column: int | None
-    """Column of the target, or None."""
-    ee_row: int | None
-    """Row of the EE body, or None."""
-
-    @property
-    def clearance_to_obstacles(self) -> np.ndarray:
-        """(n_bodies,) distance of each body to its closest obstacle, the target excluded (m)."""
-        cols = [k for k in range(len(self.object_names)) if k != self.target_column]
-        return self.distance[:, cols].min(axis=1, initial=np.inf)
-
-    @property
-    def clearance_to_target(self) -> np.ndarray:
-        """(n_bodies,) distance of each body to the target (m); inf without a target."""
-        if self.target_column is None:
-            return np.full(len(self.body_names), np.inf)
-        return self.distance[:, self.target_column].copy()
-
-    def overall_clearance(self, exclude_ee_target: bool = False) -> float:
-        """Smallest body-object distance (m), optionally without the EE-target pair."""
-        d = self.distance
-        if exclude_ee_target and self.ee_row is not None and self.target_column is not None:
-            d = d.copy()
-            d[self.ee_row, self.target_column] = np.inf
-        return float(d.min(initial=np.inf))
-
-
-# ------------------------------------------------------------------------------------------ helpers
 def _fcl_object(mesh: trimesh.Trimesh) -> fcl.CollisionObject:
     geom = fcl.BVHModel()
     geom.beginModel(len(mesh.vertices), len(mesh.faces))
@@ -399,17 +94,6 @@ def _primitive_spec(o) -> tuple[str, tuple[float, ...], np.ndarray] | None:
     return None
 
 
-def _inside(triangles: np.ndarray, p: np.ndarray) -> bool:
-    """Generalised winding number of a closed mesh (F, 3, 3) around point p: inside iff ~1."""
-    a, b, c = (triangles[:, i] - p for i in range(3))
-    la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, c))
-    det = np.einsum("ij,ij->i", a, np.cross(b, c))
-    den = la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", b, c) * la
-    den += np.einsum("ij,ij->i", c, a) * lb
-    w = np.sum(np.arctan2(det, den)) / (2.0 * np.pi)
-    return bool(w > 0.5)
-
-
 #: AABB overlap slack of the broad phase (m).
 _EPS = 1e-9
 #: ``CFSR_FAST=0`` (cfsr_gym.simulation.FAST_ENV) also keeps new scenes on the numpy broad phase.
@@ -421,7 +105,6 @@ def _aabb_distance(lo1, hi1, lo2, hi2) -> np.ndarray:
     return np.sqrt(np.sum(gap * gap, axis=-1))
 
 
-# ------------------------------------------------------------------------------------------ scene
 class CollisionScene:
     """Robot bodies, the target and obstacles as fcl objects, with collision and distance queries.
 
@@ -692,18 +375,18 @@ class CollisionScene:
         t = self._T[i]
         if np.all(lo >= olo) and np.all(hi <= ohi):
             p = t[:3, :3] @ self._body_v0[i] + t[:3, 3]
-            if _inside(self._obj_tris[k], p):
+            if winding_inside(self._obj_tris[k], p):
                 return True
         if np.all(olo >= lo) and np.all(ohi <= hi):
             p = t[:3, :3].T @ (self._obj_v0[k] - t[:3, 3])
-            if _inside(self._body_tris[i], p):
+            if winding_inside(self._body_tris[i], p):
                 return True
         return False
 
     def _object_in_body(self, i: int, k: int) -> bool:
         """Primitive object k's centre inside mesh body i (a BVH-primitive test sees surfaces only)."""
         t = self._T[i]
-        return _inside(self._body_tris[i], t[:3, :3].T @ (self._obj_centers[k] - t[:3, 3]))
+        return winding_inside(self._body_tris[i], t[:3, :3].T @ (self._obj_centers[k] - t[:3, 3]))
 
     def _touches(self, i: int, k: int) -> bool:
         """Body i touches or overlaps object k (exact primitives, or meshes plus the nesting test)."""
