@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -185,6 +186,33 @@ class CompositeDisturbance(Disturbance):
             p.reset(r)
 
 
+_DISTURBANCES = {
+    "constant": ConstantDisturbance,
+    "sinusoidal": SinusoidalDisturbance,
+    "random": RandomDisturbance,
+}
+
+
+def parse_disturbance(spec: Any) -> Disturbance | None:
+    """A disturbance from a user spec: a :class:`Disturbance` (or None) as is, a list of specs summed, or a
+    dict ``{"type": "constant" | "sinusoidal" | "random", **arguments}``. Raises ``ValueError``."""
+    if spec is None or isinstance(spec, Disturbance):
+        return spec
+    if isinstance(spec, (list, tuple)):
+        return CompositeDisturbance([parse_disturbance(s) for s in spec])
+    if not isinstance(spec, dict) or spec.get("type") not in _DISTURBANCES:
+        raise ValueError(
+            f"disturbance must be a Disturbance, a list of them, or a dict with 'type' in "
+            f"{sorted(_DISTURBANCES)}; got {spec!r}"
+        )
+    spec = dict(spec)
+    cls = _DISTURBANCES[spec.pop("type")]
+    try:
+        return cls(**spec)
+    except TypeError as exc:
+        raise ValueError(f"disturbance {cls.__name__}: {exc}") from exc
+
+
 @dataclass(frozen=True)
 class ModelMismatch:
     """True plant vs the controller's nominal model.
@@ -214,6 +242,20 @@ class ModelMismatch:
             raise ValueError(f"ModelMismatch.link_masses must be finite and > -1, got {self.link_masses!r}")
         if not (math.isfinite(self.payload_mass) and self.payload_mass >= 0):
             raise ValueError(f"ModelMismatch.payload_mass must be finite and >= 0, got {self.payload_mass!r}")
+
+
+def parse_mismatch(spec: Any) -> ModelMismatch | None:
+    """A :class:`ModelMismatch` (or None) as is, or one from a dict of its fields (unknown names are a
+    ``ValueError`` naming the valid ones)."""
+    if spec is None or isinstance(spec, ModelMismatch):
+        return spec
+    if not isinstance(spec, dict):
+        raise ValueError(f"mismatch must be a ModelMismatch or a dict of its fields, got {spec!r}")
+    valid = {f.name for f in fields(ModelMismatch)}
+    unknown = set(spec) - valid
+    if unknown:
+        raise ValueError(f"unknown mismatch field(s) {sorted(unknown)}; valid: {sorted(valid)}")
+    return ModelMismatch(**spec)
 
 
 def make_plant(nominal: RobotModel, mismatch: ModelMismatch | None = None) -> RobotModel:

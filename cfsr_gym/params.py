@@ -322,4 +322,11 @@ def replace_checked(obj, **changes):
     return dataclasses.replace(obj, **changes)
 
 
-__all__ = ["RobotParams", "ScenarioParams", "replace_checked"]
+def parse_params(cls, spec):
+    """``spec`` as a ``cls`` dataclass (e.g. RobotParams, ScenarioParams): an instance as is, a dict of
+    field changes to the defaults (:func:`replace_checked`: unknown names are a ``ValueError``), None the
+    defaults."""
+    return spec if isinstance(spec, cls) else replace_checked(cls(), **(spec or {}))
+
+
+__all__ = ["RobotParams", "ScenarioParams", "parse_params", "replace_checked"]

@@ -187,6 +187,48 @@ def test_bad_kwargs_raise_clear_errors() -> None:
         gym.make("CFSR/Reach-v0", target_mesh="missing.stl")
 
 
+def test_spec_parsers_accept_objects_and_dicts_and_name_bad_input() -> None:
+    """The env's obstacle, disturbance, mismatch and parameter specs, parsed next to their classes."""
+    from cfsr_gym.collision import SphereObstacle, parse_obstacles
+    from cfsr_gym.disturbance import (
+        CompositeDisturbance,
+        ConstantDisturbance,
+        ModelMismatch,
+        parse_disturbance,
+        parse_mismatch,
+    )
+    from cfsr_gym.envs.task import RewardWeights
+    from cfsr_gym.params import RobotParams, parse_params
+
+    sphere = SphereObstacle(center=(1, 0, 0), radius=0.1)
+    got = parse_obstacles([sphere, {"type": "box", "center": [1, 1, 1], "extents": [0.1, 0.1, 0.1]}])
+    assert got[0] is sphere and got[1].name == "obstacle1"
+    assert parse_obstacles(None) == []
+    with pytest.raises(ValueError, match="obstacle 1: unknown type 'cone'"):
+        parse_obstacles([sphere, {"type": "cone"}])
+    with pytest.raises(ValueError, match=r"obstacle 0 \(sphere\):"):
+        parse_obstacles([{"type": "sphere", "centre": [1, 0, 0], "radius": 0.1}])
+    with pytest.raises(ValueError, match="obstacle 0: expected an obstacle object"):
+        parse_obstacles([[1, 0, 0]])
+    const = ConstantDisturbance(0.1)
+    assert parse_disturbance(None) is None and parse_disturbance(const) is const
+    both = parse_disturbance([const, {"type": "random", "bound": 0.1}])
+    assert isinstance(both, CompositeDisturbance) and len(both.parts) == 2
+    with pytest.raises(ValueError, match="disturbance must be a Disturbance"):
+        parse_disturbance({"type": "gust"})
+    with pytest.raises(ValueError, match="disturbance ConstantDisturbance:"):
+        parse_disturbance({"type": "constant", "amplitude": 1.0})
+    assert parse_mismatch({"base_mass": 0.1}) == ModelMismatch(base_mass=0.1)
+    with pytest.raises(ValueError, match=r"unknown mismatch field\(s\) \['base'\]"):
+        parse_mismatch({"base": 0.1})
+    with pytest.raises(ValueError, match="mismatch must be a ModelMismatch"):
+        parse_mismatch(0.1)
+    assert parse_params(RobotParams, None) == RobotParams()
+    assert parse_params(RewardWeights, {"precision": 0.5}).precision == 0.5
+    with pytest.raises(ValueError, match="unknown RewardWeights field"):
+        parse_params(RewardWeights, {"precison": 0.5})
+
+
 def test_zero_action_holds_still() -> None:
     env = gym.make("CFSR/Reach-v0")
     env.reset(seed=0)

@@ -57,6 +57,9 @@ from cfsr_gym.collision.obstacles import (
     Obstacle,
     SphereObstacle,
     default_target,
+    mesh_target,
+    parse_obstacle,
+    parse_obstacles,
 )
 from cfsr_gym.collision.report import CollisionReport, DistanceReport
 from cfsr_gym.collision.scene import (
@@ -85,6 +88,9 @@ __all__ = [
     "cylinder_mesh",
     "default_target",
     "load_mesh",
+    "mesh_target",
+    "parse_obstacle",
+    "parse_obstacles",
     "sphere_mesh",
     "tessellation_bound",
 ]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import trimesh
@@ -149,3 +150,39 @@ def default_target(scenario: ScenarioParams | None = None) -> BoxObstacle:
     sc = scenario or ScenarioParams()
     s = float(sc.target_size)
     return BoxObstacle(center=tuple(sc.target_center), extents=(s, s, s), name="target")
+
+
+def mesh_target(mesh: trimesh.Trimesh, center) -> MeshObstacle:
+    """A target of any closed mesh, placed with its bounding-box centre at ``center`` (W, m)."""
+    tf = np.eye(4)
+    tf[:3, 3] = np.asarray(center) - 0.5 * (mesh.bounds[0] + mesh.bounds[1])
+    return MeshObstacle(mesh=mesh.copy(), transform=tf, name="target")
+
+
+_OBSTACLE_TYPES = {"sphere": SphereObstacle, "box": BoxObstacle, "mesh": MeshObstacle}
+
+
+def parse_obstacle(spec: Any, index: int) -> Obstacle:
+    """Obstacle ``index`` of a user list: an obstacle object as is, or a dict ``{"type": "sphere" | "box" |
+    "mesh", **fields}`` (default name ``obstacle<index>``). Raises ``ValueError`` naming the obstacle."""
+    if isinstance(spec, (SphereObstacle, BoxObstacle, MeshObstacle)):
+        return spec
+    if not isinstance(spec, dict) or "type" not in spec:
+        raise ValueError(
+            f"obstacle {index}: expected an obstacle object or a dict with a 'type' key "
+            f"('sphere', 'box' or 'mesh'), got {spec!r}"
+        )
+    spec = dict(spec)
+    kind = spec.pop("type")
+    spec.setdefault("name", f"obstacle{index}")
+    if kind not in _OBSTACLE_TYPES:
+        raise ValueError(f"obstacle {index}: unknown type {kind!r}; use 'sphere', 'box' or 'mesh'")
+    try:
+        return _OBSTACLE_TYPES[kind](**spec)
+    except TypeError as exc:
+        raise ValueError(f"obstacle {index} ({kind}): {exc}") from exc
+
+
+def parse_obstacles(specs) -> list[Obstacle]:
+    """:func:`parse_obstacle` of every entry of ``specs`` (None: no obstacles)."""
+    return [parse_obstacle(s, i) for i, s in enumerate(specs or [])]

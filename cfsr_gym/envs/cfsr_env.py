@@ -102,7 +102,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -110,27 +110,19 @@ import numpy as np
 from gymnasium import spaces
 
 from cfsr_gym.collision import (
-    BoxObstacle,
     CollisionScene,
-    MeshObstacle,
     Obstacle,
-    SphereObstacle,
     adjacent_body_pairs,
     default_target,
     load_mesh,
+    mesh_target,
+    parse_obstacles,
 )
-from cfsr_gym.disturbance import (
-    CompositeDisturbance,
-    ConstantDisturbance,
-    Disturbance,
-    ModelMismatch,
-    RandomDisturbance,
-    SinusoidalDisturbance,
-)
+from cfsr_gym.disturbance import parse_disturbance, parse_mismatch
 from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs import task as task_mod
 from cfsr_gym.envs.observation import ObservationLayout
-from cfsr_gym.params import RobotParams, ScenarioParams, replace_checked
+from cfsr_gym.params import RobotParams, ScenarioParams, parse_params, replace_checked
 from cfsr_gym.simulation import TRACKING_MODES, ClosedLoop
 
 CLEARANCE_CAP = 2.0
@@ -166,64 +158,15 @@ class PlanningView:
             self.velocity_limits = self.robot_params.velocity_limits_for(self.nominal.n_joints)
 
 
-def _obstacle_from_spec(spec: Any, index: int) -> Obstacle:
-    if isinstance(spec, (SphereObstacle, BoxObstacle, MeshObstacle)):
-        return spec
-    if not isinstance(spec, dict) or "type" not in spec:
-        raise ValueError(
-            f"obstacle {index}: expected an obstacle object or a dict with a 'type' key "
-            f"('sphere', 'box' or 'mesh'), got {spec!r}"
-        )
-    spec = dict(spec)
-    kind = spec.pop("type")
-    spec.setdefault("name", f"obstacle{index}")
-    try:
-        if kind == "sphere":
-            return SphereObstacle(**spec)
-        if kind == "box":
-            return BoxObstacle(**spec)
-        if kind == "mesh":
-            return MeshObstacle(**spec)
-    except TypeError as exc:
-        raise ValueError(f"obstacle {index} ({kind}): {exc}") from exc
-    raise ValueError(f"obstacle {index}: unknown type {kind!r}; use 'sphere', 'box' or 'mesh'")
+def _load_target_mesh(target_mesh: str | None):
+    """The ``target_mesh`` argument's mesh (``SHIPPED_CLIENT``: the shipped client), or None (the cube)."""
+    if target_mesh is None:
+        return None
+    if target_mesh == SHIPPED_CLIENT:
+        from cfsr_gym.client import client_path
 
-
-_DISTURBANCES = {
-    "constant": ConstantDisturbance,
-    "sinusoidal": SinusoidalDisturbance,
-    "random": RandomDisturbance,
-}
-
-
-def _disturbance_from_spec(spec: Any) -> Disturbance | None:
-    if spec is None or isinstance(spec, Disturbance):
-        return spec
-    if isinstance(spec, (list, tuple)):
-        return CompositeDisturbance([_disturbance_from_spec(s) for s in spec])
-    if not isinstance(spec, dict) or spec.get("type") not in _DISTURBANCES:
-        raise ValueError(
-            f"disturbance must be a Disturbance, a list of them, or a dict with 'type' in "
-            f"{sorted(_DISTURBANCES)}; got {spec!r}"
-        )
-    spec = dict(spec)
-    cls = _DISTURBANCES[spec.pop("type")]
-    try:
-        return cls(**spec)
-    except TypeError as exc:
-        raise ValueError(f"disturbance {cls.__name__}: {exc}") from exc
-
-
-def _mismatch_from_spec(spec: Any) -> ModelMismatch | None:
-    if spec is None or isinstance(spec, ModelMismatch):
-        return spec
-    if not isinstance(spec, dict):
-        raise ValueError(f"mismatch must be a ModelMismatch or a dict of its fields, got {spec!r}")
-    valid = {f.name for f in fields(ModelMismatch)}
-    unknown = set(spec) - valid
-    if unknown:
-        raise ValueError(f"unknown mismatch field(s) {sorted(unknown)}; valid: {sorted(valid)}")
-    return ModelMismatch(**spec)
+        target_mesh = str(client_path())
+    return load_mesh(target_mesh)
 
 
 class CFSREnv(gym.Env):
@@ -255,43 +198,21 @@ class CFSREnv(gym.Env):
         render_size: tuple[int, int] = (480, 480),
     ) -> None:
         super().__init__()
-        if tracking not in TRACKING_MODES:
-            raise ValueError(f"tracking must be one of {TRACKING_MODES}, got {tracking!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
-        for name, val in (("success_threshold", success_threshold), ("success_speed", success_speed)):
-            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
+        self._check_arguments(tracking, render_mode, success_threshold, success_speed)
         self.tracking = tracking
         self.goal_conditioned = bool(goal_conditioned)
         self.render_mode = render_mode
         self.render_size = tuple(int(x) for x in render_size)
-        self.robot_params = (
-            robot_params
-            if isinstance(robot_params, RobotParams)
-            else replace_checked(RobotParams(), **(robot_params or {}))
-        )
-        self.scenario0 = (
-            scenario
-            if isinstance(scenario, ScenarioParams)
-            else replace_checked(ScenarioParams(), **(scenario or {}))
-        )
-        self.scenario = self.scenario0
-        rw = reward_weights
-        self.reward_weights = (
-            rw if isinstance(rw, task_mod.RewardWeights) else task_mod.RewardWeights(**(rw or {}))
-        )
+        self.robot_params = parse_params(RobotParams, robot_params)
+        self.scenario0 = self.scenario = parse_params(ScenarioParams, scenario)
+        self.reward_weights = parse_params(task_mod.RewardWeights, reward_weights)
         self.task_config = task_mod.TaskConfig(
             randomize=randomize, paper_obstacle=paper_obstacle, random_obstacles=int(random_obstacles)
         )
-        self.user_obstacles = [_obstacle_from_spec(s, i) for i, s in enumerate(obstacles or [])]
+        self.user_obstacles = parse_obstacles(obstacles)
         if len(self.user_obstacles) + self.task_config.random_obstacles + int(paper_obstacle) > 3:
             raise ValueError("at most 3 obstacles in total (the observation has 3 obstacle slots)")
-        if target_mesh == SHIPPED_CLIENT:
-            from cfsr_gym.client import client_path
-
-            target_mesh = str(client_path())
-        self._target_mesh = load_mesh(target_mesh) if target_mesh is not None else None
+        self._target_mesh = _load_target_mesh(target_mesh)
         self.success_threshold = float(success_threshold)
         self.success_speed = float(success_speed)
         self.urdf_path = urdf_path
@@ -300,36 +221,15 @@ class CFSREnv(gym.Env):
         self.sim = ClosedLoop(
             tracking=tracking,
             nominal=RobotModel(self.robot_params, urdf_path, collision_geometry=collision_geometry),
-            mismatch=_mismatch_from_spec(mismatch),
-            disturbance=_disturbance_from_spec(disturbance),
+            mismatch=parse_mismatch(mismatch),
+            disturbance=parse_disturbance(disturbance),
             agent_dt=AGENT_DT,
             inner_dt=self.inner_dt,
             controller_kwargs=controller_kwargs,
         )
-        self.plant = self.sim.plant
-        #: Arm joints n and generalized coordinates nq = 6 + n of the robot (12 for the paper robot).
-        self.n_joints, self.nq = self.plant.n_joints, self.plant.nq
-        self.scenario0.q0_for(self.n_joints)  # a wrong number of joint_angles is a ValueError here
-        self.layout = ObservationLayout.for_robot(self.plant, max_obstacles=3)
-        # rows of the arm bodies in the scene's self-clearance (all but the base)
-        self._arm_rows = np.array([i for i, b in enumerate(self.plant.body_names) if b != "base"], dtype=int)
-        self._adjacent = adjacent_body_pairs(self.plant)
-        self._e_p = np.asarray(self.scenario0.approach_direction, dtype=float)
-        self.velocity_limits = self.robot_params.velocity_limits_for(self.n_joints)
+        self._setup_robot()
         self.action_space = spaces.Box(-1.0, 1.0, (self.nq,), dtype=np.float32)
-        low, high = self._observation_bounds()
-        flat = spaces.Box(low, high, dtype=np.float32)
-        if self.goal_conditioned:
-            gb = np.full(3, 10.0, dtype=np.float32)
-            self.observation_space = spaces.Dict(
-                {
-                    "observation": flat,
-                    "achieved_goal": spaces.Box(-gb, gb, dtype=np.float32),
-                    "desired_goal": spaces.Box(-gb, gb, dtype=np.float32),
-                }
-            )
-        else:
-            self.observation_space = flat
+        self.observation_space = self._make_observation_space()
         self._renderer = None
         self.scene: CollisionScene | None = None
         self.obstacles: list[Obstacle] = []
@@ -344,11 +244,47 @@ class CFSREnv(gym.Env):
                 "the target away from the robot"
             )
 
+    def _check_arguments(self, tracking, render_mode, success_threshold, success_speed) -> None:
+        if tracking not in TRACKING_MODES:
+            raise ValueError(f"tracking must be one of {TRACKING_MODES}, got {tracking!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None")
+        for name, val in (("success_threshold", success_threshold), ("success_speed", success_speed)):
+            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
+
+    def _setup_robot(self) -> None:
+        """The robot's sizes and fixed geometry, read from the closed loop's plant."""
+        self.plant = self.sim.plant
+        #: Arm joints n and generalized coordinates nq = 6 + n of the robot (12 for the paper robot).
+        self.n_joints, self.nq = self.plant.n_joints, self.plant.nq
+        self.scenario0.q0_for(self.n_joints)  # a wrong number of joint_angles is a ValueError here
+        self.layout = ObservationLayout.for_robot(self.plant, max_obstacles=3)
+        # rows of the arm bodies in the scene's self-clearance (all but the base)
+        self._arm_rows = np.array([i for i, b in enumerate(self.plant.body_names) if b != "base"], dtype=int)
+        self._adjacent = adjacent_body_pairs(self.plant)
+        self._e_p = np.asarray(self.scenario0.approach_direction, dtype=float)
+        self.velocity_limits = self.robot_params.velocity_limits_for(self.n_joints)
+
     # ------------------------------------------------------------------------------------ spaces
     @property
     def dt(self) -> float:
         """Agent step (s)."""
         return self.sim.agent_dt
+
+    def _make_observation_space(self) -> spaces.Space:
+        low, high = self._observation_bounds()
+        flat = spaces.Box(low, high, dtype=np.float32)
+        if not self.goal_conditioned:
+            return flat
+        gb = np.full(3, 10.0, dtype=np.float32)
+        return spaces.Dict(
+            {
+                "observation": flat,
+                "achieved_goal": spaces.Box(-gb, gb, dtype=np.float32),
+                "desired_goal": spaces.Box(-gb, gb, dtype=np.float32),
+            }
+        )
 
     def _observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         sl = self.layout.slices
@@ -380,11 +316,7 @@ class CFSREnv(gym.Env):
     def _make_scene(self, goal: np.ndarray, obstacles: list[Obstacle]) -> CollisionScene:
         sc = self.scenario
         if self._target_mesh is not None:
-            mesh = self._target_mesh.copy()
-            center = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
-            tf = np.eye(4)
-            tf[:3, 3] = np.asarray(sc.target_center) - center
-            target: Obstacle = MeshObstacle(mesh=mesh, transform=tf, name="target")
+            target: Obstacle = mesh_target(self._target_mesh, sc.target_center)
         else:
             target = default_target(sc)
         return CollisionScene(
