@@ -28,6 +28,9 @@ Generalized coordinates
     paper's optimisation variable and the env's action); in Pinocchio the root joint is the composite
     ``Translation + SphericalZYX``, so ``nq = nv = 6 + n`` and ``pin.integrate(q, v*dt) == q + v*dt``.
     The base angular velocity in W is ``omega = E(phi) @ phi_dot`` (see :func:`euler_zyx_rate_matrix`).
+    This module is the one place of that attitude math: ``R(phi)`` (:func:`rot_zyx`), ``E``, ``E_dot``,
+    ``E^T x`` and ``E^-T x``, batched over leading axes, with ``trig_*`` float versions for the
+    controller's per-step path (the compiled loop, cfsr_gym/_ext/fastloop.cpp, has its own C++ copy).
 
 Dynamics
     ``D(q) qddot + C(q, qdot) qdot = tau + tau_dist`` with zero gravity, ``tau = [F_sc (3), tau_phi (3),
