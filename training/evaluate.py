@@ -7,8 +7,9 @@ Usage::
         --envs CFSR/Reach-v0 CFSR/RandomReach-v0 --seeds 0 1 2 --tracking DT DCT --workers 2 -o eval_out
     cfsr-evaluate --agents greedy planner --envs CFSR/Reach-v0 --urdf my_arm.urdf   # a robot of your own
 
-Every agent runs through the one function :func:`run_episode` (``agent.predict(obs, state,
-episode_start, deterministic=True)``), on ``gym.make(env_id, tracking=..., **env_kwargs)`` reset with the
+Every agent runs through :func:`run_episode`, the project's one episode loop
+(:func:`cfsr_gym.episode.run_episode`: ``agent.predict(obs, state, episode_start, deterministic=True)``) with
+the recorder of an :class:`EpisodeLog`, on ``gym.make(env_id, tracking=..., **env_kwargs)`` reset with the
 same seed. Episodes run in a process pool (``--workers``) or, with ``--backend ray [--address ADDR]``, as one
 Ray task each on a local Ray instance or a cluster (:func:`run_tasks`); either way each worker builds its own
 env and agent in :func:`run_job`, so the outputs are the same for the same arguments. A job that fails (after
@@ -67,6 +68,8 @@ from typing import Any
 
 import numpy as np
 
+from cfsr_gym.episode import Recorder, Step
+from cfsr_gym.episode import run_episode as run_loop
 from cfsr_gym.util import jsonable
 from training.cli import CLIError, check_env_id, parse_key_values, slug
 
@@ -163,41 +166,14 @@ def _obstacle_summary(obstacles: list) -> list[dict]:
     return out
 
 
-def run_episode(
-    env: Any,
-    agent: Any,
-    seed: int,
-    agent_name: str = "",
-    max_steps: int | None = None,
-    deterministic: bool = True,
-) -> EpisodeLog:
-    """Run one episode of ``agent`` on ``env`` reset with ``seed``; the one evaluation loop of the project.
+class EpisodeLogRecorder(Recorder):
+    """Fills an :class:`EpisodeLog` from the reset state and every step of the episode loop."""
 
-    Args:
-        env: a Gymnasium env (from ``gym.make``, so with its TimeLimit).
-        agent: anything with SB3's ``predict(observation, state, episode_start, deterministic)``.
-        seed: the reset seed (the task).
-        agent_name: label stored in the log.
-        max_steps: optional cap on the steps (truncates like a TimeLimit).
-        deterministic: passed to ``predict``.
-    """
-    u = env.unwrapped
-    obs, info = env.reset(seed=seed)
-    spec = getattr(env, "spec", None)
-    log = EpisodeLog(
-        agent=agent_name,
-        env_id=spec.id if spec is not None else type(u).__name__,
-        tracking=str(getattr(u, "tracking", "")),
-        seed=int(seed),
-        env_kwargs={
-            k: jsonable(v, math.nan) for k, v in ((spec.kwargs if spec is not None else {}) or {}).items()
-        },
-        dt=float(u.dt),
-        goal=jsonable(np.asarray(u.goal, dtype=float), math.nan),
-        obstacles=_obstacle_summary(getattr(u, "obstacles", [])),
-    )
+    def __init__(self, log: EpisodeLog) -> None:
+        self.log = log
 
-    def record_state(info: dict, t: float) -> None:
+    def _record_state(self, env: Any, info: dict, t: float) -> None:
+        log, u = self.log, env.unwrapped
         log.t.append(t)
         log.d.append(float(info["d"]))
         log.ee.append(jsonable(np.asarray(u.ee, dtype=float), math.nan))
@@ -211,40 +187,67 @@ def run_episode(
         log.manipulability.append(float(info["manipulability"]))
         log.ee_speed.append(float(info["ee_speed"]))
 
-    record_state(info, 0.0)
-    nq = len(log.q[0])
-    state, episode_start = None, np.array([True])
-    t_start = time.perf_counter()
-    step = 0
-    while True:
-        t0 = time.perf_counter()
-        action, state = agent.predict(
-            obs, state=state, episode_start=episode_start, deterministic=deterministic
-        )
-        log.compute_s.append(time.perf_counter() - t0)
-        episode_start = np.array([False])
-        action = np.asarray(action, dtype=np.float32).reshape(-1)
-        obs, reward, terminated, truncated, info = env.step(action)
-        step += 1
-        if max_steps is not None and step >= max_steps:
-            truncated = True
-        log.action.append(jsonable(action.astype(float), math.nan))
-        log.reward.append(float(reward))
+    def on_reset(self, env: Any, obs: Any, info: dict) -> None:
+        u = env.unwrapped  # the task (goal, obstacles) is the reset's
+        self.log.goal = jsonable(np.asarray(u.goal, dtype=float), math.nan)
+        self.log.obstacles = _obstacle_summary(getattr(u, "obstacles", []))
+        self._record_state(env, info, 0.0)
+
+    def on_step(self, env: Any, step: Step) -> None:
+        log, info = self.log, step.info
+        nq = len(log.q[0])
+        log.compute_s.append(step.compute_s)
+        log.action.append(jsonable(step.action.astype(float), math.nan))
+        log.reward.append(step.reward)
         for key, size in STEP_RESULT_KEYS:
             size = nq if size == "nq" else size
             # absent on the step where the closed loop diverged (the env has no step result): NaN
             value = info.get(key)
             row = [math.nan] * size if value is None else jsonable(np.asarray(value, float), math.nan)
             getattr(log, key).append(row)
-        record_state(info, step * log.dt)
-        if terminated or truncated:
-            break
-    log.wall_s = time.perf_counter() - t_start
-    log.n_steps = step
+        self._record_state(env, info, step.k * log.dt)
+
+
+def run_episode(
+    env: Any,
+    agent: Any,
+    seed: int,
+    agent_name: str = "",
+    max_steps: int | None = None,
+    deterministic: bool = True,
+) -> EpisodeLog:
+    """Run one episode of ``agent`` on ``env`` reset with ``seed`` (the project's one loop,
+    :func:`cfsr_gym.episode.run_episode`) and return its :class:`EpisodeLog`.
+
+    Args:
+        env: a Gymnasium env (from ``gym.make``, so with its TimeLimit).
+        agent: anything with SB3's ``predict(observation, state, episode_start, deterministic)``.
+        seed: the reset seed (the task).
+        agent_name: label stored in the log.
+        max_steps: optional cap on the steps (truncates like a TimeLimit).
+        deterministic: passed to ``predict``.
+    """
+    u = env.unwrapped
+    spec = getattr(env, "spec", None)
+    log = EpisodeLog(
+        agent=agent_name,
+        env_id=spec.id if spec is not None else type(u).__name__,
+        tracking=str(getattr(u, "tracking", "")),
+        seed=int(seed),
+        env_kwargs={
+            k: jsonable(v, math.nan) for k, v in ((spec.kwargs if spec is not None else {}) or {}).items()
+        },
+        dt=float(u.dt),
+    )
+    recorder = EpisodeLogRecorder(log)
+    ep = run_loop(env, agent, seed, max_steps=max_steps, recorders=[recorder], deterministic=deterministic)
+    info = ep.info
+    log.wall_s = ep.wall_s
+    log.n_steps = ep.n_steps
     log.is_success = bool(info["is_success"])
     log.is_collision = bool(info["is_collision"])
     log.diverged = bool(info.get("is_nonfinite", False) or info.get("is_singular", False))
-    log.terminated, log.truncated = bool(terminated), bool(truncated)
+    log.terminated, log.truncated = ep.terminated, ep.truncated
     return log
 
 
