@@ -19,6 +19,23 @@ import time
 
 import numpy as np
 
+from cfsr_gym.episode import Recorder, Step, run_episode
+
+
+class _Contexts(Recorder):
+    """The planner's first ``n`` planning contexts: the configuration it planned from and its state."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.items, self.q = n, [], None
+
+    def on_reset(self, env, obs, info) -> None:
+        self.q = env.unwrapped.sim.q.copy()
+
+    def on_step(self, env, step: Step) -> None:
+        if len(self.items) < self.n:
+            self.items.append((self.q, step.state))
+        self.q = env.unwrapped.sim.q.copy()
+
 
 def _episode(env_id: str, n_steps: int, warm_start: bool) -> dict:
     import gymnasium as gym
@@ -29,16 +46,8 @@ def _episode(env_id: str, n_steps: int, warm_start: bool) -> dict:
 
     env = gym.make(env_id, tracking="DT")
     planner = NSGA2Planner(env, seed=0, warm_start=warm_start)
-    obs, _ = env.reset(seed=0)
-    state, contexts = None, []
-    for k in range(n_steps):
-        q = env.unwrapped.sim.q.copy()
-        action, state = planner.predict(obs, state=state, episode_start=(k == 0))
-        if len(contexts) < 20:
-            contexts.append((q, state))
-        obs, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            break
+    recorder = _Contexts(20)
+    run_episode(env, planner, seed=0, max_steps=n_steps, recorders=[recorder])
     hist = planner.history
     times = np.array([h.time_s for h in hist])
     evals = np.array([h.n_evals for h in hist])
@@ -48,7 +57,7 @@ def _episode(env_id: str, n_steps: int, warm_start: bool) -> dict:
     goal = np.asarray(planner.scenario.grasp_point, float)
     import copy
 
-    for q, st in contexts:
+    for q, st in recorder.items:
         ctx = planner.context(q, goal, copy.deepcopy(st))
         prob = StepProblem(planner.evaluator, ctx)
         x = prob.xl + rng.random((planner.pop_size, len(prob.xl))) * (prob.xu - prob.xl)

@@ -2,14 +2,14 @@
 
 :func:`make_view` builds the env's :class:`~cfsr_gym.envs.cfsr_env.PlanningView` (robot parameters, scenario,
 nominal model, collision scene, obstacles, layout, agent dt, tracking, velocity limits).
-:func:`kinematic_rollout` runs a planner on *perfect* tracking: the configuration advances by the total
-commanded velocity times dt (plus the coupling velocity in DCT), so planner behaviour can be studied
-apart from the controller and the dynamics.
+:func:`kinematic_rollout` runs a planner on *perfect* tracking (:class:`IdealTrackingPlant`): the
+configuration advances by the total commanded velocity times dt (plus the coupling velocity in DCT), so
+planner behaviour can be studied apart from the controller and the dynamics; the episode runs through
+:func:`cfsr_gym.episode.run_episode` like every other.
 """
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -18,6 +18,7 @@ from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs.cfsr_env import PlanningView
 from cfsr_gym.envs.observation import ObservationLayout
 from cfsr_gym.envs.task import approach_direction, approach_vector
+from cfsr_gym.episode import Recorder, Step, run_episode
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.params import RobotParams, ScenarioParams
 
@@ -80,45 +81,73 @@ def observation(
     return layout.encode(**values)
 
 
+class IdealTrackingPlant:
+    """A plant that tracks the commanded velocity perfectly, behind the env's ``reset``/``step``.
+
+    A step advances the configuration by the total commanded velocity (``action * velocity_limits``, plus
+    the coupling velocity ``J_coup(q) qdot_m`` of the base in DCT) times the agent dt; the observation is
+    :func:`observation` of the view's nominal model; the episode terminates when ``d < success_d``.
+    """
+
+    def __init__(self, view: PlanningView, success_d: float = 0.005) -> None:
+        self.view, self.success_d = view, success_d
+        self.kin = BatchKinematics(view.nominal)
+        self.vmax = np.asarray(view.velocity_limits)
+        self.goal = np.asarray(view.scenario.grasp_point, float)
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict]:
+        self.q = self.view.scenario.q0_for(self.view.nominal.n_joints)
+        self.qdot = np.zeros(self.kin.nq)
+        return observation(self.view, self.kin, self.q, self.qdot), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self.qdot = action.astype(float) * self.vmax
+        v_tot = self.qdot.copy()
+        if self.view.tracking == "DCT":
+            v_tot[:6] += self.view.nominal.coupling_matrix(self.q) @ self.qdot[6:]
+        self.q = self.q + v_tot * self.view.agent_dt
+        d = float(np.linalg.norm(self.goal - self.kin.forward(self.q[None]).ee_pos[0]))
+        obs = observation(self.view, self.kin, self.q, self.qdot)
+        return obs, 0.0, d < self.success_d, False, {"d": d}
+
+
+class _RolloutRecorder(Recorder):
+    def __init__(self, planner) -> None:
+        self.planner = planner
+        self.log: dict[str, list] = {"q": [], "d": [], "action": [], "segment": [], "time_s": [], "n_gen": []}
+
+    def on_step(self, plant: IdealTrackingPlant, step: Step) -> None:
+        log = self.log
+        log["time_s"].append(step.compute_s)
+        log["q"].append(plant.q.copy())
+        log["d"].append(step.info["d"])
+        log["action"].append(step.action.copy())
+        log["segment"].append(self.planner.last_info.segment)
+        log["n_gen"].append(self.planner.last_info.n_gen)
+
+
 def kinematic_rollout(
     planner, view: PlanningView, n_steps: int = 600, success_d: float = 0.005
 ) -> dict[str, Any]:
-    """Run ``planner`` on ideal tracking from the scenario's q0; stop at ``d < success_d``.
+    """Run ``planner`` on ideal tracking (:class:`IdealTrackingPlant`) from the scenario's q0; stop at
+    ``d < success_d`` or after ``n_steps``.
+
+    Not a second episode loop: the episode runs through the project's one loop
+    (:func:`cfsr_gym.episode.run_episode`), on a plant without controller and dynamics instead of the env,
+    so planner behaviour can be studied apart from them.
 
     Returns:
-        dict with per-step arrays ``q``, ``d``, ``action``, ``segment``, ``time_s`` and ``success``,
-        ``steps``, ``final_d``.
+        dict with per-step arrays ``q``, ``d``, ``action``, ``segment``, ``time_s`` (``predict`` wall time),
+        ``n_gen`` and ``success``, ``steps``, ``final_d``.
     """
-    kin = BatchKinematics(view.nominal)
-    q = view.scenario.q0_for(view.nominal.n_joints)
-    qdot = np.zeros(kin.nq)
-    vmax = np.asarray(view.velocity_limits)
-    goal = np.asarray(view.scenario.grasp_point, float)
-    log: dict[str, list] = {"q": [], "d": [], "action": [], "segment": [], "time_s": [], "n_gen": []}
-    state = None
-    success = False
-    for t in range(n_steps):
-        obs = observation(view, kin, q, qdot)
-        t0 = time.perf_counter()
-        a, state = planner.predict(obs, state=state, episode_start=(t == 0))
-        log["time_s"].append(time.perf_counter() - t0)
-        qdot = a.astype(float) * vmax
-        v_tot = qdot.copy()
-        if view.tracking == "DCT":
-            v_tot[:6] += view.nominal.coupling_matrix(q) @ qdot[6:]
-        q = q + v_tot * view.agent_dt
-        d = float(np.linalg.norm(goal - kin.forward(q[None]).ee_pos[0]))
-        log["q"].append(q.copy())
-        log["d"].append(d)
-        log["action"].append(a.copy())
-        log["segment"].append(planner.last_info.segment)
-        log["n_gen"].append(planner.last_info.n_gen)
-        if d < success_d:
-            success = True
-            break
+    rec = _RolloutRecorder(planner)
+    ep = run_episode(
+        IdealTrackingPlant(view, success_d), planner, seed=None, max_steps=n_steps, recorders=[rec]
+    )
+    log = rec.log
     out: dict[str, Any] = {k: np.asarray(v) for k, v in log.items()}
-    out.update(success=success, steps=len(log["d"]), final_d=log["d"][-1])
+    out.update(success=ep.terminated, steps=len(log["d"]), final_d=log["d"][-1])
     return out
 
 
-__all__ = ["kinematic_rollout", "make_view", "observation"]
+__all__ = ["IdealTrackingPlant", "kinematic_rollout", "make_view", "observation"]

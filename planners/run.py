@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from cfsr_gym.episode import Recorder, Step
+from cfsr_gym.episode import run_episode as run_loop
 from cfsr_gym.util import jsonable
 from planners.nsga2 import NSGA2Planner
 
@@ -51,48 +53,59 @@ INFO_KEYS = (
     "coupling_velocity",
     "tracking_error",
 )
+#: the planner's diagnostics kept per step: log key -> attribute of its ``last_info``.
+PLANNER_KEYS = {
+    "planner_segment": "segment",
+    "plan_time_s": "time_s",
+    "n_gen": "n_gen",
+    "n_evals": "n_evals",
+    "feasible": "feasible",
+    "objectives": "objectives",
+}
 
 
-def run_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None = None) -> dict[str, Any]:
-    """Run one episode of ``planner`` on ``env`` (reset with ``seed``) and return its log (see module doc)."""
-    obs, info = env.reset(seed=seed)
-    base = env.unwrapped
-    layout = base.planning_view().layout
-    dt = float(base.dt)
-    steps: dict[str, list] = {k: [] for k in ("t", "q", "qdot", "ee_pos", "action")}
-    steps.update({k: [] for k in INFO_KEYS})
-    steps.update(
-        {k: [] for k in ("planner_segment", "plan_time_s", "n_gen", "n_evals", "feasible", "objectives")}
-    )
-    steps["obstacle_clearance"] = []
-    planner.history.clear()
-    state, start, k = None, True, 0
-    terminated = truncated = False
-    limit = max_steps if max_steps is not None else math.inf
-    while not (terminated or truncated) and k < limit:
-        action, state = planner.predict(obs, state=state, episode_start=start)
-        start = False
-        obs, _, terminated, truncated, info = env.step(action)
-        k += 1
-        flat = obs["observation"] if isinstance(obs, dict) else obs
-        f = layout.decode(flat)
-        steps["t"].append(k * dt)
+class PlannerLogRecorder(Recorder):
+    """The per-step series of the episode log (see the module docstring): the env's state decoded from the
+    observation, its info keys, the obstacle clearances and the planner's diagnostics of the step."""
+
+    def __init__(self, planner: NSGA2Planner) -> None:
+        self.planner = planner
+        self.steps: dict[str, list] = {k: [] for k in ("t", "q", "qdot", "ee_pos", "action")}
+        self.steps.update({k: [] for k in INFO_KEYS})
+        self.steps.update({k: [] for k in PLANNER_KEYS})
+        self.steps["obstacle_clearance"] = []
+
+    def on_reset(self, env, obs, info) -> None:
+        base = env.unwrapped
+        self.layout, self.dt = base.planning_view().layout, float(base.dt)
+
+    def on_step(self, env, step: Step) -> None:
+        steps, info = self.steps, step.info
+        flat = step.obs["observation"] if isinstance(step.obs, dict) else step.obs
+        f = self.layout.decode(flat)
+        steps["t"].append(step.k * self.dt)
         steps["q"].append(f["q"])
         steps["qdot"].append(f["qdot"])
         steps["ee_pos"].append(f["ee_pos"])
-        steps["action"].append(action)
+        steps["action"].append(step.action)
         for key in INFO_KEYS:
             if key in info:
                 steps[key].append(info[key])
+        base = env.unwrapped
         if getattr(base, "clearance_obstacles", None) is not None:
             steps["obstacle_clearance"].append(np.array(base.clearance_obstacles, dtype=float))
-        diag = planner.last_info
-        steps["planner_segment"].append(diag.segment)
-        steps["plan_time_s"].append(diag.time_s)
-        steps["n_gen"].append(diag.n_gen)
-        steps["n_evals"].append(diag.n_evals)
-        steps["feasible"].append(diag.feasible)
-        steps["objectives"].append(diag.objectives)
+        diag = self.planner.last_info
+        for key, attr in PLANNER_KEYS.items():
+            steps[key].append(getattr(diag, attr))
+
+
+def run_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None = None) -> dict[str, Any]:
+    """Run one episode of ``planner`` on ``env`` (reset with ``seed``) through the project's one loop
+    (:func:`cfsr_gym.episode.run_episode`) and return its log (see the module doc)."""
+    planner.history.clear()
+    rec = PlannerLogRecorder(planner)
+    ep = run_loop(env, planner, seed, max_steps=max_steps, recorders=[rec])
+    steps, info, k = rec.steps, ep.info, ep.n_steps
     times = np.asarray(steps["plan_time_s"])
     view = planner.view
     scenario = view.scenario
