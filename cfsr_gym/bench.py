@@ -106,7 +106,11 @@ def _timed(obj, attr: str, acc: dict, key: str):
 
 
 def _run_env(env, n: int, seed: int = 0, warmup: int | None = None) -> float:
-    """Seconds for ``n`` random-action steps, after ``warmup`` untimed ones (default n/10, at most 200)."""
+    """Seconds for ``n`` random-action steps, after ``warmup`` untimed ones (default n/10, at most 200).
+
+    Not an episode loop (those run through :func:`cfsr_gym.episode.run_episode`): a throughput count of bare
+    ``env.step`` calls across episode ends (reset where one ends), the actions drawn beforehand, nothing
+    recorded, so the number is the env's alone; the MuJoCo anchor runs the same loop."""
     rng = np.random.default_rng(seed)
     dim = env.action_space.shape[0]
     actions = rng.uniform(-1, 1, (n, dim)).astype(np.float32) * 0.3

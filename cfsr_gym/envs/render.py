@@ -3,8 +3,9 @@
 * :class:`SceneRenderer` draws the base, the arm, the target, obstacles and the grasp point into an
   RGB array (``render_mode="rgb_array"``) or a window (``"human"``).
 * :func:`save_gif` writes frames as an animated GIF (Pillow).
-* :func:`record_episode` saves a first frame (PNG), a GIF and a 3-D HTML replay of an episode; the replay
-  itself (:func:`record_frame`, :func:`export_replay_html`, plotly) lives in :mod:`cfsr_gym.envs.replay`.
+* :func:`record_episode` saves a first frame (PNG), a GIF and a 3-D HTML replay of an episode (run by
+  :func:`cfsr_gym.episode.run_episode`); the replay itself (:func:`record_frame`,
+  :func:`export_replay_html`, plotly) lives in :mod:`cfsr_gym.envs.replay`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from cfsr_gym.envs.replay import export_replay_html, record_frame
+from cfsr_gym.episode import FunctionPolicy, RandomPolicy, Recorder, Step, run_episode
 
 __all__ = ["SceneRenderer", "export_replay_html", "record_episode", "record_frame", "save_gif"]
 
@@ -163,38 +165,46 @@ def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> P
     return path
 
 
+class _Media(Recorder):
+    """Frames for the GIF (the reset's and every ``stride``-th step's) and the replay (every state)."""
+
+    def __init__(self, stride: int) -> None:
+        self.stride, self.frames, self.replay = stride, [], []
+
+    def on_reset(self, env, obs, info) -> None:
+        self.frames.append(env.render())
+        self.replay.append(record_frame(env.unwrapped))
+
+    def on_step(self, env, step: Step) -> None:
+        self.replay.append(record_frame(env.unwrapped))
+        if step.k % self.stride == 0:
+            self.frames.append(env.render())
+
+
 def record_episode(
     env_id: str, out_dir: str | Path, seed: int = 0, steps: int = 60, policy=None, stride: int = 2, **kwargs
 ) -> dict[str, Path]:
-    """Run an episode (random actions unless ``policy(obs) -> action`` is given) and save a first
-    frame (PNG), an animation (GIF) and a 3-D replay (HTML) under ``out_dir``."""
+    """Run an episode (random actions unless ``policy(obs) -> action`` is given) through
+    :func:`cfsr_gym.episode.run_episode` and save a first frame (PNG), an animation (GIF) and a 3-D replay
+    (HTML) under ``out_dir``."""
     import gymnasium as gym
     from PIL import Image
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     env = gym.make(env_id, render_mode="rgb_array", **kwargs)
-    obs, _ = env.reset(seed=seed)
-    env.action_space.seed(seed)
-    base = env.unwrapped
-    frames, replay = [env.render()], [record_frame(base)]
-    for k in range(steps):
-        action = policy(obs) if policy is not None else env.action_space.sample()
-        obs, _, terminated, truncated, _ = env.step(action)
-        replay.append(record_frame(base))
-        if k % stride == stride - 1:
-            frames.append(env.render())
-        if terminated or truncated:
-            break
+    agent = FunctionPolicy(policy) if policy is not None else RandomPolicy(env.action_space, seed)
+    media = _Media(stride)
+    run_episode(env, agent, seed, max_steps=steps, recorders=[media])
     stem = env_id.split("/")[-1]
     paths = {
         "frame": out / f"{stem}-frame.png",
         "gif": out / f"{stem}-random.gif",
         "html": out / f"{stem}-replay.html",
     }
-    Image.fromarray(frames[0]).save(paths["frame"])
-    save_gif(frames, paths["gif"], fps=10 // stride)
-    export_replay_html(base, replay, paths["html"], title=f"{env_id}, seed {seed}")
+    Image.fromarray(media.frames[0]).save(paths["frame"])
+    save_gif(media.frames, paths["gif"], fps=10 // stride)
+    export_replay_html(env.unwrapped, media.replay, paths["html"], title=f"{env_id}, seed {seed}")
     env.close()
     return paths
 
