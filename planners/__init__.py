@@ -4,7 +4,7 @@
   every interpretation of the paper).
 * :mod:`planners.nsga2` — :class:`~planners.nsga2.NSGA2Planner` (``predict`` like an SB3 policy).
 * :mod:`planners.rollout` — a stand-in planning view and an ideal-tracking rollout (no env).
-* :mod:`planners.run` — the ``cfsr-plan`` CLI; :mod:`planners.figures` — the paper's Figs. 6–20.
+* :mod:`planners.run` — the ``cfsr-plan`` CLI (its figures: :mod:`cfsr_gym.figures`, the paper's Figs. 6–20).
 """
 
 from planners.nsga2 import NSGA2Planner, PlannerState, StepDiagnostics

@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
             f"min obstacle clearance={s['min_obstacle_clearance']} m"
         )
     if not args.no_figures:
-        from planners.figures import make_all
+        from cfsr_gym.figures import make_all
 
         paths = make_all(
             data, out / "figures", other_tracking=other, without_f2=no_f2, without_avoidance=no_avoid

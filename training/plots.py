@@ -4,9 +4,8 @@
   5 cm against env steps and wall-clock time, mean and min–max over seeds, per algorithm.
 * :func:`evaluation_plots`: what ``cfsr-evaluate`` writes to ``plots/``: d vs time per task (all agents),
   success-rate and fuel bars per agent × env, the EE paths in 3-D per task, and one multi-panel episode
-  figure per agent for the first task (paper Figs. 6–20: distance, joints, joint torques, base pose, base
-  forces and torques, velocities, EE path, coupling wrench, coupling-induced base velocity, tracking error,
-  clearances, manipulability).
+  figure per agent for the first task (:func:`plot_episode`: the panels of the paper figures of
+  :mod:`cfsr_gym.figures`, the ones ``cfsr-plan`` draws one by one).
 """
 
 from __future__ import annotations
@@ -21,6 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cfsr_gym.figures import overview  # noqa: E402
 from training.cli import slug  # noqa: E402
 
 
@@ -155,53 +155,37 @@ def plot_bars(summary: list[dict[str, Any]], key: str, path: Path, ylabel: str) 
     plt.close(fig)
 
 
-def plot_episode(log, path: Path) -> None:
-    """Multi-panel figure of one episode (the paper's Figs. 6–20 for one run)."""
-    t = log.array("t")
-    ts = t[1:]
-    q, v = log.array("q"), log.array("v")
+def figure_data(log) -> dict[str, Any]:
+    """An :class:`~training.evaluate.EpisodeLog` as the series of :mod:`cfsr_gym.figures` (reset state and
+    T steps, per-step series one row shorter; the base torque is the physical ``effort``)."""
+    q = log.array("q")
     nq = q.shape[1]  # 6 + n joints
-    eff = log.array("effort").reshape(-1, nq)
-    cw = log.array("coupling_wrench").reshape(-1, 6)
-    cv = log.array("coupling_velocity").reshape(-1, 6)
-    te = log.array("tracking_error").reshape(-1, nq)
-    clr = log.array("clearance")
-    ee = log.array("ee")
-    fig = plt.figure(figsize=(18, 12))
-    panels = [
-        ("d (m)", lambda ax: ax.semilogy(t, np.maximum(log.array("d"), 1e-5))),
-        ("joint angles θ (rad)", lambda ax: ax.plot(t, q[:, 6:])),
-        ("joint torques (N·m)", lambda ax: ax.plot(ts, eff[:, 6:])),
-        ("base position r_T (m)", lambda ax: ax.plot(t, q[:, 0:3])),
-        ("base attitude φ (rad)", lambda ax: ax.plot(t, q[:, 3:6])),
-        ("base force (N)", lambda ax: ax.plot(ts, eff[:, 0:3])),
-        ("base torque (N·m)", lambda ax: ax.plot(ts, eff[:, 3:6])),
-        ("velocities q̇ (base m/s, rad/s; joints rad/s)", lambda ax: ax.plot(t, v)),
-        ("coupling wrench", lambda ax: ax.plot(ts, cw)),
-        ("coupling-induced base velocity", lambda ax: ax.plot(ts, cv)),
-        ("tracking error q − q_d", lambda ax: ax.plot(ts, te)),
-        ("clearance per body (m)", lambda ax: ax.plot(t, np.minimum(clr, 2.0))),
-        ("manipulability M", lambda ax: ax.plot(t, log.array("manipulability"))),
-        ("fuel used (kg)", lambda ax: ax.plot(t, log.array("fuel_used"))),
-    ]
-    n_cols = 4
-    n_rows = (len(panels) + 1 + n_cols - 1) // n_cols
-    for i, (title, draw) in enumerate(panels):
-        ax = fig.add_subplot(n_rows, n_cols, i + 1)
-        if len(ts) or title.startswith(("d", "joint angles", "base position", "base attitude")):
-            draw(ax)
-        ax.set_title(title, fontsize=9)
-        ax.set_xlabel("t (s)", fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
-    ax = fig.add_subplot(n_rows, n_cols, len(panels) + 1, projection="3d")
-    ax.plot(ee[:, 0], ee[:, 1], ee[:, 2])
-    ax.scatter(*np.asarray(log.goal), marker="*", s=80, color="k")
-    ax.set_title("EE path (m)", fontsize=9)
-    fig.suptitle(f"{log.agent} on {log.env_id} ({log.tracking}, seed {log.seed})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    spheres = [o for o in log.obstacles if "center" in o and "radius" in o]
+    data: dict[str, Any] = {
+        "t": log.array("t"),
+        "d": np.maximum(log.array("d"), 1e-5),
+        "q": q,
+        "qdot": log.array("v"),
+        "ee_pos": log.array("ee"),
+        "effort": log.array("effort").reshape(-1, nq),
+        "coupling_wrench": log.array("coupling_wrench").reshape(-1, 6),
+        "coupling_velocity": log.array("coupling_velocity").reshape(-1, 6),
+        "tracking_error": log.array("tracking_error").reshape(-1, nq),
+        "clearance": np.minimum(log.array("clearance"), 2.0),
+        "manipulability": log.array("manipulability"),
+        "fuel_used": log.array("fuel_used"),
+        "goal": np.asarray(log.goal, dtype=float),
+        "obstacle_centers": [o["center"] for o in spheres],
+        "obstacle_radii": [o["radius"] for o in spheres],
+        "tracking": log.tracking,
+    }
+    return data
+
+
+def plot_episode(log, path: Path) -> Path:
+    """One figure of an episode: every panel of the paper's Figs. 6–20 (:func:`cfsr_gym.figures.overview`)."""
+    title = f"{log.agent} on {log.env_id} ({log.tracking}, seed {log.seed})"
+    return overview(figure_data(log), path, title)
 
 
 def evaluation_plots(logs: list, summary: list[dict[str, Any]], out_dir: Path) -> Path:
