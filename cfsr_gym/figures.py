@@ -107,15 +107,15 @@ class Panel:
 class Series(Panel):
     """Columns ``cols`` (None: all) of the first present of ``keys`` against time (a 1-D series: one line).
 
-    ``ylabel``: the axis label, per key where it is a mapping; ``labels``: the columns' (:data:`JOINTS`:
-    theta1..n), per key where a mapping; ``degrees``: drawn in degrees; ``integrate``: the running
-    integral over time (a pose from a velocity); ``logy``: a log scale.
+    ``ylabel``: the axis label, per key where it is a mapping; ``labels``: the columns' (default
+    :data:`JOINTS`: theta1..n), per key where a mapping; ``degrees``: drawn in degrees; ``integrate``: the
+    running integral over time (a pose from a velocity); ``logy``: a log scale.
     """
 
     keys: tuple[str, ...]
     ylabel: str | Mapping[str, str]
     cols: slice | None = None
-    labels: Any = ()
+    labels: Any = JOINTS
     degrees: bool = False
     integrate: bool = False
     logy: bool = False
@@ -133,9 +133,9 @@ class Series(Panel):
         y = y[:, self.cols] if y.ndim == 2 and self.cols is not None else y
         if self.degrees:
             y = np.degrees(y)
-        pick = (lambda v: v.get(key, next(iter(v.values())))) if isinstance(self.ylabel, Mapping) else None
-        labels = self.labels.get(key, ()) if isinstance(self.labels, Mapping) else self.labels
-        _lines(ax, t, y, labels, pick(self.ylabel) if pick else self.ylabel)
+        ylabel = self.ylabel[key] if isinstance(self.ylabel, Mapping) else self.ylabel
+        labels = self.labels[key] if isinstance(self.labels, Mapping) else self.labels
+        _lines(ax, t, y, labels, ylabel)
         if self.logy:
             ax.set_yscale("log")
             ax.grid(True, which="both", alpha=0.3)
@@ -224,6 +224,17 @@ class PaperFigure:
         return _save(fig, path)
 
 
+def _base(
+    keys, top: str, bottom, top_labels=_BASE_POS, bottom_labels=_BASE_ATT, **kw
+) -> tuple[Series, Series]:
+    """The two panels of a base quantity: translation (columns 0-2) over rotation (3-5, ``degrees`` there)."""
+    deg = kw.pop("degrees", False)
+    return (
+        Series(keys, top, slice(0, 3), top_labels, **kw),
+        Series(keys, bottom, slice(3, 6), bottom_labels, degrees=deg, **kw),
+    )
+
+
 FIGURES: dict[str, PaperFigure] = {
     f.name: f
     for f in (
@@ -231,72 +242,46 @@ FIGURES: dict[str, PaperFigure] = {
         PaperFigure(
             "joints",
             "Arm joints (Fig. 7)",
-            (Series(("q",), "joint angle (deg)", slice(6, None), JOINTS, degrees=True),),
+            (Series(("q",), "joint angle (deg)", slice(6, None), degrees=True),),
         ),
         PaperFigure(
-            "joint_torques",
-            "Joint torques (Fig. 8)",
-            (Series(_TORQUE, "torque (N m)", slice(6, None), JOINTS),),
+            "joint_torques", "Joint torques (Fig. 8)", (Series(_TORQUE, "torque (N m)", slice(6, None)),)
         ),
         PaperFigure(
-            "base_pose",
-            "Spacecraft base pose (Fig. 9)",
-            (
-                Series(("q",), "r_T (m)", slice(0, 3), _BASE_POS),
-                Series(("q",), "phi (deg)", slice(3, 6), _BASE_ATT, degrees=True),
-            ),
+            "base_pose", "Spacecraft base pose (Fig. 9)", _base(("q",), "r_T (m)", "phi (deg)", degrees=True)
         ),
         PaperFigure(
             "base_wrench",
             "Spacecraft base forces and torques (Fig. 10)",
-            (
-                Series(_TORQUE, "F_sc (N)", slice(0, 3), _FORCES),
-                Series(_TORQUE, _BASE_TORQUE_LABEL, slice(3, 6), _BASE_TORQUE_COLS),
-            ),
+            _base(_TORQUE, "F_sc (N)", _BASE_TORQUE_LABEL, _FORCES, _BASE_TORQUE_COLS),
         ),
         PaperFigure(
             "joint_velocities",
             "Joint velocities (Fig. 11)",
-            (Series(("qdot",), "theta_dot (rad/s)", slice(6, None), JOINTS),),
+            (Series(("qdot",), "theta_dot (rad/s)", slice(6, None)),),
         ),
         PaperFigure(
             "base_velocities",
             "Spacecraft base velocities (Fig. 12)",
-            (
-                Series(("qdot",), "r_T_dot (m/s)", slice(0, 3), _BASE_POS),
-                Series(("qdot",), "phi_dot (rad/s)", slice(3, 6), _BASE_ATT),
-            ),
+            _base(("qdot",), "r_T_dot (m/s)", "phi_dot (rad/s)"),
         ),
         PaperFigure("ee_path", "End-effector path (Fig. 13)", (EEPath(),)),
         PaperFigure(
             "coupling_wrench",
             "Coupling wrench on the base (Fig. 14)",
-            (
-                Series(("coupling_wrench",), "f_coup force (N)", slice(0, 3), _FORCES),
-                Series(("coupling_wrench",), "f_coup torque (N m)", slice(3, 6), _BASE_ATT),
-            ),
+            _base(("coupling_wrench",), "f_coup force (N)", "f_coup torque (N m)", _FORCES),
         ),
         PaperFigure(
             "coupling_pose",
             "Coupling-induced base pose (Fig. 15)",
-            (
-                Series(("coupling_velocity",), "position (m)", slice(0, 3), _BASE_POS, integrate=True),
-                Series(
-                    ("coupling_velocity",),
-                    "attitude (deg)",
-                    slice(3, 6),
-                    _BASE_ATT,
-                    degrees=True,
-                    integrate=True,
-                ),
-            ),
+            _base(("coupling_velocity",), "position (m)", "attitude (deg)", degrees=True, integrate=True),
         ),
         PaperFigure(
             "tracking_errors",
             "Tracking errors, {tracking} (Fig. 16)",
             (
                 Series(("tracking_error",), "base error (m)", slice(0, 3), _BASE_POS),
-                Series(("tracking_error",), "joint error (rad)", slice(6, None), JOINTS),
+                Series(("tracking_error",), "joint error (rad)", slice(6, None)),
             ),
         ),
     )
