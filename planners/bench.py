@@ -15,6 +15,7 @@ Speed is measured here, never asserted in tests.
 
 from __future__ import annotations
 
+import copy
 import time
 
 import numpy as np
@@ -29,22 +30,24 @@ class _Contexts(Recorder):
         self.n, self.items, self.q = n, [], None
 
     def on_reset(self, env, obs, info) -> None:
-        self.q = env.unwrapped.sim.q.copy()
+        self.q, self.state = env.unwrapped.sim.q.copy(), None
 
     def on_step(self, env, step: Step) -> None:
         if len(self.items) < self.n:
-            self.items.append((self.q, step.state))
+            # the planner updates its state in place: keep the state this context was planned from
+            self.items.append((self.q, copy.deepcopy(self.state)))
+        self.state = copy.deepcopy(step.state)
         self.q = env.unwrapped.sim.q.copy()
 
 
-def _episode(env_id: str, n_steps: int, warm_start: bool) -> dict:
+def _episode(env_id: str, n_steps: int, warm_start: bool, tracking: str = "DT") -> dict:
     import gymnasium as gym
 
     import cfsr_gym  # noqa: F401  (registers the ids)
     from planners.nsga2 import NSGA2Planner
     from planners.problem import StepProblem
 
-    env = gym.make(env_id, tracking="DT")
+    env = gym.make(env_id, tracking=tracking)
     planner = NSGA2Planner(env, seed=0, warm_start=warm_start)
     recorder = _Contexts(20)
     run_episode(env, planner, seed=0, max_steps=n_steps, recorders=[recorder])
@@ -55,9 +58,9 @@ def _episode(env_id: str, n_steps: int, warm_start: bool) -> dict:
     rng = np.random.default_rng(0)
     batch_times = []
     goal = np.asarray(planner.scenario.grasp_point, float)
-    import copy
-
     for q, st in recorder.items:
+        if st is None:  # the first step: the planner's state as its reset left it
+            continue
         ctx = planner.context(q, goal, copy.deepcopy(st))
         prob = StepProblem(planner.evaluator, ctx)
         x = prob.xl + rng.random((planner.pop_size, len(prob.xl))) * (prob.xu - prob.xl)
@@ -87,24 +90,25 @@ def planner_benchmark_lines(n_steps: int) -> list[str]:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
     rows = []
     for env_id in ("CFSR/Reach-v0", "CFSR/ReachObstacle-v0"):
-        for warm in (True, False):
-            rows.append((env_id, warm, _episode(env_id, n_steps, warm)))
-    r0 = rows[0][2]
+        for tracking, warm in (("DT", True), ("DT", False), ("DCT", True)):
+            rows.append((env_id, tracking, warm, _episode(env_id, n_steps, warm, tracking)))
+    r0 = rows[0][3]
     lines = [
         "## Planner",
         "",
         f"`NSGA2Planner` defaults (population {r0['pop']}, at most {r0['max_gen']} generations per step, "
-        f"early stop), DT, seed 0, the first {n_steps} agent steps of each env (fewer if it ends). "
+        f"early stop), seed 0, the first {n_steps} agent steps of each env (fewer if it ends). "
         "End to end = candidate evaluations / planning time (NSGA-II and pymoo overhead included); "
         "batch = one vectorised `StepEvaluator.evaluate` of a population alone.",
         "",
-        "| env | start | steps | plan time mean | p95 | generations/step | evals/s end to end "
+        "| env | tracking | start | steps | plan time mean | p95 | generations/step | evals/s end to end "
         "| batch of pop | evals/s batch |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for env_id, warm, r in rows:
+    for env_id, tracking, warm, r in rows:
         lines.append(
-            f"| `{env_id}` | {'warm' if warm else 'cold'} | {r['steps']} | {r['mean_ms']:.1f} ms "
+            f"| `{env_id}` | {tracking} | {'warm' if warm else 'cold'} | {r['steps']} "
+            f"| {r['mean_ms']:.1f} ms "
             f"| {r['p95_ms']:.1f} ms | {r['gens']:.2f} | {r['evals_per_s']:,.0f} | {r['batch_us']:,.0f} µs "
             f"| {r['batch_evals_per_s']:,.0f} |"
         )

@@ -37,6 +37,17 @@ DCT that moves the base by the coupling (our reading of eq. 8b/12b, ``dct_base_c
     ``dct_ceiling_floor`` (default 0.3) of the joint limits, since its entry speeds were sized for a
     base-and-arm approach and would stall the arm alone.
 
+Detour round the keep-out zones (our addition, ``detour``, default on)
+    f1 (and the d-decrease row, and prefer-progress) use the length of the shortest path from the EE point
+    to the goal outside each obstacle's bounding sphere inflated by d_critical + keepout_margin + the EE
+    link's radius + ``detour_pad`` (1 cm) (:mod:`planners.detour`: tangent, great-circle arc, tangent),
+    instead of the straight d. The straight d has a local minimum at the keep-out boundary when an
+    obstacle stands beside the approach; this path length has none, so the EE is led round the zone on
+    its shorter side before the keep-out rows have to stop it. The segments, the safety ceiling and the
+    progress row keep the straight d (the env's). Measured on 12 development tasks of
+    RandomReachObstacle-v0 (seeds 3000-3011): 12/12 within 5 mm either way, minimum obstacle clearance
+    0.103 m with it and 0.088 m (a keep-out breach) without, 302 against 336 steps on average.
+
 Keep-out margin (our addition, ``keepout_margin``, default 3 mm)
     The keep-out rows (10) are planned this much beyond d_critical: they hold at the one-step first-order
     prediction, and the tracked motion lands a few mm closer.
@@ -80,7 +91,7 @@ Presets
     Table 1's rows with SPEC §8's readings (rates (8), impact, d-decrease, approach angle (9), keep-out
     (10) in collision avoidance, ceiling (12) and progress (13)-(14) in safety) and plain exponential
     smoothing; every addition above (f7, the funnel, the safety-rate rows, prefer-progress, the
-    smoothing fallback) and the limit, tool-clearance and safety-segment keep-out rows of
+    smoothing fallback, the detour) and the limit, tool-clearance and safety-segment keep-out rows of
     :mod:`planners.problem` are off. ``preset="default"`` keeps them.
 
 Determinism
@@ -242,6 +253,8 @@ class NSGA2Planner:
             (:class:`~planners.problem.StepEvaluator`).
         smoothing_fallback: blend towards the selection where the smoothed command breaks a row
             (addition; False sends the smoothed command as it is).
+        detour: f1 is the path length round the inflated keep-out spheres (addition, module docstring).
+        detour_pad: extra inflation (m) of those spheres beyond d_critical + keepout_margin + EE radius.
         preset: ``"default"`` (with our additions) or ``"paper"`` (:data:`PAPER_PRESET`: exactly f1-f6
             and Table 1). With ``"paper"`` an addition's argument must be left at its default or
             given its paper value; anything else raises ``ValueError``.
@@ -547,7 +560,8 @@ class NSGA2Planner:
         return int(np.argmin(nf @ w))
 
     def _prefer_progress(self, pop, ctx: StepContext, X: np.ndarray, F: np.ndarray):
-        """Collision-avoidance segment: choose among the feasible candidates that decrease d, if any.
+        """Collision-avoidance segment: choose among the feasible candidates that decrease d (f1's length:
+        the detour path length with ``detour``), if any.
 
         Table 1 drops the d-decrease constraint here so that the arm can step back to get round an
         obstacle; we keep it as a preference (our choice), so d still falls whenever that is possible

@@ -51,8 +51,11 @@ The paper's: r_T = [1.4, 0, 0.5] m, phi = 0, theta = 0 (n zeros for any arm, unl
 ``joint_angles``), at rest, full tank; r_ef = [0.5, 0, 0.5] m.
 Random variants move the grasp point on the target's +X face (±0.15 m), shift the base with it and
 perturb the base (±5 cm, ±3°) and joints (±5°); obstacles are resampled until the start is
-collision-free and every body is at least ``d_critical + 3 cm`` from them; sampled obstacles lie in
-front of the grasp face with their surface at least ``d_critical + 5 cm`` from the grasp point.
+collision-free and every body is at least ``d_critical + 3 cm`` from them, at the start and in the
+grasp posture (the configuration nearest the start with the EE on the grasp point and its link along
+e_p, :meth:`~cfsr_gym.kinematics.BatchKinematics.grasp_posture`), so that the task can be finished
+without entering a keep-out zone; sampled obstacles lie in front of the grasp face with their surface
+at least ``d_critical + 5 cm`` from the grasp point.
 
 ## Episode end
 Terminates on success (``d < success_threshold`` (5 mm) and ``|r_e_dot| < success_speed`` (1 cm/s)),
@@ -65,10 +68,10 @@ Truncated by ``TimeLimit`` (600 steps = 60 s).
 ``gym.make(id, tracking="DT", goal_conditioned=False, randomize=False, paper_obstacle=False,
 random_obstacles=0, obstacles=None, target_mesh=None, disturbance=None, mismatch=None,
 success_threshold=0.005, success_speed=0.01, reward_weights=None, scenario=None, robot_params=None,
-urdf_path=None, collision_geometry="urdf", inner_dt=0.01, controller_kwargs=None, render_mode=None,
-render_size=(480, 480))``; the ids set ``randomize``, ``paper_obstacle`` and ``random_obstacles``
-(``cfsr_gym.envs.ENV_IDS``). ``obstacles`` is a list of obstacle specs (:mod:`cfsr_gym.collision`) or
-dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "center", "extents"}``
+urdf_path=None, collision_geometry="urdf", inner_dt=0.01, inner_clearance=False, controller_kwargs=None,
+render_mode=None, render_size=(480, 480))``; the ids set ``randomize``, ``paper_obstacle`` and
+``random_obstacles`` (``cfsr_gym.envs.ENV_IDS``). ``obstacles`` is a list of obstacle specs
+(:mod:`cfsr_gym.collision`) or dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "center", "extents"}``
 / ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB) replacing the 0.6 m cube
 (placed with its bounding-box centre at ``target_center``), or ``"cfsr_gym:client"`` for the shipped
 non-convex client (:mod:`cfsr_gym.client`, the id ``CFSR/ReachClient-v0``); ``disturbance`` a
@@ -79,9 +82,14 @@ revolute joints in one chain, an ``ee`` frame; ``<mesh>`` collision elements bec
 stay exact): every size above follows its n, the scalar joint limits of ``robot_params`` apply to each
 joint, and the compiled inner loop is used for n = 6 only (other arms run the Python path, ~5x slower);
 ``collision_geometry="mesh"`` tessellates every primitive too (robot bodies, target, obstacles), for
-meshes everywhere.
+meshes everywhere. ``inner_clearance=True`` makes ``info["min_obstacle_clearance"]`` the minimum over
+the step's inner (controller-rate) states as well as its end, for checking a keep-out zone between agent
+steps (the inner states come from the Python path, ~5x slower; only with obstacles).
 
 ## Version history
+* v0 (unreleased, changed in place): RandomReachObstacle tasks whose obstacle's keep-out zone reaches the
+  robot's grasp posture are redrawn (before, about one in three such tasks could not be finished
+  without a breach: the arm trails behind the EE); ``inner_clearance``.
 * v0 (unreleased, changed in place): the precision term is on by default (weight 1; it was 0), γ_max
   0.9936 -> 0.9907; an optional action-rate term (weight 0 by default). PPO trained with it holds the
   goal instead of drifting off it (docs/choices.md).
@@ -196,6 +204,7 @@ class CFSREnv(gym.Env):
         urdf_path: str | None = None,
         collision_geometry: str = "urdf",
         inner_dt: float = 0.01,
+        inner_clearance: bool = False,
         controller_kwargs: dict | None = None,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
@@ -221,6 +230,8 @@ class CFSREnv(gym.Env):
         self.urdf_path = urdf_path
         self.collision_geometry = collision_geometry
         self.inner_dt = float(inner_dt)
+        self.inner_clearance = bool(inner_clearance)
+        self._inner_min = math.inf
         self.sim = ClosedLoop(
             tracking=tracking,
             nominal=RobotModel(self.robot_params, urdf_path, collision_geometry=collision_geometry),
@@ -343,6 +354,7 @@ class CFSREnv(gym.Env):
         self.sim.reset(q0)
         self.last_action = np.zeros(self.nq)
         self.steps = 0
+        self._inner_min = math.inf
         self._update_geometry()
         self.d_prev = self.d_approach
 
@@ -523,7 +535,9 @@ class CFSREnv(gym.Env):
             "fuel_used": self.sim.fuel_used,
             "min_clearance": self.min_clearance,
             "min_obstacle_clearance": (
-                float(self.clearance_obstacles.min()) if self.obstacles else float("inf")
+                min(float(self.clearance_obstacles.min()), self._inner_min)
+                if self.obstacles
+                else float("inf")
             ),
             "clearance": self.clearance.copy(),
             "self_clearance": self.self_clearance.copy(),
@@ -567,10 +581,15 @@ class CFSREnv(gym.Env):
 
     def step(self, action):
         a = self._check_action(action)
+        inner = self.inner_clearance and bool(self.obstacles)
         try:
-            result = self.sim.step(a * self.velocity_limits)
+            result = self.sim.step(a * self.velocity_limits, log=inner)
         except FloatingPointError:  # the closed loop diverged: a non-finite state ends the episode
             result = None
+        self._inner_min = math.inf
+        if inner and result is not None and np.isfinite(result.log["q"]).all():
+            placements = self._kinematics().forward(result.log["q"]).body_placements
+            self._inner_min = float(np.min(self.scene.obstacle_distances_batch(placements)))
         a_change = a - self.last_action
         self.last_action = a
         self.steps += 1

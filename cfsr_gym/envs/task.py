@@ -270,8 +270,9 @@ def sample_obstacle(
     """A sphere beside the straight start-goal segment (between 30 % and 70 % of the way, 6–15 cm off).
 
     Redrawn (up to 100 times) until it lies wholly in front of the target's grasp face and its surface
-    is at least ``d_critical + 5 cm`` from the grasp point, so the goal pose itself is outside the
-    keep-out zone (the end-effector link has a 4 cm radius).
+    is at least ``d_critical + 5 cm`` from the grasp point. That keeps the EE point's goal out of the
+    keep-out zone but not the arm, which trails behind it: the env also redraws a sphere whose keep-out
+    zone (plus 3 cm) reaches the robot in its grasp posture (``CFSREnv._draw_obstacles``).
     """
     sc = scenario or ScenarioParams()
     e_p = np.asarray(sc.approach_direction, dtype=float)

@@ -48,3 +48,28 @@ def test_sampled_obstacles_keep_clear_of_the_grasp_posture(env, seed):
     o = env.obstacles[0]
     capsule = primitive_distances(fk, env.plant.body_shapes, [o.center], [o.radius], env.plant.body_names)
     assert capsule.min() >= limit
+
+
+def test_inner_clearance_is_the_minimum_over_inner_states():
+    kw = dict(random_obstacles=1, randomize=True)
+    plain = gym.make("CFSR/RandomReach-v0", **kw).unwrapped
+    inner = gym.make("CFSR/RandomReach-v0", inner_clearance=True, **kw).unwrapped
+    plain.reset(seed=4)
+    inner.reset(seed=4)
+    o = inner.obstacles[0]
+    # Drive the EE towards the obstacle, so the clearance falls within every step.
+    action = np.zeros(inner.nq, dtype=np.float32)
+    action[:3] = np.sign(np.asarray(o.center) - inner.ee) * 0.6
+    for _ in range(5):
+        _, _, _, _, info_p = plain.step(action)
+        _, _, _, _, info_i = inner.step(action)
+        end = float(inner.clearance_obstacles.min())
+        assert info_i["d"] == pytest.approx(info_p["d"], abs=1e-6)  # same motion on either path
+        assert info_p["min_obstacle_clearance"] == pytest.approx(end, abs=1e-6)
+        # Falling clearance: the inner minimum is the end state's (the last inner state is the end).
+        assert info_i["min_obstacle_clearance"] == pytest.approx(end, abs=1e-6)
+    # Driving away, the minimum lies at the first inner state, below the end state's clearance.
+    action[:3] *= -1
+    _, _, _, _, info_i = inner.step(action)
+    _, _, _, _, info_p = plain.step(action)
+    assert info_i["min_obstacle_clearance"] < info_p["min_obstacle_clearance"] - 1e-4
