@@ -71,8 +71,8 @@ success_threshold=0.005, success_speed=0.01, reward_weights=None, scenario=None,
 urdf_path=None, collision_geometry="urdf", inner_dt=0.01, inner_clearance=False, controller_kwargs=None,
 render_mode=None, render_size=(480, 480))``; the ids set ``randomize``, ``paper_obstacle`` and
 ``random_obstacles`` (``cfsr_gym.envs.ENV_IDS``). ``obstacles`` is a list of obstacle specs
-(:mod:`cfsr_gym.collision`) or dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box", "center", "extents"}``
-/ ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB) replacing the 0.6 m cube
+(:mod:`cfsr_gym.collision`) or dicts ``{"type": "sphere", "center": [...], "radius": r}`` /
+``{"type": "box", "center", "extents"}`` / ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB) replacing the 0.6 m cube
 (placed with its bounding-box centre at ``target_center``), or ``"cfsr_gym:client"`` for the shipped
 non-convex client (:mod:`cfsr_gym.client`, the id ``CFSR/ReachClient-v0``); ``disturbance`` a
 :class:`~cfsr_gym.disturbance.Disturbance` or dict(s) ``{"type": "constant"|"sinusoidal"|"random", ...}``;
