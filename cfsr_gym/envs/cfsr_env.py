@@ -71,20 +71,20 @@ success_threshold=0.005, success_speed=0.01, reward_weights=None, scenario=None,
 urdf_path=None, collision_geometry="urdf", inner_dt=0.01, inner_clearance=False, controller_kwargs=None,
 render_mode=None, render_size=(480, 480))``; the ids set ``randomize``, ``paper_obstacle`` and
 ``random_obstacles`` (``cfsr_gym.envs.ENV_IDS``). ``obstacles`` is a list of obstacle specs
-(:mod:`cfsr_gym.collision`) or dicts ``{"type": "sphere", "center": [...], "radius": r}`` /
-``{"type": "box", "center", "extents"}`` / ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB) replacing the 0.6 m cube
-(placed with its bounding-box centre at ``target_center``), or ``"cfsr_gym:client"`` for the shipped
-non-convex client (:mod:`cfsr_gym.client`, the id ``CFSR/ReachClient-v0``); ``disturbance`` a
+(:mod:`cfsr_gym.collision`) or dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box",
+"center", "extents"}`` / ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB)
+replacing the 0.6 m cube (placed with its bounding-box centre at ``target_center``), or ``"cfsr_gym:client"``
+for the shipped non-convex client (:mod:`cfsr_gym.client`, the id ``CFSR/ReachClient-v0``); ``disturbance`` a
 :class:`~cfsr_gym.disturbance.Disturbance` or dict(s) ``{"type": "constant"|"sinusoidal"|"random", ...}``;
-``mismatch`` a :class:`~cfsr_gym.disturbance.ModelMismatch` or a dict of its fields.
-``urdf_path`` a robot of your own (:class:`~cfsr_gym.dynamics.RobotModel`: a root link ``base``, n >= 1
-revolute joints in one chain, an ``ee`` frame; ``<mesh>`` collision elements become fcl BVHs, primitives
-stay exact): every size above follows its n, the scalar joint limits of ``robot_params`` apply to each
-joint, and the compiled inner loop is used for n = 6 only (other arms run the Python path, ~5x slower);
-``collision_geometry="mesh"`` tessellates every primitive too (robot bodies, target, obstacles), for
-meshes everywhere. ``inner_clearance=True`` makes ``info["min_obstacle_clearance"]`` the minimum over
-the step's inner (controller-rate) states as well as its end, for checking a keep-out zone between agent
-steps (the inner states come from the Python path, ~5x slower; only with obstacles).
+``mismatch`` a :class:`~cfsr_gym.disturbance.ModelMismatch` or a dict of its fields. ``urdf_path`` a robot of
+your own (:class:`~cfsr_gym.dynamics.RobotModel`: a root link ``base``, n >= 1 revolute joints in one chain,
+an ``ee`` frame; ``<mesh>`` collision elements become fcl BVHs, primitives stay exact): every size above
+follows its n, the scalar joint limits of ``robot_params`` apply to each joint, and the compiled inner loop is
+used for n = 6 only (other arms run the Python path, ~5x slower); ``collision_geometry="mesh"`` tessellates
+every primitive too (robot bodies, target, obstacles), for meshes everywhere. ``inner_clearance=True`` makes
+``info["min_obstacle_clearance"]`` the minimum over the step's inner (controller-rate) states as well as its
+end, for checking a keep-out zone between agent steps (the inner states come from the Python path, ~5x slower;
+only with obstacles).
 
 ## Version history
 * v0 (unreleased, changed in place): RandomReachObstacle tasks whose obstacle's keep-out zone reaches the
