@@ -205,6 +205,12 @@ class BatchKinematics:
         def alignment(q):
             return np.array([self.forward(q[None]).body_placements[ee_body][0, :3, 2] @ axis - np.cos(tilt)])
 
+        def alignment_jac(q):
+            # d(z . a)/dq_i = (w_i x z) . a = w_i . (z x a), w_i the angular columns of the EE Jacobian
+            fk = self.forward(q[None])
+            z = fk.body_placements[ee_body][0, :3, 2]
+            return (self.ee_jacobian(q[None], fk)[0, 3:].T @ np.cross(z, axis))[None]
+
         res = minimize(
             lambda q: float(np.sum(w * (q - q0) ** 2)),
             q0,
@@ -212,7 +218,7 @@ class BatchKinematics:
             method="SLSQP",
             constraints=[
                 {"type": "eq", "fun": position, "jac": position_jac},
-                {"type": "ineq", "fun": alignment},
+                {"type": "ineq", "fun": alignment, "jac": alignment_jac},
             ],
             options={"maxiter": 200, "ftol": 1e-10},
         )
