@@ -48,6 +48,15 @@ Detour round the keep-out zones (our addition, ``detour``, default on)
     RandomReachObstacle-v0 (seeds 3000-3011): 12/12 within 5 mm either way, minimum obstacle clearance
     0.103 m with it and 0.088 m (a keep-out breach) without, 302 against 336 steps on average.
 
+Braking room in the keep-out rows (our addition, ``keepout_brake``, default 0.01 m/s^2)
+    The rows (10) hold at the one-step prediction only, while the rate box lets a body slow by about eps1
+    per step: a link closing on an obstacle at 4 cm/s cannot stop when it reaches the boundary (measured:
+    breaches to 0.086-0.070 m and, after the infeasible steps that follow, a wander into a self-collision).
+    Each row therefore also keeps the stopping distance ``v^2 / (2 a)`` of its pair's closing speed
+    ``v = (d_ob(t) - d_ob(t+1)) / dt`` free (:meth:`planners.problem.StepEvaluator.stopping_distance`), with
+    ``a = keepout_brake`` half the base's ``eps1 / dt``, so the allowed closing speed falls as
+    ``sqrt(2 a (d_ob - d_critical))`` towards the zone (a look-ahead over the braking horizon).
+
 Keep-out margin (our addition, ``keepout_margin``, default 3 mm)
     The keep-out rows (10) are planned this much beyond d_critical: they hold at the one-step first-order
     prediction, and the tracked motion lands a few mm closer.
@@ -91,7 +100,8 @@ Presets
     Table 1's rows with SPEC §8's readings (rates (8), impact, d-decrease, approach angle (9), keep-out
     (10) in collision avoidance, ceiling (12) and progress (13)-(14) in safety) and plain exponential
     smoothing; every addition above (f7, the funnel, the safety-rate rows, prefer-progress, the
-    smoothing fallback, the detour) and the limit, tool-clearance and safety-segment keep-out rows of
+    smoothing fallback, the detour, the braking room)
+    and the limit, tool-clearance and safety-segment keep-out rows of
     :mod:`planners.problem` are off. ``preset="default"`` keeps them.
 
 Determinism
@@ -146,6 +156,7 @@ PAPER_PRESET: dict[str, Any] = {
     "dct_ceiling_floor": 0.0,
     "keepout_margin": 0.0,
     "detour": False,
+    "keepout_brake": None,
 }
 PRESETS = ("default", "paper")
 #: Blend factors from the smoothed command (0) to the selected one (1) tried when smoothing breaks a row.
@@ -238,6 +249,8 @@ class NSGA2Planner:
             velocity limits (the base moves by the coupling, module docstring); None = no cap.
         dct_ceiling_floor: DCT only: the arm's safety ceiling never falls below this fraction of the joint
             velocity limits (plus eps2), so the arm can finish the approach the base no longer makes.
+        keepout_brake: deceleration (m/s^2) assumed towards an obstacle: the keep-out rows also keep the
+            closing speed's stopping distance free (module docstring); None = off.
         keepout_margin: the keep-out rows (10) hold ``d_ob >= d_critical + keepout_margin`` (m) at the
             first-order prediction, so that the tracked motion, which lands a few mm off it, stays out.
         safety_rate: per-step rate bound kept in the safety segment: ``"auto"`` (eps1 for r_T_dot, eps2
@@ -280,6 +293,7 @@ class NSGA2Planner:
         dct_base_cap: float | None = 0.001,
         dct_ceiling_floor: float = 0.3,
         keepout_margin: float = 0.003,
+        keepout_brake: float | None = 0.01,
         safety_rate: str | float | np.ndarray | None = "auto",
         fuel_weight: float = 0.1,
         fuel_modes: tuple[str, ...] = ("DT", "DCT"),
@@ -332,6 +346,7 @@ class NSGA2Planner:
         self.dct_base_cap = None if dct_base_cap is None else float(dct_base_cap)
         self.dct_ceiling_floor = float(dct_ceiling_floor)
         self.keepout_margin = float(keepout_margin)
+        self.keepout_brake = None if keepout_brake is None else float(keepout_brake)
         self.safety_rate = safety_rate
         self.fuel_weight = float(fuel_weight)
         self.fuel_modes = tuple(fuel_modes)
@@ -408,6 +423,7 @@ class NSGA2Planner:
             dct_base_cap=self.dct_base_cap,
             dct_ceiling_floor=self.dct_ceiling_floor,
             keepout_margin=self.keepout_margin,
+            keepout_brake=self.keepout_brake,
             safety_rate=self._safety_rate(),
             velocity_limits=self.vmax,
             thrust_objective=self.fuel_weight > 0 and self.tracking in self.fuel_modes,
@@ -500,9 +516,10 @@ class NSGA2Planner:
         sc = self.scenario
         fk = self.kin.forward(q[None])
         d = float(np.linalg.norm(goal - fk.ee_pos[0]))
-        near = False
+        near, dist = False, None
         if self._distance_fn is not None and self._n_obstacles > 0:
-            near = bool(np.min(self._distance_fn(fk)) < sc.d_sphere)
+            dist = self._distance_fn(fk).reshape(-1)
+            near = bool(np.min(dist) < sc.d_sphere)
         # One rule for env and planner (cfsr_gym.envs.task.segment_of): safety first.
         segment = segment_of(d, 0.0 if near else np.inf, sc)
         if segment == SEGMENT_SAFETY:
@@ -527,6 +544,7 @@ class NSGA2Planner:
             tracking=self.tracking,
             funnel_excess=excess,
             d_path=d_path,
+            obstacle_distances=dist,
         )
 
     def initial_population(self, problem: StepProblem, state: PlannerState, rng: np.random.Generator):

@@ -170,6 +170,8 @@ class StepContext:
     """"DT" or "DCT" (paper eq. 8a/8b, 12a/12b)."""
     funnel_excess: tuple[float, float] = (0.0, 0.0)
     """Approach-funnel excesses at q(t) (rad; :meth:`StepEvaluator.funnel_excess`)."""
+    obstacle_distances: np.ndarray | None = None
+    """(body, obstacle) surface distances at q(t), flattened (B*K,) (m); None without obstacles."""
     d_path: float | None = None
     """The path length to the goal round the keep-out spheres at t (m; :meth:`StepEvaluator.path_length`);
     None = d (no detour)."""
@@ -181,7 +183,15 @@ class StepContext:
 
     @staticmethod
     def make(**kw) -> StepContext:
-        for k in ("q", "qdot_prev", "base_total_prev", "goal", "coupling", "qdot_entry"):
+        for k in (
+            "q",
+            "qdot_prev",
+            "base_total_prev",
+            "goal",
+            "coupling",
+            "qdot_entry",
+            "obstacle_distances",
+        ):
             if kw.get(k) is not None:
                 kw[k] = np.array(kw[k], dtype=float)
         return StepContext(**kw)
@@ -228,6 +238,9 @@ class StepEvaluator:
             addition), each inflated by d_critical + keepout_margin + the EE link's radius + ``detour_pad``;
             None = the straight d.
         detour_pad: extra inflation (m) of the detour spheres.
+        keepout_brake: deceleration (m/s^2) a body is assumed to manage towards an obstacle: the keep-out
+            rows keep the stopping distance of its closing speed free (:meth:`stopping_distance`, our
+            addition); None = the rows at t+1 alone, as (10).
     """
 
     def __init__(
@@ -244,6 +257,7 @@ class StepEvaluator:
         dct_base_cap: float | None = None,
         dct_ceiling_floor: float = 0.0,
         keepout_margin: float = 0.0,
+        keepout_brake: float | None = None,
         safety_rate: float | np.ndarray | None = None,
         velocity_limits: np.ndarray | None = None,
         thrust_objective: bool = False,
@@ -299,6 +313,7 @@ class StepEvaluator:
         self.dct_base_cap = None if dct_base_cap is None else float(dct_base_cap)
         self.dct_ceiling_floor = float(dct_ceiling_floor)
         self.keepout_margin = float(keepout_margin)
+        self.keepout_brake = None if keepout_brake is None else float(keepout_brake)
         self.safety_rate = (
             None if safety_rate is None else np.broadcast_to(np.asarray(safety_rate, float), (nq,)).copy()
         )
@@ -418,6 +433,19 @@ class StepEvaluator:
         sin_beta = np.linalg.norm(np.cross(axis, normal), axis=1)
         return (fk.ee_pos - goal[None, :]) @ normal - self.ee_radius * sin_beta
 
+    def stopping_distance(self, ctx: StepContext, dist: np.ndarray) -> np.ndarray | float:
+        """Braking room (m) the keep-out rows add to d_critical, (N, B*K): ``v^2 / (2 a)`` for each pair's
+        closing speed ``v = (d_ob(t) - d_ob(t+1)) / dt`` (0 when opening), ``a = keepout_brake``; 0 without.
+
+        Why: the rows hold at t+1 only, and the rate box lets a body slow by only ~eps1 per step, so a body
+        closing at 4 cm/s is 2 cm/s too fast to stop when it reaches the boundary (measured: 9 cm breaches).
+        With the room, the closing speed the rows allow falls as ``sqrt(2 a (d_ob - d_critical))``.
+        """
+        if self.keepout_brake is None or ctx.obstacle_distances is None:
+            return 0.0
+        closing = np.maximum(ctx.obstacle_distances[None, :] - dist, 0.0) / self.dt
+        return closing**2 / (2.0 * self.keepout_brake)
+
     def constraint_names(self, ctx: StepContext) -> list[str]:
         """Row names of G for this context, in order."""
         names: list[str] = []
@@ -518,7 +546,10 @@ class StepEvaluator:
                 (phi - np.maximum(np.asarray(ctx.funnel_excess, float), FUNNEL_SLACK)[None, :]) / ANGLE_SCALE
             )
         if self._keepout_active(ctx):
-            g.append((sc.d_critical + self.keepout_margin - dist) / LENGTH_SCALE)
+            g.append(
+                (sc.d_critical + self.keepout_margin + self.stopping_distance(ctx, dist) - dist)
+                / LENGTH_SCALE
+            )
         if ctx.segment == SEGMENT_SAFETY and self.tool_clearance_row:
             tc = self.tool_clearance(fk, ctx.goal)
             normal = -self.e_p

@@ -273,6 +273,33 @@ def test_grasp_contact_is_the_goal_not_a_collision(robot, scene):
     assert at(tight, robot, q).check().pairs == [("link5", "target")]
 
 
+def test_grasp_ignores_fcl_contact_positions_off_the_ee(robot):
+    """A tilted grasp (16 deg, rim 5 mm into the face, every true contact within 4 cm of r_ef) at which
+    fcl's triangle-triangle contacts also report the cube's corner (0.5, 0.3, 0.2), 25 cm away: that
+    position is not on the EE and must not turn the grasp into a collision (RandomReachObstacle seed 3003,
+    the planner with seed 3003, after 274 steps)."""
+    goal = (0.5, 0.09781436622706041, 0.3502786074444302)
+    q = np.array(
+        [1.196827398010824, 0.2766997916156909, 0.13193080464653584, 0.09630012968963637,
+         0.025602920099036326, 0.1309841396873472, -0.3839415819579212, 0.106449991776633,
+         -0.09888022919580579, 0.001313230550550573, -0.3496282500151402, 0.012088949891344222]
+    )  # fmt: skip
+    s = at(CollisionScene.from_robot(robot, grasp_point=goal), robot, q)
+    i, k = s.body_names.index("link5"), 0
+    req = fcl.CollisionRequest(num_max_contacts=1000, enable_contact=True)
+    res = fcl.CollisionResult()
+    assert fcl.collide(s._mesh(i), s._obj_objs[k], req, res) > 0
+    pos = np.array([c.pos for c in res.contacts])
+    far = np.linalg.norm(pos - np.array(goal), axis=1) > s.grasp_radius
+    assert np.allclose(pos[far], [0.5, 0.3, 0.2])  # the spurious position, and only it
+    rep = s.check()
+    assert rep.grasp_contact and not rep.is_collision
+    # Moved 0.2 m along the face the same touch stays a collision.
+    q2 = q.copy()
+    q2[1] += 0.2
+    assert at(s, robot, q2).check().pairs == [("link5", "target")]
+
+
 def test_link_pushed_into_target_is_named(robot, scene):
     q = Q0.copy()
     # 0.15 m further: link5 (0.072 m) is wholly inside the target and link4 crosses its face.

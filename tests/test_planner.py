@@ -462,3 +462,32 @@ def test_cli_asks_for_nu_and_compares_tracking(tmp_path):
         data = json.loads((tmp_path / f"CFSR_Reach-v0_{mode}_seed0.json").read_text())
         assert data["config"]["env_kwargs"]["success_threshold"] == 0.001
         assert data["config"]["preset"] == "paper"
+
+
+def test_keepout_rows_keep_the_stopping_distance_free(kin):
+    """keepout_brake: the keep-out row at closing speed v is d_critical + margin + v^2 / (2 a) - d_ob(t+1)."""
+    centre = np.array([[0.9, 0.0, 0.5]])
+    radius = np.array([0.0])
+
+    def dist_fn(fk):  # point obstacle, CoM distances: (N, B, 1)
+        return com_distances(fk, centre, radius)
+
+    a = 0.01
+    ev_brake = StepEvaluator(kin, RP, SC, 0.1, dist_fn, keepout_margin=0.003, keepout_brake=a)
+    ev_plain = StepEvaluator(kin, RP, SC, 0.1, dist_fn, keepout_margin=0.003)
+    x = np.zeros((3, 12))
+    x[1, 0], x[2, 0] = -0.04, 0.04  # base (at x = 1.4) moving towards the obstacle / away, 4 cm/s
+    d_t = dist_fn(kin.forward(SC.q0[None])).reshape(-1)
+    ctx = StepContext.make(**{**_ctx(SEGMENT_AVOID, n_obs=1).__dict__, "obstacle_distances": d_t})
+    e_b, e_p = ev_brake.evaluate(ctx, x), ev_plain.evaluate(ctx, x)
+    rows = [i for i, n in enumerate(e_b.g_names) if n.startswith("keepout")]
+    dist = e_b.obstacle_distances
+    closing = np.maximum(d_t[None] - dist, 0.0) / 0.1
+    np.testing.assert_allclose(e_b.G[:, rows] - e_p.G[:, rows], closing**2 / (2 * a) / 1e-3, rtol=1e-9)
+    # The base's own row: closing at 4 cm/s asks 8 cm of room; standing still or opening pairs none.
+    assert closing[1, 0] == pytest.approx(0.04, rel=1e-6)
+    assert (e_b.G[1, rows[0]] - e_p.G[1, rows[0]]) * 1e-3 == pytest.approx(0.08, rel=1e-6)
+    np.testing.assert_array_equal(e_b.G[0, rows], e_p.G[0, rows])  # standing still
+    opening = closing == 0.0
+    assert opening[2, 0] and opening.sum() >= 7
+    np.testing.assert_array_equal(e_b.G[:, rows][opening], e_p.G[:, rows][opening])

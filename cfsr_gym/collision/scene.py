@@ -406,7 +406,14 @@ class CollisionScene:
         if len(res.contacts) >= _GRASP_MAX_CONTACTS:
             return False  # unseen contacts may lie outside the ball: be conservative
         pos = np.array([c.pos for c in res.contacts])
-        return bool(np.all(np.linalg.norm(pos - self.grasp_point, axis=1) <= self.grasp_radius))
+        depth = np.array([c.penetration_depth for c in res.contacts])
+        # fcl's triangle-triangle contacts now and then report a vertex of a large target triangle (e.g. the
+        # cube's corner, 25 cm away) as the position: a point off body i's bounding sphere is no contact of
+        # it and is dropped; with no contact left the test stays conservative.
+        on_body = np.linalg.norm(pos - self._T[i, :3, 3], axis=1) <= self._body_radius[i] + depth + 1e-3
+        if not on_body.any():
+            return False
+        return bool(np.all(np.linalg.norm(pos[on_body] - self.grasp_point, axis=1) <= self.grasp_radius))
 
     def check(self) -> CollisionReport:
         """Boolean collision of the current placements (see the module docstring for the semantics)."""
