@@ -491,3 +491,28 @@ def test_keepout_rows_keep_the_stopping_distance_free(kin):
     opening = closing == 0.0
     assert opening[2, 0] and opening.sum() >= 7
     np.testing.assert_array_equal(e_b.G[:, rows][opening], e_p.G[:, rows][opening])
+
+
+def test_f1_is_the_detour_length_with_obstacles_and_the_straight_d_in_the_paper_preset():
+    from planners.detour import detour_length
+
+    env = gym.make("CFSR/ReachObstacle-v0")
+    env.reset(seed=0)
+    planner = NSGA2Planner(env)
+    planner.reset()
+    ev = planner.evaluator
+    o = env.unwrapped.obstacles[0]
+    # inflated by d_critical + keepout_margin + EE radius (4 cm) + pad (1 cm)
+    np.testing.assert_allclose(ev.detour_radii, [o.radius + SC.d_critical + 0.003 + 0.04 + 0.01])
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-0.01, 0.01, (8, 12))
+    ctx = _ctx(SEGMENT_AVOID, n_obs=1)
+    e = ev.evaluate(ctx, x)
+    np.testing.assert_allclose(e.F[:, 0], detour_length(e.ee_next, GOAL, ev.detour_centers, ev.detour_radii))
+    assert np.all(e.F[:, 0] >= e.d_next - 1e-12)
+    paper = NSGA2Planner(env, preset="paper")
+    paper.reset()
+    assert not paper.evaluator.detour and paper.evaluator.keepout_brake is None
+    np.testing.assert_allclose(
+        paper.evaluator.evaluate(ctx, x).F[:, 0], paper.evaluator.evaluate(ctx, x).d_next
+    )
