@@ -39,14 +39,16 @@ DCT that moves the base by the coupling (our reading of eq. 8b/12b, ``dct_base_c
 
 Detour round the keep-out zones (our addition, ``detour``, default on)
     f1 (and the d-decrease row, and prefer-progress) use the length of the shortest path from the EE point
-    to the goal outside each obstacle's bounding sphere inflated by d_critical + keepout_margin + the EE
-    link's radius + ``detour_pad`` (1 cm) (:mod:`planners.detour`: tangent, great-circle arc, tangent),
-    instead of the straight d. The straight d has a local minimum at the keep-out boundary when an
-    obstacle stands beside the approach; this path length has none, so the EE is led round the zone on
-    its shorter side before the keep-out rows have to stop it. The segments, the safety ceiling and the
-    progress row keep the straight d (the env's). Measured on 12 development tasks of
-    RandomReachObstacle-v0 (seeds 3000-3011): 12/12 within 5 mm either way, minimum obstacle clearance
-    0.103 m with it and 0.088 m (a keep-out breach) without, 302 against 336 steps on average.
+    to the goal outside each obstacle's bounding sphere inflated by what the EE link's surface must keep,
+    d_critical + keepout_margin + the link's radius (+ ``detour_pad``, default 0) (:mod:`planners.detour`:
+    tangent, great-circle arc, tangent), instead of the straight d. The straight d has a local minimum at
+    the keep-out boundary when an obstacle stands beside the approach; this path length has none, so the EE
+    is led round the zone on its shorter side before the keep-out rows have to stop it. The segments, the
+    safety ceiling and the progress row keep the straight d (the env's). Measured (with the braking room
+    below) on development tasks of RandomReachObstacle-v0, seeds 5000-5019: 20/20 within 5 mm with it,
+    19/20 without (a time-out); before the braking room, seeds 3000-3011: minimum obstacle clearance 0.103 m
+    with it, 0.088 m (a breach) without. A 1 cm pad stalled ReachObstacle-v0 DCT 184 mm short (the arm
+    alone, the base capped, cannot make the wider way round), so there is none by default.
 
 Braking room in the keep-out rows (our addition, ``keepout_brake``, default 0.01 m/s^2)
     The rows (10) hold at the one-step prediction only, while the rate box lets a body slow by about eps1
@@ -310,7 +312,7 @@ class NSGA2Planner:
         safety_keepout: bool = True,
         smoothing_fallback: bool = True,
         detour: bool = True,
-        detour_pad: float = 0.01,
+        detour_pad: float = 0.0,
         preset: str = "default",
     ) -> None:
         if preset not in PRESETS:

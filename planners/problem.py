@@ -266,7 +266,7 @@ class StepEvaluator:
         tool_clearance: bool = True,
         safety_keepout: bool = True,
         detour_spheres: tuple[np.ndarray, np.ndarray] | None = None,
-        detour_pad: float = 0.01,
+        detour_pad: float = 0.0,
     ) -> None:
         self.kin = kin
         #: Decision variables: the command qdot(t+1), 6 base + n joint velocities.

@@ -502,8 +502,8 @@ def test_f1_is_the_detour_length_with_obstacles_and_the_straight_d_in_the_paper_
     planner.reset()
     ev = planner.evaluator
     o = env.unwrapped.obstacles[0]
-    # inflated by d_critical + keepout_margin + EE radius (4 cm) + pad (1 cm)
-    np.testing.assert_allclose(ev.detour_radii, [o.radius + SC.d_critical + 0.003 + 0.04 + 0.01])
+    # inflated by d_critical + keepout_margin + EE radius (4 cm), no pad by default
+    np.testing.assert_allclose(ev.detour_radii, [o.radius + SC.d_critical + 0.003 + 0.04])
     rng = np.random.default_rng(0)
     x = rng.uniform(-0.01, 0.01, (8, 12))
     ctx = _ctx(SEGMENT_AVOID, n_obs=1)
