@@ -73,3 +73,8 @@ def test_inner_clearance_is_the_minimum_over_inner_states():
     _, _, _, _, info_i = inner.step(action)
     _, _, _, _, info_p = plain.step(action)
     assert info_i["min_obstacle_clearance"] < info_p["min_obstacle_clearance"] - 1e-4
+
+
+def test_inner_clearance_must_be_a_bool():
+    with pytest.raises(ValueError, match="inner_clearance must be True or False"):
+        gym.make("CFSR/RandomReachObstacle-v0", inner_clearance="false")

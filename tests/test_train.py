@@ -245,3 +245,23 @@ def test_curves_of_different_steps_are_interpolated(tmp_path):
     assert agg["timesteps"].tolist() == [0, 50, 100, 150, 200]
     np.testing.assert_allclose(agg["success_5cm"], [0, 0.125, 0.5, 0.875, 1.0])
     np.testing.assert_allclose(agg["success_5cm_min"], [0, 0, 0.5, 0.75, 1.0])
+
+
+def test_key_values_read_yaml_booleans_and_python_literals():
+    from training.cli import CLIError, parse_key_values
+
+    got = parse_key_values(
+        ["a:true", "b:false", "c:False", "d:null", "e:0.001", "f:[1, 2]", "g:lin_3e-4", "h:'x'"], "--x"
+    )
+    assert got == {
+        "a": True,
+        "b": False,
+        "c": False,
+        "d": None,
+        "e": 0.001,
+        "f": [1, 2],
+        "g": "lin_3e-4",
+        "h": "x",
+    }
+    with pytest.raises(CLIError, match="key:value"):
+        parse_key_values(["novalue"], "--x")

@@ -11,8 +11,16 @@ class CLIError(Exception):
     """A user error reported as ``cfsr-train: error: ...`` with exit status 2 (argparse style)."""
 
 
+#: YAML's spellings of the Python literals (``inner_clearance:true`` must not be the string "true",
+#: which would read as true even when written ``false``).
+_YAML_WORDS = {"true": True, "false": False, "null": None, "none": None}
+
+
 def parse_value(text: str) -> Any:
-    """A literal (number, bool, None, list, dict, string in quotes) or, failing that, the bare string."""
+    """A literal (number, bool, None, list, dict, string in quotes; YAML's ``true``/``false``/``null``
+    too) or, failing that, the bare string."""
+    if text.strip().lower() in _YAML_WORDS:
+        return _YAML_WORDS[text.strip().lower()]
     try:
         return ast.literal_eval(text)
     except (ValueError, SyntaxError):

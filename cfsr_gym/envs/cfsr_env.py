@@ -230,6 +230,8 @@ class CFSREnv(gym.Env):
         self.urdf_path = urdf_path
         self.collision_geometry = collision_geometry
         self.inner_dt = float(inner_dt)
+        if not isinstance(inner_clearance, (bool, np.bool_)):
+            raise ValueError(f"inner_clearance must be True or False, got {inner_clearance!r}")
         self.inner_clearance = bool(inner_clearance)
         self._inner_min = math.inf
         self.sim = ClosedLoop(
