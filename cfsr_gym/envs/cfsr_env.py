@@ -585,7 +585,8 @@ class CFSREnv(gym.Env):
         a = self._check_action(action)
         inner = self.inner_clearance and bool(self.obstacles)
         try:
-            result = self.sim.step(a * self.velocity_limits, log=inner)
+            cmd = a * self.velocity_limits
+            result = self.sim.step(cmd, log=True) if inner else self.sim.step(cmd)
         except FloatingPointError:  # the closed loop diverged: a non-finite state ends the episode
             result = None
         self._inner_min = math.inf
