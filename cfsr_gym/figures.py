@@ -33,6 +33,7 @@ figure                         paper      log keys
 from __future__ import annotations
 
 import logging
+from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -94,13 +95,14 @@ def _save(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------- panels
-class Panel:
+class Panel(ABC):
     """One axes of a figure; :meth:`draw` returns False (and draws nothing) when the log lacks its data."""
 
     projection: str | None = None
 
+    @abstractmethod
     def draw(self, ax, data: Mapping, figure: str) -> bool:
-        raise NotImplementedError
+        """Draw the panel on ``ax`` from the figure data; False where the data is missing."""
 
 
 @dataclass(frozen=True)
