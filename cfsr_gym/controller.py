@@ -47,24 +47,59 @@ error state ``x = [e_dot, e, int e]`` per coordinate.
    ``m_hat_dot = -Gamma Y_b^T s``,  projected onto ``[m_min, m_max]``,
 
    and ``D_hat = D(m_0) + (m_hat - m_0) D_u`` (same for ``C_hat``). The estimate is
-   :attr:`HInfController.base_mass_estimate`.
+   :attr:`HInfController.base_mass_estimate`. That plain law is ``adaptation_law="gradient"``; it is kept
+   for comparison only, because it drifts whenever the error has a part the mass does not explain.
+
+   **Saturation-aware adaptation (the default, ``adaptation_law="modified_error"``).** This is the
+   modified-tracking-error construction of anti-windup adaptive control (Karason & Annaswamy, *Adaptive
+   control in the presence of input constraints*, IEEE TAC 39(11), 1994; Ioannou & Sun, *Robust Adaptive
+   Control*, 1996, ch. 8), written here for the sampled loop the plant really sees. With
+   ``dtau = tau_applied - tau_unsat`` the exact error dynamics are
+
+   ``D (s_dot + k s) + C s = (m_hat - m_b) Y_a + dtau + w``,  ``Y_a = D_u a + C_u qdot_r``,
+   ``a = qddot_r - k s``
+
+   (``a`` is the acceleration the torque asks for). The controller runs, beside the plant, the error the
+   nominal closed loop would show if the deficit alone drove it: :attr:`HInfController.deficit`
+   ``= [e_dot, e, int e]_delta`` per coordinate, advanced once per control step exactly as the sampled
+   loop advances (the acceleration ``u + d`` held over ``dt``, ``u = -(k_v e_dot + k_p e + k_i int e)``,
+   ``d = D_hat^-1 (dtau - C_hat s_delta)``, the integral row held where the controller holds its own), and
+   minus the reference's own motion that sampling ``qddot_d`` at the start of the step misses
+   (:meth:`~cfsr_gym.reference.ReferenceGenerator.sampling_residual`; a command step every agent step makes
+   this the largest unexplained term). ``s_delta = e_dot + L1 e + L2 int e`` of it. The modified error
+   ``s~ = s - s_delta`` then obeys the *unsaturated* error dynamics
+
+   ``D (s~_dot + k s~) + C s~ = (m_hat - m_b) Y' + w``,  ``Y' = D_u (a + d) + C_u (qdot_r + s_delta)``
+
+   (the ``(D_hat - D)`` part of the filter is one more term linear in the mass error, hence in ``Y'``),
+   and the law is
+
+   ``m_hat_dot = -Gamma Y'^T s~``, projected onto ``[m_min, m_max]``.
+
+   Lyapunov argument: ``V = 1/2 s~^T D s~ + (m_hat - m_b)^2 / (2 Gamma)`` gives, with ``D_dot - 2 C``
+   skew, ``V_dot = -k s~^T D s~ + s~^T w`` (one ``k`` for all coordinates, as the defaults give), and the
+   projection only lowers ``V``. So ``s~`` and the mass error stay bounded whatever the thrusters could
+   not deliver, ``s~ -> 0`` for ``w = 0``, and with an exact model ``s~`` starts and stays at zero: the
+   estimate does not move under saturation at all. The deficit filter is stable by itself (it is the
+   nominal closed loop), so ``s_delta`` fades once the commands are feasible again; below 1e-12 it is
+   dropped. Adaptation is frozen only with an empty tank (the base cannot act).
+   Measured (`tests/test_controller.py`; 60 s of thruster-saturating velocity steps, exact model): the
+   plain law falls to the bound 0.5 m_0, this one stays within 0.1 % of the true (burning) mass; with the
+   base 10 % heavier it ends within 1 % of 220 kg; on 60 s of smooth sinusoids it reaches 219.8 kg of 220.
 
    **Only the base mass is adapted**; link masses and a payload (what
-   :class:`~cfsr_gym.disturbance.ModelMismatch` also perturbs) are left to the H-infinity feedback.
-   Measured (60 s of smooth sinusoidal base and joint commands, never saturated, DT; RMS tracking error
-   of the base position / the joints, and max joint error): exact model 0.000 mm / 0.0002° / 0.0014°;
-   base +10 % 0.002 mm / 0.0010° / 0.008° (m_hat 200 -> 206.5 kg of 220 in 60 s); links +20 % 0.000 mm /
-   0.0065° / 0.029°; a 2 kg payload 0.001 mm / 0.49° / 4.3°. Under commands that saturate the thrusters
-   (steps of the base velocity every 5 s), m_hat drifts to its lower bound (0.5 m_0) even with an exact
-   model: the transients after each saturated stretch feed the gradient law with errors the model does not
-   explain (parameter drift; a dead zone or sigma-modification would bound it; open).
+   :class:`~cfsr_gym.disturbance.ModelMismatch` also perturbs) are left to the H-infinity feedback. A
+   payload at the end effector is the post-capture case; it enters D nonlinearly through the arm's
+   configuration (a 10-parameter inertia of the last link, only its mass and CoM observable from slow
+   motions), so it is not a one-parameter extension of the law above; docs/choices.md says why we left it
+   to the robust term.
 
 4. **Saturation (SPEC §2.2).** The base force ``F_sc`` is clipped per axis at ``max_base_force`` (10 N);
    the *physical* base torque ``n_sc = E(phi)^{-T} tau_phi`` is clipped per axis at ``max_base_torque``
    (2 N m) and mapped back, ``tau_phi = E^T n_sc``; joint torques at ``max_joint_torque`` (20 N m).
-   Anti-windup (our choice): a coordinate whose command saturated does not integrate its error, and the
-   adaptation is frozen while any base channel saturates (the applied torque is then not the one the
-   Lyapunov argument assumes).
+   Anti-windup (our choice): a coordinate whose command saturated does not integrate its error. The
+   adaptation needs no freeze: the modified error of 3. accounts for the deficit (the plain
+   ``"gradient"`` law freezes it while a base channel saturates, which does not stop its drift).
 
 Defaults: ``q_weights = (1, 25, 25)``, ``r_weight = 0.1``, ``gamma = 1`` give ``k_v = 7.93``,
 ``k_p = 23.28``, ``k_i = 16.67`` (closed-loop poles ``-3.45 ± 2.07 j, -1.03``), ``k = 1.03``,
@@ -92,6 +127,8 @@ from cfsr_gym.conventions import (
 )
 from cfsr_gym.dynamics import RobotModel
 
+#: ``"modified_error"`` (saturation-aware, the default) or ``"gradient"`` (the plain law, for comparison).
+ADAPTATION_LAWS = ("modified_error", "gradient")
 _A = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 _B = np.array([[1.0], [0.0], [0.0]])
 #: The "nothing saturated" mask of the paper robot (12 coordinates); each controller has its own of size nq.
@@ -169,11 +206,16 @@ class HInfController:
         gamma: attenuation level (> sqrt(R)). Default 1.0.
         adaptation_gain: Gamma of the base-mass update (kg s^3/m^2). Default 2e5; 0 disables adaptation.
         base_mass_bounds: projection interval ``(m_min, m_max)`` (kg); default ``(0.5 m_0, 1.5 m_0)``.
-        anti_windup: freeze integration/adaptation of saturated channels. Default True.
+        anti_windup: freeze the integration of saturated channels (and, for the plain law, adaptation
+            while a base channel saturates). Default True.
+        adaptation_law: ``"modified_error"`` (saturation-aware, default) or ``"gradient"`` (the plain
+            Slotine-Li law, for comparison); module docstring 3.
 
     Attributes:
         base_mass_estimate: current ``m_hat`` (kg).
         e, s, integral: last error, sliding variable and error integral (nq,).
+        deficit: (3, nq) error state of the saturation deficit (module docstring 3.); ``s_delta`` its
+            sliding variable, ``s_tilde`` the last modified error ``s - s_delta`` the law ran on.
         tau_unsat: last unsaturated generalized torque; ``saturated``: per-coordinate bool mask.
         force, torque: last applied physical base force (N, W) and torque ``n_sc`` (N m, W), lists of 3.
     """
@@ -187,6 +229,7 @@ class HInfController:
         adaptation_gain: float = 2e5,
         base_mass_bounds: tuple[float, float] | None = None,
         anti_windup: bool = True,
+        adaptation_law: str = "modified_error",
     ) -> None:
         if not isinstance(model, RobotModel):
             raise ValueError(f"model must be a cfsr_gym.dynamics.RobotModel, got {type(model).__name__}")
@@ -208,6 +251,7 @@ class HInfController:
         fac = np.array([_factor(g) for g in self.gains])
         self.k_s, self.lam1, self.lam2 = fac[:, 0].copy(), fac[:, 1].copy(), fac[:, 2].copy()
         kv, kp, ki = self.gains.T
+        self._gains_t = (kv.copy(), kp.copy(), ki.copy())
         z = np.zeros((nq, nq))
         dg = np.diag
         self._W = np.block(
@@ -222,6 +266,9 @@ class HInfController:
         self.adaptation_gain = float(adaptation_gain)
         self._bounds_arg = base_mass_bounds
         self.anti_windup = bool(anti_windup)
+        if adaptation_law not in ADAPTATION_LAWS:
+            raise ValueError(f"adaptation_law must be one of {ADAPTATION_LAWS}, got {adaptation_law!r}")
+        self.adaptation_law = adaptation_law
         self.model = model
         p = model.params
         self._c = p.base_unit_inertia
@@ -245,6 +292,8 @@ class HInfController:
         self.e = np.zeros(nq)
         self.s = np.zeros(nq)
         self.tau_unsat = np.zeros(nq)
+        self.deficit = np.zeros((3, nq))
+        self.s_tilde = np.zeros(nq)
         self.saturated = np.zeros(nq, dtype=bool)
         self.force = [0.0, 0.0, 0.0]
         self.torque = [0.0, 0.0, 0.0]
@@ -291,6 +340,12 @@ class HInfController:
         w2 += 0.5 * a2
         tz, ty, tx = trig_et_mul(trig, w0, w1, w2)
         return [x[0], x[1], x[2], c * tz, c * ty, c * tx]
+
+    @property
+    def s_delta(self) -> np.ndarray:
+        """The part of ``s`` the saturation deficit explains (``e_dot + L1 e + L2 int e`` of :attr:`deficit`)."""
+        ed, ee, ei = self.deficit
+        return ed + self.lam1 * ee + self.lam2 * ei
 
     @property
     def mass_matrix(self) -> np.ndarray:
@@ -354,6 +409,7 @@ class HInfController:
         prepared: bool = False,
         validate: bool = True,
         base_actuated: bool = True,
+        ref_residual: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
         """Saturated generalized torque ``tau = [F_sc, tau_phi, tau_m]`` for the reference; advance by ``dt``.
 
@@ -367,6 +423,9 @@ class HInfController:
                 zeroed by choosing the base acceleration a free base will have,
                 ``tau_m -= D_scm^T D_sc^-1 tau_base``, so the arm still tracks; base integral and
                 adaptation are frozen.
+            ref_residual: ``(rho_q, rho_v)`` of this control step, the reference motion a sample-and-hold
+                of ``qddot_d`` misses (:meth:`~cfsr_gym.reference.ReferenceGenerator.sampling_residual`);
+                the saturation-aware law counts it as explained error. None: zero.
 
         Raises:
             ValueError: wrong shape or non-finite input.
@@ -387,8 +446,13 @@ class HInfController:
         tau = self._computed_torque(qdd_d - r[:nq], qd_r, base_actuated)
         self.tau_unsat = tau
         out, sat_base, sat_joint = self._saturate(tau, base_actuated)
-        if self.adaptation_gain > 0 and not (self.anti_windup and sat_base):
-            self._adapt(qdd_d - r[2 * nq :], qd_r, s, dt)
+        frozen = self.anti_windup and (sat_base or sat_joint)
+        if self.adaptation_law == "gradient":
+            if self.adaptation_gain > 0 and not (self.anti_windup and sat_base):
+                self._adapt(qdd_d - r[2 * nq :], qd_r, s, dt)
+        else:
+            dtau = out - tau
+            self._adapt_modified(qdd_d - r[:nq], qd_r, s, e, dtau, frozen, base_actuated, dt, ref_residual)
         self._integrate(e, dt, sat_base or sat_joint)
         self.e, self.s = e, s
         self._q = None
@@ -473,6 +537,65 @@ class HInfController:
         m = self.base_mass_estimate - self.adaptation_gain * ys * dt
         lo, hi = self.base_mass_bounds
         self.base_mass_estimate = min(max(m, lo), hi)
+
+    def _adapt_modified(
+        self,
+        acc: np.ndarray,
+        qd_r: np.ndarray,
+        s: np.ndarray,
+        e: np.ndarray,
+        dtau: np.ndarray,
+        frozen: bool,
+        base_actuated: bool,
+        dt: float,
+        ref_residual: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        """Saturation-aware step (module docstring 3.).
+
+        ``self.deficit = [e_dot, e, int e]_delta`` (3, nq) is the error the nominal *sampled* closed loop
+        would show if driven by the saturation deficit alone: per coordinate ``e_ddot = u + d`` held over
+        ``dt`` (the zero-order hold the plant sees), ``u = -(k_v e_dot + k_p e + k_i int e)``,
+        ``d = D_hat^-1 (dtau - C_hat s_delta)``, and the integral row held where the controller held its
+        own. ``s~ = s - s_delta`` is then the error of the unsaturated loop, and the gradient law runs on it
+        with the regressor ``Y' = D_u (a + d) + C_u (qdot_r + s_delta)``.
+        """
+        xd = self.deficit
+        active = frozen and bool(self.saturated.any())
+        res = ref_residual is not None and bool(ref_residual[1].any())
+        moving = active or res or dtau.any() or xd.any()
+        if moving:
+            kv, kp, ki = self._gains_t
+            ed, ee, ei = xd
+            sd = ed + self.lam1 * ee + self.lam2 * ei
+            rhs = dtau - self._coriolis_product(sd) if sd.any() else dtau
+            chol, info = _dpotrf(self.mass_matrix, lower=1)
+            if info != 0:
+                raise np.linalg.LinAlgError("nominal mass matrix D_hat is not positive definite")
+            d = _dpotrs(chol, rhs, lower=1)[0]
+        else:
+            sd = xd[0]
+        st = self.s_tilde = s - sd
+        if self.adaptation_gain > 0 and base_actuated:
+            x = acc + d if moving else acc
+            y = self._base_term(x, qd_r + sd)
+            sl = st[:6].tolist()
+            ys = y[0] * sl[0] + y[1] * sl[1] + y[2] * sl[2] + y[3] * sl[3] + y[4] * sl[4] + y[5] * sl[5]
+            m = self.base_mass_estimate - self.adaptation_gain * ys * dt
+            lo, hi = self.base_mass_bounds
+            self.base_mass_estimate = min(max(m, lo), hi)
+        if moving:
+            c = d - (kv * ed + kp * ee + ki * ei)
+            nxt = np.empty_like(xd)
+            nxt[0] = ed + c * dt
+            nxt[1] = ee + ed * dt + c * (0.5 * dt * dt)
+            if res:
+                nxt[0] -= ref_residual[1]
+                nxt[1] -= ref_residual[0]
+            # the controller's integral is a rectangle sum; where it held its own, the deficit takes the
+            # unsaturated error's share so that s~ keeps integrating
+            nxt[2] = ei + (np.where(self.saturated, ee - e, ee) if active else ee) * dt
+            # below 1e-12 it moves m_hat by < 1e-9 kg per second: drop it
+            self.deficit = nxt if np.abs(nxt).max() > 1e-12 else np.zeros_like(xd)
 
     def _integrate(self, e: np.ndarray, dt: float, any_saturated: bool) -> None:
         """Advance the error integral; with anti-windup the saturated coordinates hold theirs."""

@@ -92,6 +92,11 @@ class ReferenceGenerator:
         self._t_k_col, self._sig_col = self._t_k[:, None], self._sig[:, None]
         self._isig_T_col, self._dsig_T_col = self._isig_T[:, None], self._dsig_T[:, None]
         self._blend_rows = np.vstack([self._t_k, self._sig, self._dsig_T, self._isig_T])
+        # what a sampled loop holding qddot_d(t_k) over the inner step misses of the reference's own
+        # motion over it, per unit velocity step (rows k = 0 .. n-1; sampling_residual)
+        h = self.inner_dt
+        self._res_v = sig[1:] - sig[:-1] - h * self._dsig_T[:-1]
+        self._res_q = self._isig_T[1:] - self._isig_T[:-1] - h * sig[:-1] - 0.5 * h * h * self._dsig_T[:-1]
         self.reset(np.zeros(self.nq))
 
     def reset(self, q0: np.ndarray, qdot0: np.ndarray | None = None) -> None:
@@ -145,6 +150,13 @@ class ReferenceGenerator:
         q_d = self._Q[k].copy()
         q_d[:6] += self._offset
         return q_d, self._V[k].copy(), self._A[k].copy()
+
+    def sampling_residual(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(rho_q, rho_v)`` of the current inner step: ``q_d(t+h) - q_d - h qdot_d - h^2/2 qddot_d`` and
+        ``qdot_d(t+h) - qdot_d - h qddot_d`` of the blend (the DCT offset, held over the step, adds none).
+        The controller's saturation-aware adaptation counts them as explained error."""
+        k, dv = self._k, self._dv
+        return self._res_q[k] * dv, self._res_v[k] * dv
 
     def advance(self, base_velocity_offset: np.ndarray | None = None) -> None:
         """Move to the next inner step, integrating the (held) base-velocity offset (6,) over it."""

@@ -68,8 +68,9 @@ _NO_DIST = np.zeros((0, NQ))
 # (start, stop) of each output in the compiled step's flat array (fastloop.cpp FastLoop::step): q, v,
 # reference offset, integral, scalars, tau, effort, effort_max, e, s, tau_unsat, q_d, qdot_d (12 each,
 # the offset 6), coupling wrench and velocity (6 each), the reference's folded start point and velocity
-# step (12 each); then its (3, n + 1, 12) tables
-_FLAT_SIZES = (12, 12, 6, 12, 12, 12, 12, 12, 12, 12, 12, 12, 12, 6, 6, 12, 12)
+# step (12 each), the controller's deficit rows (e_dot, e, int e) and s~ (12 each); then the reference's
+# (3, n + 1, 12) tables
+_FLAT_SIZES = (12, 12, 6, 12, 12, 12, 12, 12, 12, 12, 12, 12, 12, 6, 6, 12, 12, 12, 12, 12, 12)
 _FLAT = tuple((sum(_FLAT_SIZES[:i]), sum(_FLAT_SIZES[: i + 1])) for i in range(len(_FLAT_SIZES)))
 #: Disturbances the compiled path takes (their values depend on t only, so they are sampled up front).
 _FAST_DISTURBANCES = (Disturbance, ConstantDisturbance, SinusoidalDisturbance, RandomDisturbance)
@@ -364,7 +365,16 @@ class ClosedLoop:
             qd_d[:6] += off
             qdd_d[:6] += acc
         tau = ctrl.compute(
-            q, v, q_d, qd_d, qdd_d, dt, prepared=True, validate=False, base_actuated=not tank.empty
+            q,
+            v,
+            q_d,
+            qd_d,
+            qdd_d,
+            dt,
+            prepared=True,
+            validate=False,
+            base_actuated=not tank.empty,
+            ref_residual=ref.sampling_residual(),
         )
         force, torque = ctrl.force, ctrl.torque
         scale = tank.burn(force, torque, dt)
@@ -489,15 +499,19 @@ class ClosedLoop:
                 n,
                 1.0 if self.tracking == "DCT" else 0.0,
                 self.agent_dt,
+                1.0 if ctrl.adaptation_law == "modified_error" else 0.0,
+                *ctrl.k_s,
             ]
         )
         fuel0 = tank.used
         status, saturated, sat, flat = self._fast.step(
-            self.q, self.v, ref_in, ref._blend_rows, ctrl.integral, ctrl._W, prm, w, mode
+            self.q, self.v, ref_in, ref._blend_rows, ctrl.integral, ctrl.deficit.ravel(), ctrl._W, prm, w, mode
         )
-        q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d, qd_d, cw, cv, q0, dv = (
-            flat[a:b] for a, b in _FLAT
+        (q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d, qd_d, cw, cv, q0, dv) = (
+            flat[a:b] for a, b in _FLAT[:17]
         )
+        ctrl.deficit = np.vstack([flat[a:b] for a, b in _FLAT[17:20]])
+        ctrl.s_tilde = flat[_FLAT[20][0] : _FLAT[20][1]]
         # the reference state set_command leaves (its inner-step tables come from the compiled step)
         tab = flat[_FLAT[-1][1] :].reshape(3, n + 1, NQ)
         ref._q0, ref._v0, ref._v1, ref._dv = q0, ref._v1, cmd.copy(), dv
@@ -523,6 +537,8 @@ class ClosedLoop:
             raise np.linalg.LinAlgError("nominal base inertia D_sc is not positive definite")
         if status == 2:
             raise FloatingPointError(f"closed loop diverged: q={q}, v={v}")
+        if status == 3:
+            raise np.linalg.LinAlgError("nominal mass matrix D_hat is not positive definite")
         self.q, self.v, self.tau = q, v, tau
         return self._result(q_d, qd_d, fuel0, effort, effort_max, bool(saturated), cw, cv)
 

@@ -39,12 +39,14 @@ def record(env_id: str, tracking: str) -> dict[str, np.ndarray]:
     env = gym.make(env_id, tracking=tracking, disturbance=DISTURBANCE, mismatch=MISMATCH)
     env.reset(seed=0)
     u = env.unwrapped
-    out: dict[str, list] = {k: [] for k in ("q", "v", "fuel", "d", "collision", "min_clearance", "reward")}
+    fields = ("q", "v", "fuel", "m_hat", "d", "collision", "min_clearance", "reward")
+    out: dict[str, list] = {k: [] for k in fields}
     for a in actions():
         _, r, term, trunc, info = env.step(a)
         out["q"].append(u.sim.q.copy())
         out["v"].append(u.sim.v.copy())
         out["fuel"].append(info["fuel_used"])
+        out["m_hat"].append(u.sim.controller.base_mass_estimate)
         out["d"].append(info["d"])
         out["collision"].append(info["is_collision"])
         out["min_clearance"].append(min(info["min_clearance"], 1e6))

@@ -12,6 +12,7 @@ from cfsr_gym.conventions import G0, NQ, euler_zyx_rate_matrix
 from cfsr_gym.disturbance import Disturbance
 from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.fuel import FuelTank, fuel_rate
+from cfsr_gym.params import RobotParams
 from cfsr_gym.reference import ReferenceGenerator
 from cfsr_gym.simulation import ClosedLoop
 
@@ -226,3 +227,102 @@ def test_empirical_l2_gain_below_gamma(coord):
     gain = math.sqrt(z2 / wa2)
     assert gain <= ctrl.gamma
     assert 0.8 * peak <= gain <= 1.02 * peak, (gain, peak)
+
+
+# --------------------------------------------------------------------------- adaptation under saturation
+def _saturating_steps(seconds: float = 60.0, hold: int = 50, seed: int = 0) -> np.ndarray:
+    """Velocity steps at the base limits (new ones every ``hold`` agent steps) with half-limit joint
+    commands: the 10 N thrusters cannot follow, so the base channels saturate for seconds at a time."""
+    vmax = RobotParams().velocity_limits
+    n = int(round(seconds / 0.1))
+    rng = np.random.default_rng(seed)
+    cmd = np.zeros((n, NQ))
+    for k0 in range(0, n, hold):
+        cmd[k0 : k0 + hold, :6] = rng.choice([-1.0, 0.0, 1.0], size=6) * vmax[:6]
+        cmd[k0 : k0 + hold, 6:] = rng.uniform(-0.5, 0.5, size=6) * vmax[6:]
+    return cmd
+
+
+def _run_estimate(cmds, law="modified_error", mismatch=None, fast=None):
+    cl = ClosedLoop(mismatch=mismatch, controller_kwargs=dict(adaptation_law=law), fast=fast)
+    m_hat, m_true, saturated = [], [], 0
+    for c in cmds:
+        res = cl.step(c)
+        m_hat.append(cl.controller.base_mass_estimate)
+        m_true.append(cl.plant.base_mass)
+        saturated += bool(res.saturated)
+    return np.array(m_hat), np.array(m_true), saturated, cl
+
+
+@pytest.mark.parametrize("hold", [50, 1])
+def test_mass_estimate_does_not_drift_under_saturation(hold):
+    """Exact model, 60 s of commands the thrusters cannot follow (steps held 5 s, or a new random command
+    every agent step as an RL policy sends): the estimate stays within 2 % of the true, burning, mass.
+    The plain gradient law falls to its bound 0.5 m_0 on the 5 s steps (on the other it is frozen
+    throughout: every step saturates)."""
+    cmds = _saturating_steps(hold=hold)
+    if hold == 1:
+        vmax = RobotParams().velocity_limits
+        cmds = np.random.default_rng(1).uniform(-1, 1, cmds.shape) * vmax
+    m_hat, m_true, saturated, _ = _run_estimate(cmds)
+    assert saturated >= 0.5 * len(cmds)
+    assert np.abs(m_hat / m_true - 1.0).max() <= 0.02
+    if hold == 50:
+        plain, m_true_p, _, _ = _run_estimate(cmds, law="gradient")
+        assert np.abs(plain / m_true_p - 1.0).max() >= 0.1
+
+
+def test_mass_estimate_learns_a_heavier_base_under_saturation():
+    """Base 10 % heavier (220 kg), saturating steps: the estimate moves toward the truth and ends at least
+    halfway there; on the smooth sinusoids (never saturated) it reaches >= 206 kg within 60 s."""
+    from cfsr_gym.disturbance import ModelMismatch
+    from cfsr_gym.simulation import simulate
+
+    mm = ModelMismatch(base_mass=0.1)
+    m_hat, m_true, saturated, _ = _run_estimate(_saturating_steps(), mismatch=mm)
+    assert saturated > 100
+    assert abs(m_hat[-1] - m_true[-1]) <= 0.5 * abs(200.0 - m_true[-1])
+    cl = ClosedLoop(mismatch=mm)
+    t = np.arange(600) * 0.1
+    cmd = np.zeros((600, 12))
+    cmd[:, 0] = 0.02 * np.sin(2 * np.pi * t / 10)
+    cmd[:, 1] = 0.015 * (1 - np.cos(2 * np.pi * t / 10))
+    cmd[:, 3] = 0.02 * np.sin(2 * np.pi * t / 10)
+    for j in range(6):
+        cmd[:, 6 + j] = 0.1 * np.sin(2 * np.pi * t / 10 + j) * np.sin(np.pi * t / 20)
+    out = simulate(cl, cmd)
+    assert not out["saturated"].any()
+    assert out["base_mass_estimate"][-1] >= 206.0
+
+
+def test_deficit_filter_matches_the_saturated_error():
+    """With an exact model and adaptation off, the deficit's sliding variable is the error: what is left,
+    s~, is below 1 % of the largest |s| on the base (the discretisation of the plant within a step)."""
+    cl = ClosedLoop(controller_kwargs=dict(adaptation_gain=0.0))
+    worst_s, worst_tilde = 0.0, 0.0
+    for c in _saturating_steps(20.0):
+        cl.step(c)
+        worst_s = max(worst_s, np.abs(cl.controller.s[:6]).max())
+        worst_tilde = max(worst_tilde, np.abs(cl.controller.s_tilde[:6]).max())
+    assert worst_s > 0.1  # the base really fell behind its reference
+    assert worst_tilde <= 0.01 * worst_s
+
+
+def test_compiled_adaptation_equals_python():
+    from cfsr_gym.disturbance import ModelMismatch
+    from cfsr_gym.simulation import fast_path_available
+
+    if not fast_path_available():
+        pytest.skip("compiled loop not built")
+    cmds = _saturating_steps(10.0, hold=20)
+    mm = ModelMismatch(base_mass=0.1)
+    a, _, _, ca = _run_estimate(cmds, mismatch=mm, fast=True)
+    b, _, _, cb = _run_estimate(cmds, mismatch=mm, fast=False)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(ca.controller.deficit, cb.controller.deficit, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(ca.q, cb.q, rtol=0, atol=1e-9)
+
+
+def test_unknown_adaptation_law_raises(model):
+    with pytest.raises(ValueError, match="adaptation_law must be one of"):
+        HInfController(model, adaptation_law="sigma")

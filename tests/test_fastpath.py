@@ -196,7 +196,14 @@ def test_envs_run_compiled_and_match_python(env_id, tracking, monkeypatch):
     for a in actions(30):
         o1, r1, t1, _, i1 = fast.step(a)
         o2, r2, t2, _, i2 = py.step(a)
-        np.testing.assert_allclose(o1, o2, rtol=0, atol=1e-6)  # float32 observation
+        # float32 observation; the clearance rows are fcl's GJK distances, which converge to ~1e-6 m only
+        # and can jump by a few of those between two states 1e-16 apart (a witness feature switch)
+        lay = fast.unwrapped.layout
+        geo = np.zeros(o1.shape, dtype=bool)
+        for name in ("clearance", "self_clearance", "ee_clearance"):
+            geo[lay.slices[name]] = True
+        np.testing.assert_allclose(o1[~geo], o2[~geo], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(o1[geo], o2[geo], rtol=0, atol=2e-5)
         assert r1 == pytest.approx(r2, abs=TOL) and t1 == t2 and i1.keys() == i2.keys()
         assert i1["d"] == pytest.approx(i2["d"], abs=TOL)
         if t1:

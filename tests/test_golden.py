@@ -14,7 +14,7 @@ TOL = 1e-9
 def test_golden_trajectory(env_id, tracking):
     ref = np.load(PATH)
     got = record(env_id, tracking)
-    for field in ("q", "v", "fuel", "d", "min_clearance", "reward"):
+    for field in ("q", "v", "fuel", "m_hat", "d", "min_clearance", "reward"):
         want = ref[key(env_id, tracking, field)]
         assert got[field].shape == want.shape, field
         np.testing.assert_allclose(got[field], want, rtol=0, atol=TOL, err_msg=field)
@@ -29,3 +29,5 @@ def test_golden_cases_exercise_the_physics():
         assert len(q) == 60
         assert np.ptp(q[:, :3], axis=0).max() > 0.01 and np.ptp(q[:, 6:], axis=0).min() > 0.01
         assert ref[key(env_id, tracking, "fuel")][-1] > 1e-4
+        # the base is 10 % heavier than the controller's model: the estimate must have moved toward it
+        assert ref[key(env_id, tracking, "m_hat")][-1] > 200.5

@@ -303,6 +303,7 @@ public:
     const RefV & ref_in,
     const Eigen::Ref<const RowMat> & blend,
     const RefV & integral_in,
+    const RefV & deficit_in,
     const Eigen::Ref<const RowMat> & W,
     const RefV & prm,
     const Eigen::Ref<const RowMat> & dist,
@@ -311,8 +312,9 @@ public:
     // prm: 0 m_hat, 1 m0, 2 lo, 3 hi, 4 gain, 5 anti_windup, 6 c, 7 fmax, 8 nmax, 9 tmax,
     //      10 remaining, 11 used, 12 plant_fuel, 13 fuel_tol, 14 isp, 15 lever_arm, 16 g0,
     //      17 plant_dry_mass, 18 plant_unit_inertia, 19-21 plant_base_com, 22 dt, 23 n, 24 dct,
-    //      25 agent_dt
+    //      25 agent_dt, 26 adaptation law (1 modified_error, 0 gradient)
     double mhat = prm[0];
+    const bool modified = prm[26] != 0.0;
     const double m0 = prm[1], lo = prm[2], hi = prm[3], gain = prm[4];
     const bool anti_windup = prm[5] != 0.0;
     const double c = prm[6], fmax = prm[7], nmax = prm[8], tmax = prm[9];
@@ -351,6 +353,24 @@ public:
     VectorXd q = q_in, v = v_in;
     Eigen::Matrix<double, 6, 1> offset = Eigen::Matrix<double, 6, 1>::Zero();
     VectorXd integral = integral_in;
+    // controller.HInfController.deficit rows (e_dot, e, int e) and the per-coordinate gains
+    VectorXd xd_ed = deficit_in.segment(0, NQ), xd_ee = deficit_in.segment(NQ, NQ),
+             xd_ei = deficit_in.segment(2 * NQ, NQ), s_tilde = VectorXd::Zero(NQ);
+    VectorXd g_kv(NQ), g_kp(NQ), g_ki(NQ), g_l1(NQ), g_l2(NQ), g_ks(NQ);
+    for (int i = 0; i < NQ; ++i)
+    {
+      g_kv[i] = W(i, i);
+      g_kp[i] = W(i, NQ + i);
+      g_ki[i] = W(i, 2 * NQ + i);
+      g_l1[i] = W(NQ + i, NQ + i);
+      g_l2[i] = W(NQ + i, 2 * NQ + i);
+    }
+    {
+      // HInfController.k_s is the factor's real root, kv - L1 (controller._factor)
+      for (int i = 0; i < NQ; ++i)
+        g_ks[i] = prm[27 + i];
+    }
+    bool xd_any = (xd_ed.array() != 0.0).any() || (xd_ee.array() != 0.0).any() || (xd_ei.array() != 0.0).any();
     VectorXd tau = VectorXd::Zero(NQ), tau_unsat = VectorXd::Zero(NQ), e = VectorXd::Zero(NQ),
              s = VectorXd::Zero(NQ), effort = VectorXd::Zero(NQ), effort_max = VectorXd::Zero(NQ);
     Eigen::Array<bool, NQ, 1> sat_mask = Eigen::Array<bool, NQ, 1>::Constant(false);
@@ -476,7 +496,87 @@ public:
         for (int i = 6; i < NQ; ++i)
           sat_mask[i] = std::abs(tau[i]) > tmax;
       // adaptation and integral
-      if (gain > 0 && !(anti_windup && sat_base))
+      if (modified)
+      {
+        // controller.HInfController._adapt_modified
+        const bool frozen = anti_windup && (sat_base || sat_joint);
+        const bool active = frozen && sat_mask.any();
+        // reference.ReferenceGenerator.sampling_residual
+        VectorXd rho_q(NQ), rho_v(NQ);
+        const double cq = blend(3, k + 1) - blend(3, k) - dt * blend(1, k) - 0.5 * dt * dt * blend(2, k);
+        const double cv = blend(1, k + 1) - blend(1, k) - dt * blend(2, k);
+        for (int i = 0; i < NQ; ++i)
+        {
+          rho_q[i] = cq * dv[i];
+          rho_v[i] = cv * dv[i];
+        }
+        const bool res = (rho_v.array() != 0.0).any();
+        const VectorXd dtau = out - tau;
+        const bool moving = active || res || (dtau.array() != 0.0).any() || xd_any;
+        VectorXd sd, d;
+        if (moving)
+        {
+          sd = xd_ed + g_l1.cwiseProduct(xd_ee) + g_l2.cwiseProduct(xd_ei);
+          VectorXd rhs = dtau;
+          if ((sd.array() != 0.0).any())
+          {
+            VectorXd hq = call_nle(nom, nd, q, v + sd);
+            rhs = dtau - (hq - call_nle(nom, nd, q, v - sd)) * 0.25;
+          }
+          const MatrixXd dh = mass_matrix(D0, tr, mhat - m0, c);
+          Eigen::LLT<MatrixXd> llt(dh);
+          if (llt.info() != Eigen::Success)
+          {
+            status = 3;
+            break;
+          }
+          d = llt.solve(rhs);
+        }
+        else
+          sd = xd_ed;
+        s_tilde = s - sd;
+        if (gain > 0 && base_actuated)
+        {
+          const VectorXd x = moving ? VectorXd(a + d) : a;
+          const VectorXd yv = qd_r + sd;
+          double y[6];
+          base_term(tr, c, x, yv, y);
+          const double ys = y[0] * s_tilde[0] + y[1] * s_tilde[1] + y[2] * s_tilde[2] + y[3] * s_tilde[3] +
+                            y[4] * s_tilde[4] + y[5] * s_tilde[5];
+          const double m = mhat - gain * ys * dt;
+          mhat = std::min(std::max(m, lo), hi);
+        }
+        if (moving)
+        {
+          const VectorXd cc = d - (g_kv.cwiseProduct(xd_ed) + g_kp.cwiseProduct(xd_ee) + g_ki.cwiseProduct(xd_ei));
+          VectorXd n0 = xd_ed + cc * dt;
+          VectorXd n1 = xd_ee + xd_ed * dt + cc * (0.5 * dt * dt);
+          if (res)
+          {
+            n0 -= rho_v;
+            n1 -= rho_q;
+          }
+          VectorXd n2(NQ);
+          for (int i = 0; i < NQ; ++i)
+            n2[i] = xd_ei[i] + ((active && sat_mask[i]) ? xd_ee[i] - e[i] : xd_ee[i]) * dt;
+          const double mx = std::max(n0.cwiseAbs().maxCoeff(), std::max(n1.cwiseAbs().maxCoeff(), n2.cwiseAbs().maxCoeff()));
+          if (mx > 1e-12)
+          {
+            xd_ed = n0;
+            xd_ee = n1;
+            xd_ei = n2;
+            xd_any = true;
+          }
+          else
+          {
+            xd_ed.setZero();
+            xd_ee.setZero();
+            xd_ei.setZero();
+            xd_any = false;
+          }
+        }
+      }
+      else if (gain > 0 && !(anti_windup && sat_base))
       {
         const VectorXd qdd_r = qdd_d - r.tail<NQ>();
         double y[6];
@@ -635,9 +735,9 @@ public:
       sat_out.mutable_at(i) = sat_mask[i];
     // one flat array (the Python side slices it): q, v, offset, integral, scal, tau, effort, effort_max, e,
     // s, tau_unsat, q_d_end, qd_d_end (12 each but offset 6), coupling wrench and velocity (6 each)
-    VectorXd flat(12 * 14 + 3 * 6 + 3 * NQ * (n + 1));
+    VectorXd flat(12 * 18 + 3 * 6 + 3 * NQ * (n + 1));
     flat << q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d_end, qd_d_end, cw, cv, q0,
-      dv, Qr.reshaped<Eigen::RowMajor>(), Vr.reshaped<Eigen::RowMajor>(), Ar.reshaped<Eigen::RowMajor>();
+      dv, xd_ed, xd_ee, xd_ei, s_tilde, Qr.reshaped<Eigen::RowMajor>(), Vr.reshaped<Eigen::RowMajor>(), Ar.reshaped<Eigen::RowMajor>();
     return py::make_tuple(status, saturated_any, sat_out, flat);
   }
 
