@@ -343,7 +343,7 @@ class HInfController:
 
     @property
     def s_delta(self) -> np.ndarray:
-        """The part of ``s`` the saturation deficit explains (``e_dot + L1 e + L2 int e`` of :attr:`deficit`)."""
+        """The part of ``s`` the saturation deficit explains (``e_dot + L1 e + L2 int e`` of the deficit)."""
         ed, ee, ei = self.deficit
         return ed + self.lam1 * ee + self.lam2 * ei
 

@@ -291,3 +291,68 @@ def make_plant(nominal: RobotModel, mismatch: ModelMismatch | None = None) -> Ro
         tip = frame.placement.translation.copy()
         mdl.inertias[j] = mdl.inertias[j] + pin.Inertia(mismatch.payload_mass, tip, np.zeros((3, 3)))
     return plant
+
+
+# --------------------------------------------------------------------------------------------------
+# Robustness presets (the env's ``robustness`` argument; cfsr-evaluate --robustness)
+# --------------------------------------------------------------------------------------------------
+#: The named conditions an agent is evaluated under. ``disturbed``: a constant plus a 0.3 Hz sinusoidal
+#: physical wrench on the base (N, N m) and torques on joints 1-2 (N m), the golden test's; ``mismatch``:
+#: the true base 10 % and every arm link 20 % heavier than the controller's model; ``payload``: an unknown
+#: 2 kg point mass at the end effector (a captured part).
+ROBUSTNESS_PRESETS = ("nominal", "disturbed", "mismatch", "payload")
+_DISTURBED_BASE = {
+    "constant": ([0.3, -0.2, 0.1, 0.02, 0.0, -0.01], [0.05]),
+    "sinusoidal": ([0.2, 0.2, 0.0, 0.0, 0.0, 0.01], [0.0, 0.02]),
+}
+_PRESET_MISMATCH = {"mismatch": {"base_mass": 0.1, "link_masses": 0.2}, "payload": {"payload_mass": 2.0}}
+
+
+def robustness_preset(name: str, nq: int = 12) -> tuple[list[dict] | None, dict | None]:
+    """``(disturbance spec, mismatch spec)`` of a preset for a robot of ``nq = 6 + n`` coordinates (the joint
+    entries of ``disturbed`` are padded with zeros for longer arms and cut for shorter ones).
+
+    Raises:
+        ValueError: an unknown name (the message lists the presets).
+    """
+    if name not in ROBUSTNESS_PRESETS:
+        raise ValueError(f"robustness must be one of {list(ROBUSTNESS_PRESETS)}, got {name!r}")
+    if name == "disturbed":
+        specs = []
+        for kind, (base, joints) in _DISTURBED_BASE.items():
+            vec = np.zeros(nq)
+            vec[:6] = base
+            j = np.asarray(joints)[: nq - 6]
+            vec[6 : 6 + j.size] = j
+            key = "value" if kind == "constant" else "amplitude"
+            spec = {"type": kind, key: vec.tolist()}
+            if kind == "sinusoidal":
+                spec["frequency"] = 0.3
+            specs.append(spec)
+        return specs, None
+    return None, _PRESET_MISMATCH.get(name)
+
+
+def combine_mismatch(a: ModelMismatch | None, b: ModelMismatch | None) -> ModelMismatch | None:
+    """Both mismatches at once: relative mass errors and payloads add."""
+    if a is None or b is None:
+        return a if b is None else b
+    lm = np.asarray(a.link_masses, dtype=float) + np.asarray(b.link_masses, dtype=float)
+    return ModelMismatch(
+        base_mass=a.base_mass + b.base_mass,
+        link_masses=float(lm) if lm.ndim == 0 else tuple(lm.tolist()),
+        payload_mass=a.payload_mass + b.payload_mass,
+    )
+
+
+def apply_robustness(
+    name: str, disturbance: Disturbance | None, mismatch: ModelMismatch | None, nq: int
+) -> tuple[Disturbance | None, ModelMismatch | None]:
+    """The user's disturbance and mismatch with preset ``name`` added (disturbances sum, mismatches add)."""
+    dist_spec, mm_spec = robustness_preset(name, nq)
+    dist = parse_disturbance(dist_spec)
+    if dist is not None and disturbance is not None:
+        dist = CompositeDisturbance([disturbance, dist])
+    elif dist is None:
+        dist = disturbance
+    return dist, combine_mismatch(mismatch, parse_mismatch(mm_spec))

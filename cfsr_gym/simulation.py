@@ -504,12 +504,13 @@ class ClosedLoop:
             ]
         )
         fuel0 = tank.used
+        deficit = ctrl.deficit.ravel()
         status, saturated, sat, flat = self._fast.step(
-            self.q, self.v, ref_in, ref._blend_rows, ctrl.integral, ctrl.deficit.ravel(), ctrl._W, prm, w, mode
+            self.q, self.v, ref_in, ref._blend_rows, ctrl.integral, deficit, ctrl._W, prm, w, mode
         )
-        (q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d, qd_d, cw, cv, q0, dv) = (
-            flat[a:b] for a, b in _FLAT[:17]
-        )
+        out = [flat[a:b] for a, b in _FLAT[:17]]
+        q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat = out[:11]
+        q_d, qd_d, cw, cv, q0, dv = out[11:]
         ctrl.deficit = np.vstack([flat[a:b] for a, b in _FLAT[17:20]])
         ctrl.s_tilde = flat[_FLAT[20][0] : _FLAT[20][1]]
         # the reference state set_command leaves (its inner-step tables come from the compiled step)

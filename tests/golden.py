@@ -13,13 +13,12 @@ import gymnasium as gym
 import numpy as np
 
 import cfsr_gym  # noqa: F401
+from cfsr_gym.disturbance import robustness_preset
 
 PATH = Path(__file__).parent / "data" / "golden.npz"
 N_STEPS = 60
-DISTURBANCE = [
-    {"type": "constant", "value": [0.3, -0.2, 0.1, 0.02, 0.0, -0.01, 0.05, 0, 0, 0, 0, 0]},
-    {"type": "sinusoidal", "amplitude": [0.2, 0.2, 0, 0, 0, 0.01, 0, 0.02, 0, 0, 0, 0], "frequency": 0.3},
-]
+#: the ``disturbed`` robustness preset of the paper robot
+DISTURBANCE = robustness_preset("disturbed", 12)[0]
 MISMATCH = {"base_mass": 0.1, "link_masses": 0.05, "payload_mass": 0.5}
 CASES = [
     (env_id, tracking) for env_id in ("CFSR/Reach-v0", "CFSR/ReachObstacle-v0") for tracking in ("DT", "DCT")

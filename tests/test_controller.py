@@ -326,3 +326,34 @@ def test_compiled_adaptation_equals_python():
 def test_unknown_adaptation_law_raises(model):
     with pytest.raises(ValueError, match="adaptation_law must be one of"):
         HInfController(model, adaptation_law="sigma")
+
+
+# --------------------------------------------------------------------------- robustness presets
+def test_robustness_presets_build_the_named_plants():
+    import gymnasium as gym
+
+    import cfsr_gym  # noqa: F401
+    from cfsr_gym.disturbance import ROBUSTNESS_PRESETS, robustness_preset
+
+    nominal = gym.make("CFSR/Reach-v0").unwrapped.sim.plant
+    links0 = np.array([nominal.model.inertias[j].mass for j in range(2, nominal.model.njoints)])
+    heavy = gym.make("CFSR/Reach-v0", robustness="mismatch").unwrapped.sim
+    assert heavy.plant.base_mass == pytest.approx(220.0)
+    links = np.array([heavy.plant.model.inertias[j].mass for j in range(2, heavy.plant.model.njoints)])
+    np.testing.assert_allclose(links[links0 > 0], 1.2 * links0[links0 > 0], rtol=1e-12)
+    assert heavy.controller.model.base_mass == pytest.approx(200.0)  # the controller's model is nominal
+    pay = gym.make("CFSR/Reach-v0", robustness="payload").unwrapped.sim.plant
+    assert pay.total_mass == pytest.approx(nominal.total_mass + 2.0)
+    # presets add to the user's own mismatch and disturbance
+    both = gym.make("CFSR/Reach-v0", robustness="mismatch", mismatch={"base_mass": 0.05}).unwrapped.sim
+    assert both.plant.base_mass == pytest.approx(230.0)
+    dist = gym.make("CFSR/Reach-v0", robustness="disturbed").unwrapped.sim.disturbance
+    q = np.zeros(12)
+    spec = robustness_preset("disturbed", 12)[0]
+    want = np.array(spec[0]["value"]) + np.array(spec[1]["amplitude"]) * np.sin(2 * np.pi * 0.3 * 1.0)
+    assert np.abs(dist(1.0, q) - want).max() < 1e-12 and np.abs(want).max() > 0.1
+    assert robustness_preset("disturbed", 9)[0][0]["value"][6:] == [0.05, 0.0, 0.0]
+    assert robustness_preset("nominal") == (None, None)
+    with pytest.raises(ValueError, match=r"robustness must be one of \['nominal', 'disturbed'"):
+        gym.make("CFSR/Reach-v0", robustness="windy")
+    assert ROBUSTNESS_PRESETS == ("nominal", "disturbed", "mismatch", "payload")

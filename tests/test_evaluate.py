@@ -149,6 +149,49 @@ def test_episode_metrics_known_numbers():
     assert s["n"] == 2 and s["final d (mm)"] == pytest.approx(200.0) and s["RTF"] == pytest.approx(2.0)
 
 
+def test_safety_tracking_and_estimate_metrics_by_hand():
+    """Safe success needs the episode's own threshold and the keep-out zone; RMS errors and m_hat by hand."""
+    log = ev.EpisodeLog(agent="x", env_id="E", tracking="DT", seed=0, dt=0.1, success_threshold=0.005)
+    log.t, log.d = [0.0, 0.1, 0.2], [0.3, 0.01, 0.004]
+    log.ee = [[0.0, 0.0, 0.0]] * 3
+    log.q = np.zeros((3, 12)).tolist()
+    log.fuel_used, log.min_clearance = [0.0, 0.0, 0.0], [0.2, 0.2, 0.2]
+    log.min_obstacle_clearance = [0.3, 0.15, 0.12]
+    te = np.zeros((2, 12))
+    te[0, 0:3] = [0.003, 0.004, 0.0]  # 5 mm
+    te[1, 0] = 0.005  # 5 mm
+    te[0, 6:] = np.radians(2.0)  # 2 degrees on every joint, then 0
+    log.tracking_error = te.tolist()
+    log.base_mass_estimate, log.base_mass = [200.0, 190.0, 195.0], [220.0, 219.9, 219.8]
+    log.n_steps, log.wall_s = 2, 0.1
+    m = ev.episode_metrics(log)
+    assert m["safe_success"] == 1 and m["keepout_breach"] == 0
+    assert m["rms_base_pos_mm"] == pytest.approx(5.0)
+    assert m["rms_joint_deg"] == pytest.approx(np.sqrt(2.0))
+    assert (m["m_hat_min_kg"], m["m_hat_final_kg"], m["base_mass_final_kg"]) == (190.0, 195.0, 219.8)
+    log.min_obstacle_clearance[1] = 0.099  # one step inside d_critical = 0.1 m
+    m = ev.episode_metrics(log)
+    assert m["safe_success"] == 0 and m["keepout_breach"] == 1 and m["success_5mm"] == 1
+    log.min_obstacle_clearance[1], log.success_threshold = 0.15, 0.001  # a paper task asks 1 mm
+    assert ev.episode_metrics(log)["safe_success"] == 0
+    s = ev.summarize([log])[0]
+    assert s["robustness"] == "nominal" and s["min m̂ (kg)"] == 190.0 and s["breaches"] == 0
+
+
+def test_robustness_jobs_and_bad_combination(tmp_path, capsys):
+    args = ev.build_parser().parse_args(
+        ["--agents", "greedy", "--envs", "CFSR/Reach-v0", "--robustness", "nominal", "payload"]
+    )
+    jobs = ev.build_jobs(args)
+    assert [j.robustness for j in jobs] == ["nominal", "payload"]
+    with pytest.raises(SystemExit):
+        ev.main(["--robustness", "windy", "-o", str(tmp_path / "o")])
+    assert "invalid choice: 'windy'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        ev.main(["--robustness", "payload", "--env-kwargs", "robustness:mismatch", "-o", str(tmp_path / "o")])
+    assert "not both" in capsys.readouterr().err
+
+
 def test_greedy_reaches_the_paper_goal():
     """The DLS reference agent reaches 5 mm (env success) on the paper scenario without collision."""
     env = gym.make("CFSR/Reach-v0")

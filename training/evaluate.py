@@ -38,6 +38,12 @@ Metric definitions (per episode; the table averages them over episodes unless st
 * ``min_obstacle_clearance_m``: smallest ``info["min_obstacle_clearance"]`` (every body's surface distance
   to the obstacles only, not the target, which the arm must approach; at agent steps) over the episode; the
   keep-out zone is breached where it falls below d_critical (0.1 m). 1e6 without obstacles (the table: —).
+* ``safe_success``: final d below the episode's own ``success_threshold``, no collision, no divergence and
+  ``min_obstacle_clearance_m`` never below d_critical; ``keepout_breach``: it fell below d_critical.
+* ``rms_base_pos_mm``: sqrt(mean_t ‖e_r(t)‖²) of the base position tracking error e = q − q_d (the
+  closed loop's reference, not the goal) at agent steps; ``rms_joint_deg``: sqrt(mean_t mean_j e_j(t)²).
+* ``m_hat_min_kg`` / ``m_hat_final_kg``: smallest and last base-mass estimate of the controller (reset state
+  and agent steps); ``base_mass_final_kg``: the plant's true base mass at the end (it burns fuel).
 * ``fuel_kg``: fuel used at the end. ``joint_disp_rad``: Σ_t Σ_j |Δθ_j| (over the arm's n joints).
   ``base_disp_m`` / ``base_rot_rad``:
   path length of r_T and of the Euler angles (Σ_t ‖Δr_T‖, Σ_t ‖Δφ‖). ``ee_path_m``: Σ_t ‖Δr_e‖.
@@ -68,6 +74,7 @@ from typing import Any
 
 import numpy as np
 
+from cfsr_gym.disturbance import ROBUSTNESS_PRESETS
 from cfsr_gym.episode import Recorder, Step
 from cfsr_gym.episode import run_episode as run_loop
 from cfsr_gym.util import jsonable
@@ -135,7 +142,12 @@ class EpisodeLog:
     coupling_wrench: list = field(default_factory=list)
     coupling_velocity: list = field(default_factory=list)
     tracking_error: list = field(default_factory=list)
+    base_mass_estimate: list = field(default_factory=list)
+    base_mass: list = field(default_factory=list)
     compute_s: list = field(default_factory=list)
+    robustness: str = "nominal"
+    success_threshold: float = 0.005
+    d_critical: float = 0.1
     is_success: bool = False
     is_collision: bool = False
     terminated: bool = False
@@ -186,9 +198,12 @@ class EpisodeLogRecorder(Recorder):
         log.segment.append(int(info["segment"]))
         log.manipulability.append(float(info["manipulability"]))
         log.ee_speed.append(float(info["ee_speed"]))
+        log.base_mass_estimate.append(float(u.sim.controller.base_mass_estimate))
+        log.base_mass.append(float(u.sim.plant.base_mass))
 
     def on_reset(self, env: Any, obs: Any, info: dict) -> None:
         u = env.unwrapped  # the task (goal, obstacles) is the reset's
+        self.log.d_critical = float(u.scenario.d_critical)
         self.log.goal = jsonable(np.asarray(u.goal, dtype=float), math.nan)
         self.log.obstacles = _obstacle_summary(getattr(u, "obstacles", []))
         self._record_state(env, info, 0.0)
@@ -238,6 +253,8 @@ def run_episode(
             k: jsonable(v, math.nan) for k, v in ((spec.kwargs if spec is not None else {}) or {}).items()
         },
         dt=float(u.dt),
+        robustness=str(getattr(u, "robustness", "nominal")),
+        success_threshold=float(getattr(u, "success_threshold", SUCCESS_THRESHOLDS["5mm"])),
     )
     recorder = EpisodeLogRecorder(log)
     ep = run_loop(env, agent, seed, max_steps=max_steps, recorders=[recorder], deterministic=deterministic)
@@ -277,14 +294,29 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
     for name, thr in SUCCESS_THRESHOLDS.items():
         row[f"success_{name}"] = int(final_d < thr and not (log.is_collision or log.diverged))
     reached = np.flatnonzero(d < SUCCESS_THRESHOLDS["5mm"])
+    min_obst = float(np.min(log.min_obstacle_clearance or [1e6]))
+    breach = bool(min_obst < log.d_critical)
+    failed = log.is_collision or log.diverged
+    te = log.array("tracking_error").reshape(-1, nq)
+    te = te[np.isfinite(te).all(axis=1)]
+    m_hat = log.array("base_mass_estimate")
     row.update(
+        safe_success=int(final_d < log.success_threshold and not failed and not breach),
+        keepout_breach=int(breach),
         env_success=int(log.is_success),
         collision=int(log.is_collision),
         diverged=int(log.diverged),
         time_to_5mm_s=float(log.t[reached[0]]) if reached.size else math.nan,
         min_clearance_m=float(np.min(log.min_clearance)),
-        min_obstacle_clearance_m=float(np.min(log.min_obstacle_clearance or [1e6])),
+        min_obstacle_clearance_m=min_obst,
         fuel_kg=float(log.fuel_used[-1]),
+        rms_base_pos_mm=1e3 * float(np.sqrt(np.mean(np.sum(te[:, 0:3] ** 2, axis=1))))
+        if te.size
+        else math.nan,
+        rms_joint_deg=float(np.degrees(np.sqrt(np.mean(te[:, 6:] ** 2)))) if te.size else math.nan,
+        m_hat_min_kg=float(m_hat.min()) if m_hat.size else math.nan,
+        m_hat_final_kg=float(m_hat[-1]) if m_hat.size else math.nan,
+        base_mass_final_kg=float(log.base_mass[-1]) if log.base_mass else math.nan,
         joint_disp_rad=float(np.abs(np.diff(q[:, 6:], axis=0)).sum()),
         base_disp_m=float(np.linalg.norm(np.diff(q[:, 0:3], axis=0), axis=1).sum()),
         base_rot_rad=float(np.linalg.norm(np.diff(q[:, 3:6], axis=0), axis=1).sum()),
@@ -305,7 +337,10 @@ SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
     ("agent", "{}"),
     ("env", "{}"),
     ("tracking", "{}"),
+    ("robustness", "{}"),
     ("n", "{}"),
+    ("safe succ", "{:.2f}"),
+    ("breaches", "{}"),
     ("succ 2.5mm", "{:.2f}"),
     ("succ 5mm", "{:.2f}"),
     ("succ 1cm", "{:.2f}"),
@@ -318,6 +353,11 @@ SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
     ("min clear (m)", "{:.3f}"),
     ("min obst clear (m)", "{:.3f}"),
     ("fuel (kg)", "{:.4f}"),
+    ("RMS base (mm)", "{:.2f}"),
+    ("RMS joints (°)", "{:.3f}"),
+    ("min m̂ (kg)", "{:.1f}"),
+    ("final m̂ (kg)", "{:.1f}"),
+    ("true m (kg)", "{:.1f}"),
     ("joint disp (rad)", "{:.2f}"),
     ("base (m)", "{:.3f}"),
     ("base (rad)", "{:.3f}"),
@@ -335,9 +375,9 @@ def summarize(logs: list[EpisodeLog]) -> list[dict[str, Any]]:
     """Aggregate per (agent, env, tracking) in first-seen order; keys are the table headers."""
     groups: dict[tuple, list[EpisodeLog]] = {}
     for log in logs:
-        groups.setdefault((log.agent, log.env_id, log.tracking), []).append(log)
+        groups.setdefault((log.agent, log.env_id, log.tracking, log.robustness), []).append(log)
     out = []
-    for (agent, env_id, tracking), group in groups.items():
+    for (agent, env_id, tracking, robustness), group in groups.items():
         rows = [episode_metrics(g) for g in group]
 
         def mean(key: str, rows=rows) -> float:
@@ -352,7 +392,10 @@ def summarize(logs: list[EpisodeLog]) -> list[dict[str, Any]]:
                 "agent": agent,
                 "env": env_id,
                 "tracking": tracking,
+                "robustness": robustness,
                 "n": len(rows),
+                "safe succ": mean("safe_success"),
+                "breaches": int(sum(r["keepout_breach"] for r in rows)),
                 "succ 2.5mm": mean("success_2.5mm"),
                 "succ 5mm": mean("success_5mm"),
                 "succ 1cm": mean("success_1cm"),
@@ -365,6 +408,11 @@ def summarize(logs: list[EpisodeLog]) -> list[dict[str, Any]]:
                 "min clear (m)": float(min(r["min_clearance_m"] for r in rows)),
                 "min obst clear (m)": _no_obstacle_dash(min(r["min_obstacle_clearance_m"] for r in rows)),
                 "fuel (kg)": mean("fuel_kg"),
+                "RMS base (mm)": mean("rms_base_pos_mm"),
+                "RMS joints (°)": mean("rms_joint_deg"),
+                "min m̂ (kg)": _nan_min(r["m_hat_min_kg"] for r in rows),
+                "final m̂ (kg)": mean("m_hat_final_kg"),
+                "true m (kg)": mean("base_mass_final_kg"),
                 "joint disp (rad)": mean("joint_disp_rad"),
                 "base (m)": mean("base_disp_m"),
                 "base (rad)": mean("base_rot_rad"),
@@ -378,6 +426,12 @@ def summarize(logs: list[EpisodeLog]) -> list[dict[str, Any]]:
             }
         )
     return out
+
+
+def _nan_min(values) -> float:
+    """Smallest of the non-NaN values (NaN if there are none)."""
+    vals = [v for v in values if not math.isnan(v)]
+    return float(min(vals)) if vals else math.nan
 
 
 def _fmt(value: Any, spec: str) -> str:
@@ -399,8 +453,13 @@ def summary_markdown(summary: list[dict[str, Any]], title: str = "cfsr-gym evalu
         lines.append("| " + " | ".join(_fmt(row[h], f) for h, f in SUMMARY_COLUMNS) + " |")
     lines += [
         "",
+        "Safe succ: final d below the episode's own threshold, no collision, no divergence and never "
+        "inside an obstacle's keep-out zone (d_critical); breaches: episodes that entered one. "
         "Success: final d below the threshold, no collision, no divergence; env succ: the env's own "
-        "criterion (d < 5 mm and EE speed < 1 cm/s). Means over episodes, except collisions (count), "
+        "criterion (d < 5 mm and EE speed < 1 cm/s). RMS base / joints: RMS tracking error of the base "
+        "position (norm) and of the joints at agent steps; m̂: the controller's base-mass estimate (min: "
+        "over every episode and step; final: mean at the end), true m: the plant's base mass at the end. "
+        "Means over episodes, except collisions and breaches (counts), "
         "min clear and min obst clear (minimum; obstacles only, — without any), ms/step (pooled over "
         "steps) and RTF (simulated s / wall s, totals). "
         "Definitions: `training/evaluate.py`.",
@@ -619,6 +678,7 @@ class Job:
     env_kwargs: tuple = ()
     planner_kwargs: tuple = ()
     max_steps: int | None = None
+    robustness: str = "nominal"
 
 
 def _init_worker() -> None:
@@ -637,7 +697,10 @@ def run_job(job: Job) -> dict:
     import cfsr_gym  # noqa: F401
     from training.agents import make_agent
 
-    env = gym.make(job.env_id, tracking=job.tracking, **dict(job.env_kwargs))
+    kwargs = dict(job.env_kwargs)
+    if job.robustness != "nominal":
+        kwargs["robustness"] = job.robustness
+    env = gym.make(job.env_id, tracking=job.tracking, **kwargs)
     try:
         agent = make_agent(job.agent, env, seed=job.seed, planner_kwargs=dict(job.planner_kwargs))
         log = run_episode(env, agent, job.seed, agent_name=job.agent, max_steps=job.max_steps)
@@ -652,7 +715,8 @@ def _no_obstacle_dash(value: float) -> float:
 
 
 def episode_filename(log: EpisodeLog) -> str:
-    return f"{slug(log.agent)}__{slug(log.env_id)}__{log.tracking}__seed{log.seed}.json"
+    rob = "" if log.robustness == "nominal" else f"__{log.robustness}"
+    return f"{slug(log.agent)}__{slug(log.env_id)}__{log.tracking}{rob}__seed{log.seed}.json"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -674,6 +738,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-episodes", type=int, default=None, help="seeds 0..N-1 (instead of --seeds)")
     p.add_argument("--tracking", nargs="+", default=["DT"], choices=("DT", "DCT"), help="tracking modes")
     p.add_argument("--env-kwargs", nargs="*", metavar="KEY:VALUE", help="extra gym.make kwargs")
+    p.add_argument(
+        "--robustness",
+        nargs="+",
+        default=["nominal"],
+        choices=ROBUSTNESS_PRESETS,
+        help="run every agent under each named condition (gym.make's robustness)",
+    )
     p.add_argument(
         "--urdf",
         default=None,
@@ -753,10 +824,13 @@ def build_jobs(args: argparse.Namespace) -> list[Job]:
         if not urdf.is_file():
             raise CLIError(f"--urdf: no such file {args.urdf!r}")
         kwargs["urdf_path"] = str(urdf)
+    if "robustness" in kwargs and args.robustness != ["nominal"]:
+        raise CLIError("give the condition by --robustness or by --env-kwargs robustness:..., not both")
     env_kwargs = tuple(sorted(kwargs.items()))
     planner_kwargs = tuple(sorted(parse_key_values(args.planner_kwargs, "--planner-kwargs").items()))
     return [
-        Job(agent, env_id, tracking, seed, env_kwargs, planner_kwargs, args.max_steps)
+        Job(agent, env_id, tracking, seed, env_kwargs, planner_kwargs, args.max_steps, rob)
+        for rob in dict.fromkeys(args.robustness)
         for agent in args.agents
         for env_id, seed in tasks
         for tracking in args.tracking

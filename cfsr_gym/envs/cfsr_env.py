@@ -66,7 +66,7 @@ Truncated by ``TimeLimit`` (600 steps = 60 s).
 
 ## Arguments
 ``gym.make(id, tracking="DT", goal_conditioned=False, randomize=False, paper_obstacle=False,
-random_obstacles=0, obstacles=None, target_mesh=None, disturbance=None, mismatch=None,
+random_obstacles=0, obstacles=None, target_mesh=None, disturbance=None, mismatch=None, robustness="nominal",
 success_threshold=0.005, success_speed=0.01, reward_weights=None, scenario=None, robot_params=None,
 urdf_path=None, collision_geometry="urdf", inner_dt=0.01, inner_clearance=False, controller_kwargs=None,
 render_mode=None, render_size=(480, 480))``; the ids set ``randomize``, ``paper_obstacle`` and
@@ -76,7 +76,12 @@ render_mode=None, render_size=(480, 480))``; the ids set ``randomize``, ``paper_
 replacing the 0.6 m cube (placed with its bounding-box centre at ``target_center``), or ``"cfsr_gym:client"``
 for the shipped non-convex client (:mod:`cfsr_gym.client`, the id ``CFSR/ReachClient-v0``); ``disturbance`` a
 :class:`~cfsr_gym.disturbance.Disturbance` or dict(s) ``{"type": "constant"|"sinusoidal"|"random", ...}``;
-``mismatch`` a :class:`~cfsr_gym.disturbance.ModelMismatch` or a dict of its fields. ``urdf_path`` a robot of
+``mismatch`` a :class:`~cfsr_gym.disturbance.ModelMismatch` or a dict of its fields; ``robustness`` one of
+the named conditions ``"nominal"`` (default, nothing added), ``"disturbed"`` (a constant plus a 0.3 Hz
+sinusoidal wrench on the base and joints 1-2), ``"mismatch"`` (true base 10 % and every link 20 % heavier than
+the controller's model), ``"payload"`` (an unknown 2 kg mass at the end effector)
+(:data:`~cfsr_gym.disturbance.ROBUSTNESS_PRESETS`), added to ``disturbance`` and ``mismatch`` (disturbances
+sum, relative mass errors and payloads add). ``urdf_path`` a robot of
 your own (:class:`~cfsr_gym.dynamics.RobotModel`: a root link ``base``, n >= 1 revolute joints in one chain,
 an ``ee`` frame; ``<mesh>`` collision elements become fcl BVHs, primitives stay exact): every size above
 follows its n, the scalar joint limits of ``robot_params`` apply to each joint, and the compiled inner loop is
@@ -126,7 +131,7 @@ from cfsr_gym.collision import (
     mesh_target,
     parse_obstacles,
 )
-from cfsr_gym.disturbance import parse_disturbance, parse_mismatch
+from cfsr_gym.disturbance import apply_robustness, parse_disturbance, parse_mismatch
 from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs import task as task_mod
 from cfsr_gym.envs.observation import ObservationLayout
@@ -196,6 +201,7 @@ class CFSREnv(gym.Env):
         target_mesh: str | None = None,
         disturbance: Any = None,
         mismatch: Any = None,
+        robustness: str = "nominal",
         success_threshold: float = 0.005,
         success_speed: float = 0.01,
         reward_weights: dict | task_mod.RewardWeights | None = None,
@@ -234,11 +240,16 @@ class CFSREnv(gym.Env):
             raise ValueError(f"inner_clearance must be True or False, got {inner_clearance!r}")
         self.inner_clearance = bool(inner_clearance)
         self._inner_min = math.inf
+        nominal = RobotModel(self.robot_params, urdf_path, collision_geometry=collision_geometry)
+        self.robustness = robustness
+        dist, mm = apply_robustness(
+            robustness, parse_disturbance(disturbance), parse_mismatch(mismatch), nominal.nq
+        )
         self.sim = ClosedLoop(
             tracking=tracking,
-            nominal=RobotModel(self.robot_params, urdf_path, collision_geometry=collision_geometry),
-            mismatch=parse_mismatch(mismatch),
-            disturbance=parse_disturbance(disturbance),
+            nominal=nominal,
+            mismatch=mm,
+            disturbance=dist,
             agent_dt=AGENT_DT,
             inner_dt=self.inner_dt,
             controller_kwargs=controller_kwargs,
