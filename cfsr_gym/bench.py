@@ -156,10 +156,24 @@ def bench_env(lines: list[str], n_steps: int) -> None:
                 lines.append(f"| {label} | {sps:,.0f} | {sps * env.unwrapped.dt:,.0f} |")
                 if env_id == "CFSR/Reach-v0" and not wrapped:
                     step_us[tracking] = 1e6 / sps
+                if env_id == "CFSR/RandomReachObstacle-v0" and not wrapped and tracking == "DT":
+                    step_us["inner"] = 1e6 / sps
+    # the same env with the keep-out zone checked at agent steps only (the default checks every
+    # controller-rate state): what the safety check costs
+    env = gym.make("CFSR/RandomReachObstacle-v0", inner_clearance=False)
+    sps = n_steps / _run_env(env.unwrapped, n_steps)
+    step_us["agent"] = 1e6 / sps
+    lines.append(
+        f"| `CFSR/RandomReachObstacle-v0` (unwrapped, DT, inner_clearance=False) | {sps:,.0f} | "
+        f"{sps * env.unwrapped.dt:,.0f} |"
+    )
     lines.append("")
     lines.append(
         f"`CFSR/Reach-v0` unwrapped: a DCT step costs **{step_us['DCT'] / step_us['DT']:.2f}×** a DT step "
-        f"({step_us['DCT']:,.0f} vs {step_us['DT']:,.0f} µs)."
+        f"({step_us['DCT']:,.0f} vs {step_us['DT']:,.0f} µs). `CFSR/RandomReachObstacle-v0` unwrapped DT: "
+        f"the controller-rate keep-out check (the default) costs "
+        f"**{step_us['inner'] / step_us['agent']:.2f}×** the agent-step check "
+        f"({step_us['inner']:,.0f} vs {step_us['agent']:,.0f} µs)."
     )
     _breakdown(lines, n_steps)
     _anchor(lines, n_steps)

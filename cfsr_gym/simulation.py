@@ -135,6 +135,8 @@ class StepResult:
         t: simulated time at the end of the step (s).
         log: inner-rate arrays (keys ``t, q, v, q_d, qdot_d, qddot_d, tau, effort, disturbance,
             fuel_used, base_mass_estimate``; shape (n_inner, ...)) when ``step(..., log=True)``, else None.
+        inner_q: (n_inner, nq) plant configuration after each inner (controller) step, the last one ``q``
+            (both paths; NaN rows after a divergence); the env's controller-rate keep-out check reads it.
     """
 
     q: np.ndarray
@@ -155,6 +157,7 @@ class StepResult:
     base_mass: float
     t: float
     log: dict[str, np.ndarray] | None = None
+    inner_q: np.ndarray | None = None
 
 
 class ClosedLoop:
@@ -326,8 +329,10 @@ class ClosedLoop:
         effort_max = np.zeros(self.nq)
         saturated = False
         q, v = self.q, self.v
+        inner_q = np.full((self.n_inner, self.nq), np.nan)
         for k in range(self.n_inner):
             q, v, tau, effort = self._inner_step(q, v, k, rec)
+            inner_q[k] = q
             np.maximum(effort_max, np.abs(effort), out=effort_max)
             saturated = saturated or bool(ctrl.saturated.any())
         if self._plant_fuel != self.tank.remaining:
@@ -348,6 +353,7 @@ class ClosedLoop:
             plant.coupling_wrench(q, v, acc[ARM]),
             plant.coupling_velocity(q, v[ARM]),
             rec,
+            inner_q,
         )
 
     def _inner_step(
@@ -433,7 +439,17 @@ class ClosedLoop:
         return q_d, qd_d
 
     def _result(
-        self, q_d, qd_d, fuel0, effort, effort_max, saturated, coupling_wrench, coupling_velocity, log=None
+        self,
+        q_d,
+        qd_d,
+        fuel0,
+        effort,
+        effort_max,
+        saturated,
+        coupling_wrench,
+        coupling_velocity,
+        log=None,
+        inner_q=None,
     ) -> StepResult:
         """The :class:`StepResult` of the step just taken (state, tank and estimate read from ``self``)."""
         q, tank = self.q, self.tank
@@ -456,6 +472,7 @@ class ClosedLoop:
             base_mass=self.plant.base_mass,
             t=self.t,
             log=log,
+            inner_q=inner_q,
         )
 
     def _step_fast(self, qdot_cmd: np.ndarray, mode: int) -> StepResult:
@@ -514,7 +531,9 @@ class ClosedLoop:
         ctrl.deficit = np.vstack([flat[a:b] for a, b in _FLAT[17:20]])
         ctrl.s_tilde = flat[_FLAT[20][0] : _FLAT[20][1]]
         # the reference state set_command leaves (its inner-step tables come from the compiled step)
-        tab = flat[_FLAT[-1][1] :].reshape(3, n + 1, NQ)
+        t0 = _FLAT[-1][1]
+        tab = flat[t0 : t0 + 3 * (n + 1) * NQ].reshape(3, n + 1, NQ)
+        inner_q = flat[t0 + 3 * (n + 1) * NQ :].reshape(n, NQ)
         ref._q0, ref._v0, ref._v1, ref._dv = q0, ref._v1, cmd.copy(), dv
         ref._Q, ref._V, ref._A = tab[0], tab[1], tab[2]
         (m_hat, remaining, used, plant_fuel, _, k_done, f0, f1, f2, n0, n1, n2) = scal.tolist()
@@ -541,7 +560,7 @@ class ClosedLoop:
         if status == 3:
             raise np.linalg.LinAlgError("nominal mass matrix D_hat is not positive definite")
         self.q, self.v, self.tau = q, v, tau
-        return self._result(q_d, qd_d, fuel0, effort, effort_max, bool(saturated), cw, cv)
+        return self._result(q_d, qd_d, fuel0, effort, effort_max, bool(saturated), cw, cv, inner_q=inner_q)
 
     # ------------------------------------------------------------------------------------ pickling
     def __getstate__(self):

@@ -129,6 +129,10 @@ def test_episode_metrics_known_numbers():
     log.effort_max = em.tolist()
     log.compute_s = [0.001, 0.002, 0.003]
     log.n_steps, log.wall_s = 3, 0.15
+    # an episode asking 5 mm ended on arrival: the 2.5 mm column has no rate to report
+    assert math.isnan(ev.episode_metrics(log)["success_2.5mm"])
+    assert math.isnan(ev.summarize([log])[0]["succ 2.5mm"])
+    log.success_threshold = 0.001  # a paper task (nu = 1 mm)
     m = ev.episode_metrics(log)
     assert m["success_2.5mm"] == 1 and m["success_5mm"] == 1 and m["success_1cm"] == 1
     assert m["time_to_5mm_s"] == pytest.approx(0.2)

@@ -1,5 +1,7 @@
 """Sampled obstacle tasks are finishable: the grasp posture keeps out of every keep-out zone."""
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -52,7 +54,7 @@ def test_sampled_obstacles_keep_clear_of_the_grasp_posture(env, seed):
 
 def test_inner_clearance_is_the_minimum_over_inner_states():
     kw = dict(random_obstacles=1, randomize=True)
-    plain = gym.make("CFSR/RandomReach-v0", **kw).unwrapped
+    plain = gym.make("CFSR/RandomReach-v0", inner_clearance=False, **kw).unwrapped
     inner = gym.make("CFSR/RandomReach-v0", inner_clearance=True, **kw).unwrapped
     plain.reset(seed=4)
     inner.reset(seed=4)
@@ -78,3 +80,52 @@ def test_inner_clearance_is_the_minimum_over_inner_states():
 def test_inner_clearance_must_be_a_bool():
     with pytest.raises(ValueError, match="inner_clearance must be True or False"):
         gym.make("CFSR/RandomReachObstacle-v0", inner_clearance="false")
+
+
+def test_inner_clearance_equals_exact_distances_at_every_controller_state():
+    """The env's controller-rate minimum (compiled inner states, batch FK, broad phase) equals an independent
+    per-state computation: the plant's own FK and the scene's exact distances at each inner state."""
+    import copy
+
+    env = gym.make("CFSR/RandomReach-v0", random_obstacles=1, randomize=True).unwrapped
+    env.reset(seed=4)
+    o = env.obstacles[0]
+    action = np.zeros(env.nq, dtype=np.float32)
+    action[:3] = np.sign(np.asarray(o.center) - env.ee) * 0.6
+    for _ in range(4):
+        q0 = env.sim.q.copy()
+        sim = copy.deepcopy(env.sim)
+        _, _, _, _, info = env.step(action)
+        res = sim.step(action * env.velocity_limits, log=True)  # the Python path, with its own log
+        states = np.vstack([res.log["q"][1:], res.q[None]])  # every controller state after q0
+        assert np.abs(res.log["q"][0] - q0).max() == 0.0
+        scene = copy.deepcopy(env.scene)
+        want = math.inf
+        for q in states:
+            env.plant.forward(q)
+            scene.update(env.plant.body_placements())
+            want = min(want, float(scene.distances().clearance_to_obstacles.min()))
+        assert info["min_obstacle_clearance"] == pytest.approx(want, abs=1e-6)
+
+
+def test_cost_is_one_exactly_on_breach_or_collision():
+    """Drive the EE into the obstacle: cost 0 while clear, 1 from the first step inside d_critical (which
+    does not end the episode), and 1 on the collision that does."""
+    env = gym.make("CFSR/RandomReach-v0", random_obstacles=1, randomize=True).unwrapped
+    _, info = env.reset(seed=4)
+    assert info["cost"] == 0.0 and info["keepout_breach"] is False
+    o = env.obstacles[0]
+    d_crit = env.scenario.d_critical
+    seen = {0.0: 0, 1.0: 0}
+    for _ in range(400):
+        action = np.zeros(env.nq, dtype=np.float32)
+        action[:3] = np.clip(10 * (np.asarray(o.center) - env.ee), -1, 1)
+        _, _, term, _, info = env.step(action)
+        breach = info["min_obstacle_clearance"] < d_crit
+        assert info["keepout_breach"] == breach
+        assert info["cost"] == (1.0 if (breach or info["is_collision"]) else 0.0)
+        seen[info["cost"]] += 1
+        if term:
+            break
+    assert seen[0.0] > 0 and seen[1.0] > 1  # clear at first, then inside the zone for several steps
+    assert term and info["is_collision"] and info["cost"] == 1.0

@@ -31,7 +31,9 @@ Metric definitions (per episode; the table averages them over episodes unless st
 
 * ``success_<thr>``: final d below the threshold (2.5 mm, 5 mm, 1 cm, 5 cm), no collision and no
   divergence (``diverged``: the closed loop blew up or the base reached the Euler singularity, the env's
-  ``is_nonfinite`` / ``is_singular``);
+  ``is_nonfinite`` / ``is_singular``); NaN (the table: —) for a threshold below the episode's own
+  ``success_threshold``, where the env ended the episode on arrival, so the column would measure the
+  arrival speed rather than accuracy;
   ``env_success`` is the env's own ``is_success`` (d < 5 mm *and* EE speed < 1 cm/s).
 * ``time_to_5mm_s``: first time d < 5 mm (NaN if never; the table averages over episodes that got there).
 * ``min_clearance_m``: smallest ``info["min_clearance"]`` over the episode (the table: minimum).
@@ -285,6 +287,7 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
         "agent": log.agent,
         "env_id": log.env_id,
         "tracking": log.tracking,
+        "robustness": log.robustness,
         "seed": log.seed,
         "n_steps": log.n_steps,
         "sim_s": log.n_steps * log.dt,
@@ -292,7 +295,11 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
         "min_d_m": float(d.min()),
     }
     for name, thr in SUCCESS_THRESHOLDS.items():
-        row[f"success_{name}"] = int(final_d < thr and not (log.is_collision or log.diverged))
+        # below the threshold the episode asks, the env ended it on arrival: no rate to report there
+        asked = thr >= log.success_threshold - 1e-12
+        row[f"success_{name}"] = (
+            int(final_d < thr and not (log.is_collision or log.diverged)) if asked else math.nan
+        )
     reached = np.flatnonzero(d < SUCCESS_THRESHOLDS["5mm"])
     min_obst = float(np.min(log.min_obstacle_clearance or [1e6]))
     breach = bool(min_obst < log.d_critical)

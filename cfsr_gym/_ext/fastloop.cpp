@@ -370,6 +370,7 @@ public:
       for (int i = 0; i < NQ; ++i)
         g_ks[i] = prm[27 + i];
     }
+    RowMat inner_q = RowMat::Constant(n, NQ, std::numeric_limits<double>::quiet_NaN());
     bool xd_any = (xd_ed.array() != 0.0).any() || (xd_ee.array() != 0.0).any() || (xd_ei.array() != 0.0).any();
     VectorXd tau = VectorXd::Zero(NQ), tau_unsat = VectorXd::Zero(NQ), e = VectorXd::Zero(NQ),
              s = VectorXd::Zero(NQ), effort = VectorXd::Zero(NQ), effort_max = VectorXd::Zero(NQ);
@@ -680,6 +681,7 @@ public:
       VectorXd v_new = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
       q = q_new;
       v = v_new;
+      inner_q.row(k) = q.transpose();
       // --- reference advance
       if (dct)
         offset += dt * off;
@@ -735,9 +737,10 @@ public:
       sat_out.mutable_at(i) = sat_mask[i];
     // one flat array (the Python side slices it): q, v, offset, integral, scal, tau, effort, effort_max, e,
     // s, tau_unsat, q_d_end, qd_d_end (12 each but offset 6), coupling wrench and velocity (6 each)
-    VectorXd flat(12 * 18 + 3 * 6 + 3 * NQ * (n + 1));
+    VectorXd flat(12 * 18 + 3 * 6 + 3 * NQ * (n + 1) + NQ * n);
     flat << q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d_end, qd_d_end, cw, cv, q0,
-      dv, xd_ed, xd_ee, xd_ei, s_tilde, Qr.reshaped<Eigen::RowMajor>(), Vr.reshaped<Eigen::RowMajor>(), Ar.reshaped<Eigen::RowMajor>();
+      dv, xd_ed, xd_ee, xd_ei, s_tilde, Qr.reshaped<Eigen::RowMajor>(), Vr.reshaped<Eigen::RowMajor>(),
+      Ar.reshaped<Eigen::RowMajor>(), inner_q.reshaped<Eigen::RowMajor>();
     return py::make_tuple(status, saturated_any, sat_out, flat);
   }
 

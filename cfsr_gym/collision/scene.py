@@ -584,6 +584,69 @@ class CollisionScene:
                     self._move(i)
         return (dist, exact) if return_exact else dist
 
+    def obstacle_clearance_between(
+        self, placements: np.ndarray, end_clearance: np.ndarray, exact_below: float = math.inf
+    ) -> float:
+        """Smallest body-obstacle distance over intermediate configurations and the current (end) one.
+
+        Exact where it matters, and cheap: the distance from a body to an obstacle is 1-Lipschitz in the
+        positions of the body's points, and a point within ``r`` of the body frame's origin moves by at
+        most ``|dp| + r theta`` between two placements (``theta``: the angle of the relative rotation). So
+        state ``k`` cannot bring body ``b`` below ``end_clearance[b] - (|dp| + r_b theta)``; only the
+        (state, body) pairs whose bound lies under the running minimum are computed exactly (fcl, in
+        order of their bound), and the rest are skipped. The scene's placements are left unchanged.
+        With ``exact_below`` the exact work stops at that distance: the result is exact whenever the true
+        minimum lies below it, and otherwise it is a value >= ``exact_below`` (the end state's, or a
+        closer intermediate state's).
+
+        Args:
+            placements: (K, n_bodies, 4, 4) world placements of the intermediate configurations.
+            end_clearance: (n_bodies,) each body's distance to the nearest obstacle at the current
+                placements (``distances().clearance_to_obstacles``).
+
+        Returns:
+            min over the K states and the end of every body's obstacle distance (m); ``inf`` without
+            obstacles.
+        """
+        T = np.asarray(placements, dtype=float)
+        end = np.asarray(end_clearance, dtype=float)
+        nb = len(self.body_names)
+        if T.ndim != 4 or T.shape[1:] != (nb, 4, 4) or end.shape != (nb,):
+            raise ValueError(
+                f"placements must be (K, {nb}, 4, 4) and end_clearance ({nb},), got {T.shape}, {end.shape}"
+            )
+        cols = self._columns(False)
+        best = float(end.min()) if len(cols) else math.inf
+        if not len(cols) or not len(T):
+            return best
+        stop = min(best, exact_below)
+        diff = T[:, :, :3, 3] - self._T[None, :, :3, 3]
+        dp = np.sqrt(np.einsum("kbi,kbi->kb", diff, diff))
+        # trace(R_k^T R_end) = sum of the elementwise product
+        tr = np.einsum("kbij,bij->kb", T[:, :, :3, :3], self._T[:, :3, :3])
+        theta = np.arccos(np.minimum(np.maximum(0.5 * (tr - 1.0), -1.0), 1.0))
+        flat = (end[None, :] - (dp + self._body_radius[None, :] * theta)).ravel()
+        if flat.min() >= stop:
+            return best
+        order = np.argsort(flat)
+        saved = self._T.copy()
+        touched: set[int] = set()
+        try:
+            for idx in order.tolist():
+                if flat[idx] >= min(best, exact_below):
+                    break
+                k, i = divmod(idx, nb)
+                self._T[i] = T[k, i]
+                self._move(i)
+                touched.add(i)
+                for c in cols:
+                    best = min(best, self._exact(i, int(c))[0])
+        finally:
+            self._T[:] = saved
+            for i in touched:
+                self._move(i)
+        return best
+
     def com_center_distances(self, points: np.ndarray, include_target: bool = False) -> np.ndarray:
         """Paper's CoM-to-obstacle-centre distances: points (N, n_bodies, 3) -> (N, n_bodies, n_cols) (m)."""
         p = np.asarray(points, dtype=float)

@@ -7,13 +7,16 @@ from gymnasium.envs.registration import register, registry
 #: Episode limit (agent steps of 0.1 s): 60 s of simulated time.
 MAX_EPISODE_STEPS = 600
 
+#: The paper's accuracy nu (m): its scenarios ask it (the random tasks ask the env's 5 mm).
+PAPER_NU = 0.001
+
 ENV_IDS: dict[str, dict] = {
-    "CFSR/Reach-v0": {},
-    "CFSR/ReachObstacle-v0": {"paper_obstacle": True},
+    "CFSR/Reach-v0": {"success_threshold": PAPER_NU},
+    "CFSR/ReachObstacle-v0": {"paper_obstacle": True, "success_threshold": PAPER_NU},
     "CFSR/RandomReach-v0": {"randomize": True},
     "CFSR/RandomReachObstacle-v0": {"randomize": True, "random_obstacles": 1},
     # the paper's start, the client of cfsr_gym.client: a straight approach clips its array wing
-    "CFSR/ReachClient-v0": {"target_mesh": "cfsr_gym:client"},
+    "CFSR/ReachClient-v0": {"target_mesh": "cfsr_gym:client", "success_threshold": PAPER_NU},
 }
 
 

@@ -62,13 +62,19 @@ Terminates on success (``d < success_threshold`` (5 mm) and ``|r_e_dot| < succes
 on a collision (any contact except the end-effector on the grasp point), on a non-finite (diverged)
 state or a base pitch beyond 80° (the Z-Y-X singularity is at 90°); the last two are penalised like a
 collision and flagged ``info["is_nonfinite"]`` / ``info["is_singular"]``.
+
+## Safety: the keep-out zone and the cost signal
+Every info has ``info["keepout_breach"]`` (True if a body came within ``d_critical`` (0.1 m) of an obstacle at
+any controller-rate state of the step; see ``inner_clearance``) and, after Safety-Gymnasium's convention,
+``info["cost"]``: 1.0 if the step collided, entered a keep-out zone or diverged, else 0.0 (0.0 at reset). A
+breach does not end the episode; the evaluation counts an episode with any breach as not a safe success.
 Truncated by ``TimeLimit`` (600 steps = 60 s).
 
 ## Arguments
 ``gym.make(id, tracking="DT", goal_conditioned=False, randomize=False, paper_obstacle=False,
 random_obstacles=0, obstacles=None, target_mesh=None, disturbance=None, mismatch=None, robustness="nominal",
 success_threshold=0.005, success_speed=0.01, reward_weights=None, scenario=None, robot_params=None,
-urdf_path=None, collision_geometry="urdf", inner_dt=0.01, inner_clearance=False, controller_kwargs=None,
+urdf_path=None, collision_geometry="urdf", inner_dt=0.01, inner_clearance=True, controller_kwargs=None,
 render_mode=None, render_size=(480, 480))``; the ids set ``randomize``, ``paper_obstacle`` and
 ``random_obstacles`` (``cfsr_gym.envs.ENV_IDS``). ``obstacles`` is a list of obstacle specs
 (:mod:`cfsr_gym.collision`) or dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box",
@@ -86,10 +92,12 @@ your own (:class:`~cfsr_gym.dynamics.RobotModel`: a root link ``base``, n >= 1 r
 an ``ee`` frame; ``<mesh>`` collision elements become fcl BVHs, primitives stay exact): every size above
 follows its n, the scalar joint limits of ``robot_params`` apply to each joint, and the compiled inner loop is
 used for n = 6 only (other arms run the Python path, ~5x slower); ``collision_geometry="mesh"`` tessellates
-every primitive too (robot bodies, target, obstacles), for meshes everywhere. ``inner_clearance=True`` makes
-``info["min_obstacle_clearance"]`` the minimum over the step's inner (controller-rate) states as well as its
-end, for checking a keep-out zone between agent steps (the inner states come from the Python path, ~5x slower;
-only with obstacles).
+every primitive too (robot bodies, target, obstacles), for meshes everywhere. ``inner_clearance=True``
+(the default) makes ``info["min_obstacle_clearance"]`` the minimum over the step's inner (controller-rate)
+states as well as its end, so a keep-out zone entered between agent steps counts (the compiled loop
+returns the inner configurations; a motion bound per body skips the states that cannot come closer, and
+fcl is called only for the others; the value is exact wherever it lies below ``d_critical + 5 cm``,
+``INNER_EXACT_BAND``); ``False`` measures at agent steps only.
 
 ## Version history
 * v0 (unreleased, changed in place): RandomReachObstacle tasks whose obstacle's keep-out zone reaches the
@@ -185,6 +193,11 @@ def _load_target_mesh(target_mesh: str | None):
     return load_mesh(target_mesh)
 
 
+#: The controller-rate obstacle clearance is computed exactly wherever it lies below d_critical + this (m);
+#: above, the inner states are only bounded (they cannot breach), which keeps the check cheap far from them.
+INNER_EXACT_BAND = 0.05
+
+
 class CFSREnv(gym.Env):
     """Controlled-floating space robot reach task (see the module docstring for the full reference)."""
 
@@ -210,7 +223,7 @@ class CFSREnv(gym.Env):
         urdf_path: str | None = None,
         collision_geometry: str = "urdf",
         inner_dt: float = 0.01,
-        inner_clearance: bool = False,
+        inner_clearance: bool = True,
         controller_kwargs: dict | None = None,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
@@ -460,6 +473,7 @@ class CFSREnv(gym.Env):
         self.d_prev = self.d_approach
         obs = self._get_obs()
         info = self._get_info(collided=False, success=False)
+        info["keepout_breach"], info["cost"] = False, 0.0  # the sampler starts clear of every keep-out zone
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -592,18 +606,31 @@ class CFSREnv(gym.Env):
             raise ValueError(f"action contains NaN or inf: {a}")
         return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip for finite values, without its wrapper
 
+    def _inner_clearance(self, result) -> float:
+        """Smallest body-obstacle distance over the step's inner (controller-rate) states before its end
+        (``inf`` without obstacles, with ``inner_clearance=False`` or after a divergence); exact wherever
+        it is below ``d_critical + INNER_EXACT_BAND`` (CollisionScene.obstacle_clearance_between)."""
+        if not (self.inner_clearance and self.obstacles) or result is None or result.inner_q is None:
+            return math.inf
+        q = result.inner_q[:-1]  # the last one is the end state, which _update_geometry measures
+        if not len(q) or not np.isfinite(q).all():
+            return math.inf
+        fast = self.sim._fast
+        if fast is not None and self.scene.body_names == self.plant.body_names:
+            zero = np.zeros(self.nq)
+            T = np.stack([fast.kinematics(qk, zero)[7:].reshape(-1, 4, 4) for qk in q])
+        else:
+            fk = self._kinematics().forward(q).body_placements
+            T = np.stack([fk[n] for n in self.scene.body_names], axis=1)
+        band = self.scenario.d_critical + INNER_EXACT_BAND
+        return self.scene.obstacle_clearance_between(T, self.clearance_obstacles, exact_below=band)
+
     def step(self, action):
         a = self._check_action(action)
-        inner = self.inner_clearance and bool(self.obstacles)
         try:
-            cmd = a * self.velocity_limits
-            result = self.sim.step(cmd, log=True) if inner else self.sim.step(cmd)
+            result = self.sim.step(a * self.velocity_limits)
         except FloatingPointError:  # the closed loop diverged: a non-finite state ends the episode
             result = None
-        self._inner_min = math.inf
-        if inner and result is not None and np.isfinite(result.log["q"]).all():
-            placements = self._kinematics().forward(result.log["q"]).body_placements
-            self._inner_min = float(np.min(self.scene.obstacle_distances_batch(placements)))
         a_change = a - self.last_action
         self.last_action = a
         self.steps += 1
@@ -612,6 +639,7 @@ class CFSREnv(gym.Env):
         singular = finite and abs(self.sim.q[4]) > SINGULAR_PITCH
         if finite:
             self._update_geometry()
+        self._inner_min = self._inner_clearance(result) if finite else math.inf
         failed = not finite or singular
         collided = finite and self.collision.is_collision
         speed = float(np.linalg.norm(self.ee_vel)) if finite else np.inf
@@ -658,6 +686,8 @@ class CFSREnv(gym.Env):
         info = self._get_info(collided, success, result, terms)
         info["is_nonfinite"] = not finite
         info["is_singular"] = bool(singular)
+        info["keepout_breach"] = bool(info["min_obstacle_clearance"] < self.scenario.d_critical)
+        info["cost"] = 1.0 if (collided or failed or info["keepout_breach"]) else 0.0
         if self.goal_conditioned:
             reward = float(self.goal_reward(obs["achieved_goal"], obs["desired_goal"], info))
         else:
