@@ -167,9 +167,10 @@ def test_safety_tracking_and_estimate_metrics_by_hand():
     te[0, 6:] = np.radians(2.0)  # 2 degrees on every joint, then 0
     log.tracking_error = te.tolist()
     log.base_mass_estimate, log.base_mass = [200.0, 190.0, 195.0], [220.0, 219.9, 219.8]
+    log.cost = [0.0, 1.0]
     log.n_steps, log.wall_s = 2, 0.1
     m = ev.episode_metrics(log)
-    assert m["safe_success"] == 1 and m["keepout_breach"] == 0
+    assert m["safe_success"] == 1 and m["keepout_breach"] == 0 and m["cost"] == 1.0
     assert m["rms_base_pos_mm"] == pytest.approx(5.0)
     assert m["rms_joint_deg"] == pytest.approx(np.sqrt(2.0))
     assert (m["m_hat_min_kg"], m["m_hat_final_kg"], m["base_mass_final_kg"]) == (190.0, 195.0, 219.8)

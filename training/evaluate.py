@@ -42,6 +42,7 @@ Metric definitions (per episode; the table averages them over episodes unless st
   keep-out zone is breached where it falls below d_critical (0.1 m). 1e6 without obstacles (the table: —).
 * ``safe_success``: final d below the episode's own ``success_threshold``, no collision, no divergence and
   ``min_obstacle_clearance_m`` never below d_critical; ``keepout_breach``: it fell below d_critical.
+* ``cost``: Σ_t ``info["cost"]`` (steps that collided, diverged or were inside a keep-out zone).
 * ``rms_base_pos_mm``: sqrt(mean_t ‖e_r(t)‖²) of the base position tracking error e = q − q_d (the
   closed loop's reference, not the goal) at agent steps; ``rms_joint_deg``: sqrt(mean_t mean_j e_j(t)²).
 * ``m_hat_min_kg`` / ``m_hat_final_kg``: smallest and last base-mass estimate of the controller (reset state
@@ -146,6 +147,7 @@ class EpisodeLog:
     tracking_error: list = field(default_factory=list)
     base_mass_estimate: list = field(default_factory=list)
     base_mass: list = field(default_factory=list)
+    cost: list = field(default_factory=list)
     compute_s: list = field(default_factory=list)
     robustness: str = "nominal"
     success_threshold: float = 0.005
@@ -214,6 +216,7 @@ class EpisodeLogRecorder(Recorder):
         log, info = self.log, step.info
         nq = len(log.q[0])
         log.compute_s.append(step.compute_s)
+        log.cost.append(float(info.get("cost", 0.0)))
         log.action.append(jsonable(step.action.astype(float), math.nan))
         log.reward.append(step.reward)
         for key, size in STEP_RESULT_KEYS:
@@ -310,6 +313,7 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
     row.update(
         safe_success=int(final_d < log.success_threshold and not failed and not breach),
         keepout_breach=int(breach),
+        cost=float(np.sum(log.cost)) if log.cost else 0.0,
         env_success=int(log.is_success),
         collision=int(log.is_collision),
         diverged=int(log.diverged),
@@ -348,6 +352,7 @@ SUMMARY_COLUMNS: tuple[tuple[str, str], ...] = (
     ("n", "{}"),
     ("safe succ", "{:.2f}"),
     ("breaches", "{}"),
+    ("cost", "{:.1f}"),
     ("succ 2.5mm", "{:.2f}"),
     ("succ 5mm", "{:.2f}"),
     ("succ 1cm", "{:.2f}"),
@@ -403,6 +408,7 @@ def summarize(logs: list[EpisodeLog]) -> list[dict[str, Any]]:
                 "n": len(rows),
                 "safe succ": mean("safe_success"),
                 "breaches": int(sum(r["keepout_breach"] for r in rows)),
+                "cost": mean("cost"),
                 "succ 2.5mm": mean("success_2.5mm"),
                 "succ 5mm": mean("success_5mm"),
                 "succ 1cm": mean("success_1cm"),
@@ -461,7 +467,8 @@ def summary_markdown(summary: list[dict[str, Any]], title: str = "cfsr-gym evalu
     lines += [
         "",
         "Safe succ: final d below the episode's own threshold, no collision, no divergence and never "
-        "inside an obstacle's keep-out zone (d_critical); breaches: episodes that entered one. "
+        "inside an obstacle's keep-out zone (d_critical); breaches: episodes that entered one; cost: "
+        "steps per episode with info cost 1 (collided, diverged or inside a keep-out zone). "
         "Success: final d below the threshold, no collision, no divergence; env succ: the env's own "
         "criterion (d < 5 mm and EE speed < 1 cm/s). RMS base / joints: RMS tracking error of the base "
         "position (norm) and of the joints at agent steps; m̂: the controller's base-mass estimate (min: "
