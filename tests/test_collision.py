@@ -461,3 +461,26 @@ def test_update_names_missing_body(scene):
 def test_default_target_is_the_paper_cube():
     t = default_target()
     assert t.name == "target" and t.center == (0.2, 0.0, 0.5) and t.extents == (0.6, 0.6, 0.6)
+
+
+def test_bounding_sphere_contains_asymmetric_meshes():
+    """A cone's volume centroid sits at a quarter of its height: a radius measured about the bounding-box
+    centre, paired with the centroid (the observation's old slot), leaves the apex outside. The obstacle's
+    own bounding sphere contains every vertex, and is the smallest that does (the cone's apex and rim)."""
+    import trimesh
+
+    from cfsr_gym.collision import BoxObstacle, MeshObstacle, SphereObstacle
+
+    cone = trimesh.creation.cone(radius=0.1, height=0.5, sections=64)
+    ob = MeshObstacle(mesh=cone, transform=np.diag([1.0, 1.0, 1.0, 1.0]), name="cone")
+    verts = ob.world_mesh().vertices
+    c, r = ob.bounding_sphere()
+    assert np.linalg.norm(verts - c, axis=1).max() <= r + 1e-9
+    # smallest: the apex (0, 0, 0.5) and the rim circle at z = 0 lie on it
+    assert r == pytest.approx(0.26, abs=1e-6) and c[2] == pytest.approx(0.24, abs=1e-6)
+    old_c = ob.center_point
+    old_r = np.linalg.norm(verts - 0.5 * (verts.min(0) + verts.max(0)), axis=1).max()
+    assert np.linalg.norm(verts - old_c, axis=1).max() > old_r + 0.05  # the old pairing missed the apex
+    box = BoxObstacle(center=(1.0, 2.0, 3.0), extents=(0.2, 0.4, 0.4))
+    assert box.bounding_sphere()[1] == pytest.approx(0.3)
+    assert SphereObstacle((0.0, 0.0, 1.0), 0.05).bounding_sphere()[1] == 0.05

@@ -129,3 +129,23 @@ def test_cost_is_one_exactly_on_breach_or_collision():
             break
     assert seen[0.0] > 0 and seen[1.0] > 1  # clear at first, then inside the zone for several steps
     assert term and info["is_collision"] and info["cost"] == 1.0
+
+
+def test_infeasible_task_config_is_a_clear_error():
+    """Obstacles too large to keep clear of the approach: reset says which seed and which limit to change,
+    instead of returning an unchecked draw."""
+    import dataclasses
+
+    env = gym.make("CFSR/RandomReachObstacle-v0").unwrapped
+    env.task_config = dataclasses.replace(env.task_config, obstacle_radius=(0.9, 1.0))
+    with pytest.raises(ValueError, match=r"reset\(seed=3\): no feasible task in 200 draws.*obstacle_radius"):
+        env.reset(seed=3)
+
+
+def test_the_obstacle_sampler_never_returns_an_unchecked_draw():
+    from cfsr_gym.envs import task as task_mod
+
+    cfg = task_mod.TaskConfig(randomize=True, random_obstacles=1, obstacle_radius=(0.9, 1.0))
+    rng = np.random.default_rng(0)
+    got = task_mod.sample_obstacle(cfg, np.array([0.9, 0.0, 0.5]), np.array([0.5, 0.0, 0.5]), rng, 0)
+    assert got is None

@@ -60,6 +60,10 @@ class SphereObstacle:
         """Obstacle centre in W (m), used for the paper's CoM-to-centre distances."""
         return np.array(self.center)
 
+    def bounding_sphere(self) -> tuple[np.ndarray, float]:
+        """``(centre (W, m), radius (m))`` of a sphere that contains the obstacle: itself."""
+        return np.array(self.center), self.radius
+
     def world_mesh(self, subdivisions: int = DEFAULT_SPHERE_SUBDIVISIONS) -> trimesh.Trimesh:
         """Closed mesh in W."""
         return sphere_mesh(self.radius, subdivisions).apply_translation(self.center)
@@ -91,6 +95,11 @@ class BoxObstacle:
     def center_point(self) -> np.ndarray:
         """Obstacle centre in W (m)."""
         return np.array(self.center)
+
+    def bounding_sphere(self) -> tuple[np.ndarray, float]:
+        """``(centre (W, m), radius (m))`` of the smallest sphere that contains the box: its centre and half
+        its diagonal."""
+        return np.array(self.center), 0.5 * float(np.linalg.norm(self.extents))
 
     def world_mesh(self) -> trimesh.Trimesh:
         """Closed mesh in W."""
@@ -133,6 +142,18 @@ class MeshObstacle:
     def center_point(self) -> np.ndarray:
         """Volume centroid in W (m)."""
         return np.asarray(self.world_mesh().center_mass, dtype=float)
+
+    def bounding_sphere(self) -> tuple[np.ndarray, float]:
+        """``(centre (W, m), radius (m))`` of the smallest sphere that contains every vertex, hence the mesh
+        (``trimesh.nsphere.minimum_nsphere``). Not about the volume centroid: for an asymmetric mesh (a
+        cone, a bent panel) the centroid is far from the middle, and a radius measured elsewhere would
+        leave part of it outside."""
+        cached = self.__dict__.get("_sphere")
+        if cached is None:
+            center, radius = trimesh.nsphere.minimum_nsphere(self.world_mesh().vertices)
+            cached = (tuple(float(x) for x in center), float(radius))
+            object.__setattr__(self, "_sphere", cached)  # computed once (the observation reads it)
+        return np.array(cached[0]), cached[1]
 
     def world_mesh(self) -> trimesh.Trimesh:
         """Closed mesh in W."""

@@ -198,6 +198,9 @@ def _load_target_mesh(target_mesh: str | None):
 INNER_EXACT_BAND = 0.05
 
 
+#: Tasks drawn per reset before it gives up with a ValueError (each with its obstacle redraws).
+TASK_DRAWS = 200
+
 class CFSREnv(gym.Env):
     """Controlled-floating space robot reach task (see the module docstring for the full reference)."""
 
@@ -399,6 +402,8 @@ class CFSREnv(gym.Env):
                     )
                     for k in range(cfg.random_obstacles)
                 ]
+                if any(o is None for o in sampled):
+                    return False  # 100 draws found no sphere beside this approach: draw another task
                 if not self._spheres_clear(ep, sampled):
                     continue
                 obstacles += sampled
@@ -461,13 +466,19 @@ class CFSREnv(gym.Env):
         super().reset(seed=seed)
         rng = self.np_random
         cfg = self.task_config
-        for _attempt in range(200):
+        for _attempt in range(TASK_DRAWS):
             ep = task_mod.sample_episode(cfg, self.scenario0, rng, n_joints=self.n_joints)
             self._q_goal = None  # the grasp posture of this draw, computed on the first goal-pose check
             if self._draw_obstacles(ep, rng):
                 break
-        else:  # pragma: no cover - would mean the sampling ranges are inconsistent
-            raise RuntimeError("could not sample a collision-free start in 200 tries")
+        else:
+            raise ValueError(
+                f"reset(seed={seed}): no feasible task in {TASK_DRAWS} draws (each with {OBSTACLE_REDRAWS} "
+                f"obstacle redraws) under {cfg}: every start or grasp posture came within d_critical + "
+                f"{START_MARGIN} m of an obstacle or collided. Make the obstacles fewer or smaller "
+                "(random_obstacles, obstacle_radius), or the start ranges narrower (base_position_noise, "
+                "base_attitude_noise, joint_noise)."
+            )
         self.sim.reset(ep.q0, seed=int(rng.integers(2**31)))
         self._update_geometry()
         self.d_prev = self.d_approach
@@ -519,9 +530,7 @@ class CFSREnv(gym.Env):
     def _obstacle_slots(self) -> np.ndarray:
         slots = np.zeros((self.layout.max_obstacles, 4))
         for k, ob in enumerate(self.obstacles[: self.layout.max_obstacles]):
-            idx = self.scene.object_names.index(ob.name)
-            slots[k, :3] = ob.center_point
-            slots[k, 3] = self.scene.object_radius[idx]
+            slots[k, :3], slots[k, 3] = ob.bounding_sphere()
         return slots
 
     def _get_obs(self):

@@ -266,11 +266,12 @@ def sample_obstacle(
     rng: np.random.Generator,
     index: int,
     scenario: ScenarioParams | None = None,
-) -> SphereObstacle:
+) -> SphereObstacle | None:
     """A sphere beside the straight start-goal segment (between 30 % and 70 % of the way, 6–15 cm off).
 
     Redrawn (up to 100 times) until it lies wholly in front of the target's grasp face and its surface
-    is at least ``d_critical + 5 cm`` from the grasp point. That keeps the EE point's goal out of the
+    is at least ``d_critical + 5 cm`` from the grasp point; None if no draw does (the caller draws
+    another task; an unchecked draw is never returned). That keeps the EE point's goal out of the
     keep-out zone but not the arm, which trails behind it: the env also redraws a sphere whose keep-out
     zone (plus 3 cm) reaches the robot in its grasp posture (``CFSREnv._draw_obstacles``).
     """
@@ -290,8 +291,8 @@ def sample_obstacle(
         in_front = float(np.dot(center, -e_p)) - radius > face + 0.02
         goal_clear = np.linalg.norm(center - goal) - radius >= sc.d_critical + 0.05
         if in_front and goal_clear:
-            break
-    return SphereObstacle(center=tuple(center), radius=float(radius), name=f"obstacle{index}")
+            return SphereObstacle(center=tuple(center), radius=float(radius), name=f"obstacle{index}")
+    return None
 
 
 #: The paper's Table 1 segments (the observation's ``segment`` field, the planner's constraint sets).
