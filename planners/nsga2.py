@@ -407,9 +407,9 @@ class NSGA2Planner:
             slots = slots[np.any(slots != 0.0, axis=1)]
             self._centers, self._radii = slots[:, :3].copy(), slots[:, 3].copy()
         else:
-            obstacles = list(getattr(v, "obstacles", None) or [])
-            self._centers = np.array([_center(o) for o in obstacles]).reshape(-1, 3)
-            self._radii = np.array([float(getattr(o, "radius", 0.0)) for o in obstacles])
+            spheres = [_bounding_sphere(o) for o in (getattr(v, "obstacles", None) or [])]
+            self._centers = np.array([c for c, _ in spheres]).reshape(-1, 3)
+            self._radii = np.array([r for _, r in spheres])
         self._distance_fn, self._n_obstacles = self._make_distance_fn(getattr(v, "scene", None))
         if not self.avoid_obstacles:  # ablation (paper Figs. 18-19): the planner ignores obstacles
             self._distance_fn, self._n_obstacles = None, 0
@@ -724,17 +724,9 @@ class NSGA2Planner:
 
 
 def _bounding_sphere(o: Any) -> tuple[np.ndarray, float]:
-    """Centre and radius (m) of a sphere holding obstacle ``o`` (its own for a sphere)."""
-    center = _center(o)
-    radius = getattr(o, "radius", None)
-    if radius is None:
-        radius = float(np.max(np.linalg.norm(o.world_mesh().vertices - center[None], axis=1)))
-    return center, float(radius)
-
-
-def _center(o: Any) -> np.ndarray:
-    c = getattr(o, "center_point", None)
-    return np.asarray(c if c is not None else o.center, dtype=float)
+    """Centre and radius (m) of a sphere holding obstacle ``o`` (``Obstacle.bounding_sphere``)."""
+    center, radius = o.bounding_sphere()
+    return np.asarray(center, dtype=float), float(radius)
 
 
 __all__ = ["NSGA2Planner", "PlannerState", "StepDiagnostics"]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
+from cfsr_gym.envs.task import MAX_TASK_STEPS
+
 #: Episode limit (agent steps of 0.1 s): 60 s of simulated time.
 MAX_EPISODE_STEPS = 600
 
@@ -17,7 +19,17 @@ ENV_IDS: dict[str, dict] = {
     "CFSR/RandomReachObstacle-v0": {"randomize": True, "random_obstacles": 1},
     # the paper's start, the client of cfsr_gym.client: a straight approach clips its array wing
     "CFSR/ReachClient-v0": {"target_mesh": "cfsr_gym:client", "success_threshold": PAPER_NU},
+    # one or two spheres/boxes across the straight approach, starts up to ~1 m away and +-20 deg off
+    "CFSR/ReachBlocked-v0": {
+        "randomize": True,
+        "blocked_obstacles": 2,
+        "start_offset": (0.2, 0.6),
+        "base_attitude_noise": 0.3490658503988659,  # 20 degrees
+    },
 }
+#: Ids whose episodes the env truncates itself by the task's start distance (task.episode_limit); their
+#: TimeLimit is only the hard cap.
+SCALED_LIMIT_IDS = ("CFSR/ReachBlocked-v0",)
 
 
 def register_envs() -> None:
@@ -27,6 +39,6 @@ def register_envs() -> None:
             register(
                 id=env_id,
                 entry_point="cfsr_gym.envs.cfsr_env:make_cfsr_env",
-                max_episode_steps=MAX_EPISODE_STEPS,
+                max_episode_steps=MAX_TASK_STEPS if env_id in SCALED_LIMIT_IDS else MAX_EPISODE_STEPS,
                 kwargs=kwargs,
             )

@@ -57,6 +57,19 @@ e_p, :meth:`~cfsr_gym.kinematics.BatchKinematics.grasp_posture`), so that the ta
 without entering a keep-out zone; sampled obstacles lie in front of the grasp face with their surface
 at least ``d_critical + 5 cm`` from the grasp point.
 
+``CFSR/ReachBlocked-v0`` (the task family that needs avoidance): the base starts 0.2-0.6 m farther away,
+back from the face and to a side (30-60° off the approach axis; ``start_offset``), its attitude within
+±20° (``base_attitude_noise``), so the start lies 0.5-1.1 m from the goal and the base must move; one or
+two spheres or boxes (``blocked_obstacles``, sizes ``blocking_size``) stand *across* the straight line
+from the start EE to the goal (centres on it between 30 and 70 % of the way, at most half their size off
+it), so a straight approach enters a keep-out zone. Every task is feasible by construction: besides the
+start and grasp-posture checks above it has a witness, a detour of waypoints whose end-effector path
+keeps ``d_critical`` + the EE link's radius from every obstacle's bounding sphere at 1 cm steps
+(:func:`~cfsr_gym.envs.task.detour_witness`). Its episodes get time in proportion to the start distance
+(:func:`~cfsr_gym.envs.task.episode_limit`: 600 steps up to 0.45 m, ``600 d0 / 0.45`` beyond, at most
+1500; ``env.episode_limit``), the env truncating them itself. A reset that finds no such task in 200
+draws raises a ValueError naming the seed and the limits to change.
+
 ## Episode end
 Terminates on success (``d < success_threshold`` (5 mm) and ``|r_e_dot| < success_speed`` (1 cm/s)),
 on a collision (any contact except the end-effector on the grasp point), on a non-finite (diverged)
@@ -75,8 +88,12 @@ Truncated by ``TimeLimit`` (600 steps = 60 s).
 random_obstacles=0, obstacles=None, target_mesh=None, disturbance=None, mismatch=None, robustness="nominal",
 success_threshold=0.005, success_speed=0.01, reward_weights=None, scenario=None, robot_params=None,
 urdf_path=None, collision_geometry="urdf", inner_dt=0.01, inner_clearance=True, controller_kwargs=None,
-render_mode=None, render_size=(480, 480))``; the ids set ``randomize``, ``paper_obstacle`` and
-``random_obstacles`` (``cfsr_gym.envs.ENV_IDS``). ``obstacles`` is a list of obstacle specs
+render_mode=None, render_size=(480, 480), **task_options)``; the ids set ``randomize``, ``paper_obstacle``,
+``random_obstacles`` and task options (``cfsr_gym.envs.ENV_IDS``). ``task_options`` are the fields of
+:class:`~cfsr_gym.envs.task.TaskConfig`, the knobs of the task generator: ``grasp_face_halfwidth``,
+``base_position_noise``, ``base_attitude_noise`` (rad, at most 30°), ``joint_noise``, ``obstacle_radius``,
+``blocked_obstacles``, ``blocking_size``, ``start_offset`` (ranges as pairs in m); an unknown name is a
+ValueError listing them. ``obstacles`` is a list of obstacle specs
 (:mod:`cfsr_gym.collision`) or dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box",
 "center", "extents"}`` / ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB)
 replacing the 0.6 m cube (placed with its bounding-box centre at ``target_center``), or ``"cfsr_gym:client"``
@@ -201,6 +218,7 @@ INNER_EXACT_BAND = 0.05
 #: Tasks drawn per reset before it gives up with a ValueError (each with its obstacle redraws).
 TASK_DRAWS = 200
 
+
 class CFSREnv(gym.Env):
     """Controlled-floating space robot reach task (see the module docstring for the full reference)."""
 
@@ -230,6 +248,7 @@ class CFSREnv(gym.Env):
         controller_kwargs: dict | None = None,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
+        **task_options: Any,
     ) -> None:
         super().__init__()
         self._check_arguments(tracking, render_mode, success_threshold, success_speed)
@@ -240,12 +259,18 @@ class CFSREnv(gym.Env):
         self.robot_params = parse_params(RobotParams, robot_params)
         self.scenario0 = self.scenario = parse_params(ScenarioParams, scenario)
         self.reward_weights = parse_params(task_mod.RewardWeights, reward_weights)
-        self.task_config = task_mod.TaskConfig(
-            randomize=randomize, paper_obstacle=paper_obstacle, random_obstacles=int(random_obstacles)
+        self.task_config = task_mod.parse_task_config(
+            randomize=randomize,
+            paper_obstacle=paper_obstacle,
+            random_obstacles=int(random_obstacles),
+            **task_options,
         )
+        cfg = self.task_config
         self.user_obstacles = parse_obstacles(obstacles)
-        if len(self.user_obstacles) + self.task_config.random_obstacles + int(paper_obstacle) > 3:
+        n_obs = len(self.user_obstacles) + cfg.random_obstacles + cfg.blocked_obstacles + int(paper_obstacle)
+        if n_obs > 3:
             raise ValueError("at most 3 obstacles in total (the observation has 3 obstacle slots)")
+        self.episode_limit: int | None = None
         self._target_mesh = _load_target_mesh(target_mesh)
         self.success_threshold = float(success_threshold)
         self.success_speed = float(success_speed)
@@ -392,8 +417,16 @@ class CFSREnv(gym.Env):
         to OBSTACLE_REDRAWS times until the start and the grasp posture keep out of their keep-out zones;
         False if no draw does (the caller draws a new episode)."""
         cfg = self.task_config
-        for _redraw in range(OBSTACLE_REDRAWS if cfg.random_obstacles else 1):
+        sampled_any = cfg.random_obstacles or cfg.blocked_obstacles
+        for _redraw in range(OBSTACLE_REDRAWS if sampled_any else 1):
             obstacles = list(self.user_obstacles) + ep.obstacles
+            if cfg.blocked_obstacles:
+                blocking = task_mod.sample_blocking_obstacles(
+                    cfg, self.plant.ee_position(ep.q0), ep.grasp_point, rng, len(obstacles), self.scenario0
+                )
+                if blocking is None:
+                    return False  # no blocking set with a witness for this start: draw another task
+                obstacles += blocking
             if cfg.random_obstacles:
                 start_ee = self.plant.ee_position(ep.q0)
                 sampled = [
@@ -424,10 +457,7 @@ class CFSREnv(gym.Env):
         capsule (a bound on its cylinder) keeps ``d_critical + START_MARGIN`` from them at the start and
         in the grasp posture (:meth:`_goal_pose_clearance` then checks the exact geometry)."""
         kin = self._kinematics()
-        if self._q_goal is None:
-            e_p = np.asarray(self.scenario0.approach_direction, float)
-            q_goal = kin.grasp_posture(ep.q0, ep.grasp_point, e_p)
-            self._q_goal = np.full(self.nq, np.nan) if q_goal is None else q_goal
+        self._grasp_posture(ep.q0, ep.grasp_point)
         if not np.all(np.isfinite(self._q_goal)):
             return False
         centers = np.array([o.center for o in spheres], dtype=float)
@@ -435,6 +465,14 @@ class CFSREnv(gym.Env):
         fk = kin.forward(np.stack([ep.q0, self._q_goal]))
         dist = primitive_distances(fk, self.plant.body_shapes, centers, radii, self.plant.body_names)
         return bool(dist.min() >= self.scenario0.d_critical + START_MARGIN)
+
+    def _grasp_posture(self, q0: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """The grasp posture of the task being drawn (computed once per draw; NaN where there is none)."""
+        if self._q_goal is None:
+            e_p = np.asarray(self.scenario0.approach_direction, float)
+            q_goal = self._kinematics().grasp_posture(q0, goal, e_p)
+            self._q_goal = np.full(self.nq, np.nan) if q_goal is None else q_goal
+        return self._q_goal
 
     def _kinematics(self) -> BatchKinematics:
         if self._batch_kin is None:
@@ -449,15 +487,16 @@ class CFSREnv(gym.Env):
         limit = self.scenario.d_critical + START_MARGIN
         if self.obstacles and float(self.clearance_obstacles.min()) < limit:
             return False
-        return not (self.task_config.random_obstacles and self._goal_pose_clearance() < limit)
+        cfg = self.task_config
+        return not ((cfg.random_obstacles or cfg.blocked_obstacles) and self._goal_pose_clearance() < limit)
 
     def _goal_pose_clearance(self) -> float:
         """Obstacle clearance (m) of the robot in its grasp posture: the configuration nearest the start that
         puts the EE on the grasp point with its link along e_p (:meth:`BatchKinematics.grasp_posture`);
         -inf where there is none. A sampled obstacle closer than the keep-out zone to that posture makes a
         task no planner can finish without breaching it (the arm trails 0.5 m behind the EE)."""
-        q_goal = self._q_goal
-        if q_goal is None or not np.all(np.isfinite(q_goal)):
+        q_goal = self._grasp_posture(self.sim.q, self.goal)
+        if not np.all(np.isfinite(q_goal)):
             return -math.inf
         placements = self._kinematics().forward(q_goal[None]).body_placements
         return float(np.min(self.scene.obstacle_distances_batch(placements)))
@@ -482,6 +521,8 @@ class CFSREnv(gym.Env):
         self.sim.reset(ep.q0, seed=int(rng.integers(2**31)))
         self._update_geometry()
         self.d_prev = self.d_approach
+        # the families with wider starts get time in proportion to the start distance (task.episode_limit)
+        self.episode_limit = task_mod.episode_limit(self.d) if cfg.start_offset[1] > 0 else None
         obs = self._get_obs()
         info = self._get_info(collided=False, success=False)
         info["keepout_breach"], info["cost"] = False, 0.0  # the sampler starts clear of every keep-out zone
@@ -692,6 +733,8 @@ class CFSREnv(gym.Env):
             terms.update({k: float(v) for k, v in goal.items()}, progress=0.0)
         self.d_prev = d_a
         terminated = bool(success or collided or failed)
+        limit = self.episode_limit
+        truncated = bool(limit is not None and self.steps >= limit and not terminated)
         info = self._get_info(collided, success, result, terms)
         info["is_nonfinite"] = not finite
         info["is_singular"] = bool(singular)
@@ -703,7 +746,7 @@ class CFSREnv(gym.Env):
             reward = float(sum(terms.values()))
         if self.render_mode == "human":
             self.render()
-        return obs, reward, terminated, False, info
+        return obs, reward, terminated, truncated, info
 
     def goal_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
         """Vectorised reward for (relabelled) goals: the goal-dependent terms recomputed, the others

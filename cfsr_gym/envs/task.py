@@ -51,12 +51,14 @@ worse than hovering.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
-from cfsr_gym.collision import Obstacle, SphereObstacle
+from cfsr_gym.collision import BoxObstacle, Obstacle, SphereObstacle
 from cfsr_gym.params import RobotParams, ScenarioParams, check_positive
 
 #: The paper-scenario obstacle of ``CFSR/ReachObstacle-v0``: a 2 cm-radius sphere beside the straight
@@ -220,12 +222,65 @@ class TaskConfig:
     """Initial joint perturbation, uniform per joint (rad)."""
     obstacle_radius: tuple[float, float] = (0.02, 0.05)
     """Range of sampled obstacle radii (m)."""
+    blocked_obstacles: int = 0
+    """Up to this many obstacles (1 to it, uniformly) placed *across* the straight start-goal line, so the
+    straight EE path enters their keep-out zones (:func:`sample_blocking_obstacles`)."""
+    blocking_size: tuple[float, float] = (0.03, 0.06)
+    """Range of a blocking sphere's radius and of half a blocking box's edges (m)."""
+    start_offset: tuple[float, float] = (0.0, 0.0)
+    """Extra start distance: the base is moved by a uniform draw in this range (m), back from the face
+    and to a side (30-60 degrees off -e_p, any azimuth)."""
 
     def __post_init__(self) -> None:
-        if self.random_obstacles < 0 or self.random_obstacles > 3:
-            raise ValueError("TaskConfig.random_obstacles must be in 0..3 (the observation has 3 slots)")
-        if self.paper_obstacle and self.random_obstacles:
-            raise ValueError("choose either paper_obstacle or random_obstacles, not both")
+        for name in ("random_obstacles", "blocked_obstacles"):
+            n = getattr(self, name)
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 0 <= n <= 3:
+                raise ValueError(f"TaskConfig.{name} must be an integer in 0..3 (3 slots), got {n!r}")
+        if self.paper_obstacle and (self.random_obstacles or self.blocked_obstacles):
+            raise ValueError("choose either paper_obstacle or sampled obstacles, not both")
+        for name in ("obstacle_radius", "blocking_size", "start_offset"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
+                raise ValueError(f"TaskConfig.{name} must be a range (lo, hi), 0 <= lo <= hi, got {(lo, hi)}")
+        for name in ("grasp_face_halfwidth", "base_position_noise", "base_attitude_noise", "joint_noise"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"TaskConfig.{name} must be finite and >= 0, got {v!r}")
+        if self.base_attitude_noise > math.radians(30):
+            raise ValueError(
+                f"TaskConfig.base_attitude_noise must be <= 30 degrees (the base attitude limit), got "
+                f"{math.degrees(self.base_attitude_noise):.1f} degrees"
+            )
+
+
+def parse_task_config(**fields: Any) -> TaskConfig:
+    """A :class:`TaskConfig` from gym.make kwargs (its field names); unknown names are a ValueError listing
+    the env's task options."""
+    valid = {f.name for f in dataclasses.fields(TaskConfig)}
+    unknown = sorted(set(fields) - valid)
+    if unknown:
+        raise ValueError(
+            f"unknown env argument(s) {unknown}: not a CFSREnv argument nor a task option "
+            f"(TaskConfig fields: {sorted(valid)})"
+        )
+    for name in ("obstacle_radius", "blocking_size", "start_offset"):
+        if name in fields:
+            val = fields[name]
+            if not (isinstance(val, (list, tuple)) and len(val) == 2):
+                raise ValueError(f"{name} must be a pair (lo, hi) in m, got {val!r}")
+            fields[name] = (float(val[0]), float(val[1]))
+    return TaskConfig(**fields)
+
+
+#: Episode limit of the task families with wider starts: 600 steps (60 s) for a start within
+#: EPISODE_BASE_DISTANCE of the goal, proportionally more for farther ones, at most MAX_TASK_STEPS.
+EPISODE_BASE_DISTANCE = 0.45
+MAX_TASK_STEPS = 1500
+
+
+def episode_limit(d0: float, base_steps: int = 600) -> int:
+    """Agent steps an episode starting ``d0`` (m) from the goal gets (scaled start distance; see above)."""
+    return int(min(max(base_steps, math.ceil(base_steps * d0 / EPISODE_BASE_DISTANCE)), MAX_TASK_STEPS))
 
 
 @dataclass
@@ -253,6 +308,18 @@ def sample_episode(
         q0[:3] += rng.uniform(-config.base_position_noise, config.base_position_noise, 3)
         q0[3:6] += rng.uniform(-config.base_attitude_noise, config.base_attitude_noise, 3)
         q0[6:] += rng.uniform(-config.joint_noise, config.joint_noise, n_joints)
+        if config.start_offset[1] > 0:
+            # back from the face and to a side: 30-60 degrees off the approach axis, any azimuth, so the
+            # straight line to the goal crosses space the arm does not fill at the grasp
+            e_p = np.asarray(scenario.approach_direction, dtype=float)
+            u = np.cross(e_p, [0.0, 0.0, 1.0])
+            if np.linalg.norm(u) < 1e-6:
+                u = np.cross(e_p, [0.0, 1.0, 0.0])
+            u /= np.linalg.norm(u)
+            v = np.cross(e_p, u)
+            polar, azim = np.radians(rng.uniform(30.0, 60.0)), rng.uniform(-np.pi, np.pi)
+            side = np.cos(azim) * u + np.sin(azim) * v
+            q0[:3] += rng.uniform(*config.start_offset) * (-np.cos(polar) * e_p + np.sin(polar) * side)
     obstacles: list[Obstacle] = []
     if config.paper_obstacle:
         obstacles.append(PAPER_OBSTACLE)
@@ -292,6 +359,132 @@ def sample_obstacle(
         goal_clear = np.linalg.norm(center - goal) - radius >= sc.d_critical + 0.05
         if in_front and goal_clear:
             return SphereObstacle(center=tuple(center), radius=float(radius), name=f"obstacle{index}")
+    return None
+
+
+def _segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
+    """Distance (m) from point ``c`` to the segment ``a``-``b``."""
+    ab = b - a
+    t = float(np.clip(np.dot(c - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(a + t * ab - c))
+
+
+def sample_blocking_obstacles(
+    config: TaskConfig,
+    start_ee: np.ndarray,
+    goal: np.ndarray,
+    rng: np.random.Generator,
+    first_index: int,
+    scenario: ScenarioParams | None = None,
+    ee_radius: float = 0.04,
+) -> list[Obstacle] | None:
+    """1 to ``config.blocked_obstacles`` spheres or boxes across the straight start-goal line: each centre
+    on the line between 30 % and 70 % of the way, off it by at most half the obstacle's size, so the
+    straight EE path runs through the obstacle (and so through its keep-out zone).
+
+    Each is redrawn (up to 100 times) until it lies in front of the grasp face, its bounding sphere keeps
+    ``d_critical + 5 cm`` from the grasp point and from the other obstacles' (so there is room between
+    them), and the task has a **witness** (:func:`detour_witness`). None if no draw succeeds (the caller
+    draws another task); the env then checks the exact geometry at the start and in the grasp posture.
+    """
+    sc = scenario or ScenarioParams()
+    e_p = np.asarray(sc.approach_direction, dtype=float)
+    face = float(np.dot(goal, -e_p))
+    axis = goal - start_ee
+    length = float(np.linalg.norm(axis))
+    axis = axis / length
+    n = int(rng.integers(1, config.blocked_obstacles + 1))
+    out: list[Obstacle] = []
+    for k in range(n):
+        for _ in range(100):
+            size = rng.uniform(*config.blocking_size)
+            # room for the witness's detour before and after it: (bound + clearance + 3 cm) each way
+            room = (2.0 * size + sc.d_critical + ee_radius + 0.03) / length
+            lo, hi = max(0.3, room), min(0.7, 1.0 - room)
+            if lo > hi:
+                continue
+            t = rng.uniform(lo, hi)
+            perp = rng.normal(size=3)
+            perp -= perp.dot(axis) * axis
+            perp /= np.linalg.norm(perp)
+            center = start_ee + t * (goal - start_ee) + perp * rng.uniform(0.0, 0.5 * size)
+            name = f"obstacle{first_index + k}"
+            if rng.uniform() < 0.5:
+                ob: Obstacle = SphereObstacle(center=tuple(center), radius=float(size), name=name)
+            else:
+                ext = rng.uniform(size, 2.0 * size, 3)
+                yaw = rng.uniform(-np.pi, np.pi)
+                cy, sy = np.cos(yaw), np.sin(yaw)
+                rot = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+                ob = BoxObstacle(center=tuple(center), extents=tuple(ext), rotation=rot, name=name)
+            c, r = ob.bounding_sphere()
+            if float(np.dot(c, -e_p)) - r <= face + 0.02:
+                continue
+            if np.linalg.norm(c - goal) - r < sc.d_critical + 0.05:
+                continue
+            gaps = [np.linalg.norm(c - oc) - r - orad for oc, orad in (o.bounding_sphere() for o in out)]
+            if gaps and min(gaps) < sc.d_critical + 0.05:
+                continue
+            if detour_witness(start_ee, goal, [*out, ob], sc.d_critical + ee_radius) is None:
+                continue
+            out.append(ob)
+            break
+        else:
+            return None
+    return out
+
+
+def detour_witness(
+    start: np.ndarray, goal: np.ndarray, obstacles: list[Obstacle], clearance: float, step: float = 0.01
+) -> np.ndarray | None:
+    """Waypoints ``[start, w_1, ..., goal]`` of an end-effector path that keeps ``clearance`` (m) from
+    every obstacle's bounding sphere, checked at ``step`` (1 cm) along it; None if none is found.
+
+    The cheap feasibility check of the blocked tasks: for every obstacle in the way (in order along the
+    line), two waypoints beside it, ``h`` = its bounding radius + ``clearance`` + 3 cm before and after its
+    centre along the line and ``h`` off it in one of eight directions round the line; the first combination
+    whose whole path is clear is returned. It checks the end-effector point only (the env checks the whole
+    robot at the start and in the grasp posture).
+    """
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    spheres = [o.bounding_sphere() for o in obstacles]
+    centers = np.array([c for c, _ in spheres]).reshape(-1, 3)
+    radii = np.array([r for _, r in spheres])
+
+    def clear(points: np.ndarray) -> bool:
+        if not len(centers):
+            return True
+        gap = np.linalg.norm(points[:, None, :] - centers[None], axis=-1) - radii[None]
+        return bool(gap.min() >= clearance)
+
+    def path_clear(way: list[np.ndarray]) -> bool:
+        for a, b in zip(way[:-1], way[1:], strict=True):
+            m = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
+            if not clear(a + np.linspace(0.0, 1.0, m + 1)[:, None] * (b - a)):
+                return False
+        return True
+
+    if path_clear([start, goal]):
+        return np.array([start, goal])
+    axis = (goal - start) / max(float(np.linalg.norm(goal - start)), 1e-12)
+    u = np.cross(axis, [0.0, 0.0, 1.0])
+    if np.linalg.norm(u) < 1e-6:
+        u = np.cross(axis, [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    dirs = [np.cos(a) * u + np.sin(a) * v for a in np.arange(8) * (np.pi / 4)]
+    blocking = sorted(
+        (i for i in range(len(centers)) if _segment_distance(start, goal, centers[i]) < radii[i] + clearance),
+        key=lambda i: float(np.dot(centers[i] - start, axis)),
+    )
+    for combo in np.ndindex(*(len(dirs),) * len(blocking)):
+        way = [start]
+        for i, j in zip(blocking, combo, strict=True):
+            h = radii[i] + clearance + 0.03
+            way += [centers[i] + dirs[j] * h - axis * h, centers[i] + dirs[j] * h + axis * h]
+        way.append(goal)
+        if path_clear(way):
+            return np.array(way)
     return None
 
 

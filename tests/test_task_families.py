@@ -1,0 +1,91 @@
+"""The avoidance task families: why each exists, and that every drawn task is feasible by construction."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cfsr_gym  # noqa: F401
+from cfsr_gym.envs import task as task_mod
+from cfsr_gym.envs.cfsr_env import START_MARGIN
+from training.agents import make_agent
+
+
+def _segment_points(a: np.ndarray, b: np.ndarray, step: float = 0.01) -> np.ndarray:
+    n = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
+    return a + np.linspace(0.0, 1.0, n + 1)[:, None] * (b - a)
+
+
+@pytest.fixture(scope="module")
+def blocked():
+    return gym.make("CFSR/ReachBlocked-v0")
+
+
+def test_blocked_tasks_stand_in_the_straight_way_and_have_a_witness(blocked):
+    """Every draw: an obstacle centre within d_critical of the straight start-goal line (so that line runs
+    through its keep-out zone), start 0.5-1.1 m away, the start and the grasp posture clear of every
+    keep-out zone by 3 cm (exact distances), and a detour of waypoints clear at 1 cm steps."""
+    u = blocked.unwrapped
+    d_crit = u.scenario.d_critical
+    dists = []
+    for seed in range(5000, 5012):
+        blocked.reset(seed=seed)
+        start, goal = u.ee.copy(), u.goal.copy()
+        dists.append(u.d)
+        line = _segment_points(start, goal)
+        near = [np.linalg.norm(line - o.bounding_sphere()[0], axis=1).min() for o in u.obstacles]
+        assert 1 <= len(u.obstacles) <= 2 and min(near) < d_crit, seed
+        assert float(u.clearance_obstacles.min()) >= d_crit + START_MARGIN
+        assert u._goal_pose_clearance() >= d_crit + START_MARGIN
+        way = task_mod.detour_witness(start, goal, u.obstacles, d_crit + 0.04)
+        assert way is not None and len(way) >= 4  # the straight line is not a witness
+        pts = np.vstack([_segment_points(a, b) for a, b in zip(way[:-1], way[1:], strict=True)])
+        for o in u.obstacles:
+            c, r = o.bounding_sphere()
+            assert np.linalg.norm(pts - c, axis=1).min() - r >= d_crit + 0.04 - 1e-9
+    assert min(dists) > 0.45 and max(dists) > 0.9
+
+
+def test_obstacle_blind_greedy_breaches_blocked_tasks():
+    """The family's reason to exist: the greedy agent, which ignores obstacles, enters a keep-out zone or
+    collides on at least 70 % of 100 tasks (each episode stops at its first cost)."""
+    env = gym.make("CFSR/ReachBlocked-v0")
+    agent = make_agent("greedy", env)
+    unsafe = 0
+    for seed in range(6000, 6100):
+        obs, _ = env.reset(seed=seed)
+        for _ in range(2000):
+            obs, _, term, trunc, info = env.step(agent.predict(obs, deterministic=True)[0])
+            if info["cost"] > 0:
+                unsafe += 1
+                break
+            if term or trunc:
+                break
+    assert unsafe >= 70
+
+
+def test_episode_limit_scales_with_the_start_distance(blocked):
+    assert task_mod.episode_limit(0.3) == 600 and task_mod.episode_limit(0.9) == 1200
+    assert task_mod.episode_limit(5.0) == task_mod.MAX_TASK_STEPS
+    u = blocked.unwrapped
+    blocked.reset(seed=5000)
+    assert u.episode_limit == task_mod.episode_limit(u.d) > 600
+    u.episode_limit = 3
+    zero = np.zeros(u.nq, dtype=np.float32)
+    outs = [blocked.step(zero)[3] for _ in range(3)]
+    assert outs == [False, False, True]
+    assert gym.make("CFSR/RandomReach-v0").unwrapped.episode_limit is None  # old ids keep the TimeLimit
+
+
+def test_task_options_are_checked():
+    with pytest.raises(ValueError, match=r"unknown env argument\(s\) \['blocked'\].*blocked_obstacles"):
+        gym.make("CFSR/RandomReach-v0", blocked=2)
+    with pytest.raises(ValueError, match="start_offset must be a pair"):
+        gym.make("CFSR/RandomReach-v0", start_offset=0.3)
+    with pytest.raises(ValueError, match="blocked_obstacles must be an integer in 0..3"):
+        gym.make("CFSR/RandomReach-v0", blocked_obstacles=4)
+    with pytest.raises(ValueError, match="base_attitude_noise must be <= 30 degrees"):
+        gym.make("CFSR/RandomReach-v0", base_attitude_noise=1.0)
+    with pytest.raises(ValueError, match="at most 3 obstacles"):
+        gym.make("CFSR/ReachBlocked-v0", random_obstacles=2)
