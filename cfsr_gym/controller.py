@@ -24,7 +24,10 @@ error state ``x = [e_dot, e, int e]`` per coordinate.
    ``s = e_dot + L1 e + L2 int e`` (Chen-Lee-Feng ``s = T11 e_dot + T12 e + T13 int e`` with ``T11 = 1``),
    ``qdot_r = qdot_d - L1 e - L2 int e`` (so ``s = qdot - qdot_r``), ``qddot_r = qddot_d - L1 e_dot - L2 e``:
 
-   ``tau = D_hat(q) qddot_r + C_hat(q, qdot) qdot_r - K_s s``,  ``K_s = k D_hat(q)``.
+   ``tau = D_hat(q) qddot_r + C_hat(q, qdot) qdot_r - K_s s``,  ``K_s = k D(q; m_0)``
+
+   (the feedback gain on the nominal mass, so that the adapted part of tau, ``(m_hat - m_0) (D_u qddot_r
+   + C_u qdot_r)``, is the regressor of 3.; the plain law below keeps its original ``K_s = k D_hat``).
 
    With an exact model ``D (s_dot + k s) + C s = w``, i.e. ``e_ddot = u + D^{-1} w - D^{-1} C s`` — the
    linear design above up to the (passive, velocity-quadratic) Coriolis term, which is negligible at the
@@ -56,20 +59,23 @@ error state ``x = [e_dot, e, int e]`` per coordinate.
    Control*, 1996, ch. 8), written here for the sampled loop the plant really sees. With
    ``dtau = tau_applied - tau_unsat`` the exact error dynamics are
 
-   ``D (s_dot + k s) + C s = (m_hat - m_b) Y_a + dtau + w``,  ``Y_a = D_u a + C_u qdot_r``,
-   ``a = qddot_r - k s``
+   ``D s_dot + C s + k D_0 s = (m_hat - m_b) Y_b + dtau + w``,  ``D_0 = D(m_0)``.
 
-   (``a`` is the acceleration the torque asks for). The controller runs, beside the plant, the error the
-   nominal closed loop would show if the deficit alone drove it: :attr:`HInfController.deficit`
-   ``= [e_dot, e, int e]_delta`` per coordinate, advanced once per control step exactly as the sampled
-   loop advances (the acceleration ``u + d`` held over ``dt``, ``u = -(k_v e_dot + k_p e + k_i int e)``,
-   ``d = D_hat^-1 (dtau - C_hat s_delta)``, the integral row held where the controller holds its own), and
-   minus the reference's own motion that sampling ``qddot_d`` at the start of the step misses
+   The controller runs, beside the plant, the error the nominal closed loop would show if the deficit
+   alone drove it: :attr:`HInfController.deficit` ``= [e_dot, e, int e]_delta`` per coordinate, with
+   ``s_delta = e_dot + L1 e + L2 int e`` and
+
+   ``D_hat s_delta_dot + C_hat s_delta + k D_0 s_delta = dtau``,
+
+   advanced once per control step exactly as the sampled loop advances (``e_ddot = s_delta_dot - L1 e_dot
+   - L2 e`` held over ``dt``, the integral row held where the controller holds its own), and minus the
+   reference's own motion that sampling ``qddot_d`` at the start of the step misses
    (:meth:`~cfsr_gym.reference.ReferenceGenerator.sampling_residual`; a command step every agent step makes
-   this the largest unexplained term). ``s_delta = e_dot + L1 e + L2 int e`` of it. The modified error
-   ``s~ = s - s_delta`` then obeys the *unsaturated* error dynamics
+   this the largest unexplained term). The modified error ``s~ = s - s_delta`` then obeys the
+   *unsaturated* error dynamics
 
-   ``D (s~_dot + k s~) + C s~ = (m_hat - m_b) Y' + w``,  ``Y' = D_u (a + d) + C_u (qdot_r + s_delta)``
+   ``D s~_dot + C s~ + k D_0 s~ = (m_hat - m_b) Y' + w``,
+   ``Y' = D_u (qddot_r + s_delta_dot) + C_u (qdot_r + s_delta)``
 
    (the ``(D_hat - D)`` part of the filter is one more term linear in the mass error, hence in ``Y'``),
    and the law is
@@ -77,15 +83,21 @@ error state ``x = [e_dot, e, int e]`` per coordinate.
    ``m_hat_dot = -Gamma Y'^T s~``, projected onto ``[m_min, m_max]``.
 
    Lyapunov argument: ``V = 1/2 s~^T D s~ + (m_hat - m_b)^2 / (2 Gamma)`` gives, with ``D_dot - 2 C``
-   skew, ``V_dot = -k s~^T D s~ + s~^T w`` (one ``k`` for all coordinates, as the defaults give), and the
-   projection only lowers ``V``. So ``s~`` and the mass error stay bounded whatever the thrusters could
+   skew, ``V_dot = -k s~^T D_0 s~ + s~^T w`` (one ``k`` for all coordinates, as the defaults give; ``D_0``
+   is positive definite), and the projection only lowers ``V``. The gain on ``D_0`` rather than ``D_hat``
+   keeps ``-k s`` out of the regressor: with it there, a constant disturbance's steady ``s`` made
+   ``Y'^T s~ ~ -k |s|^2`` one-signed, and the estimate climbed 20 % in a 25 s reach. So ``s~`` and the mass error stay bounded whatever the thrusters could
    not deliver, ``s~ -> 0`` for ``w = 0``, and with an exact model ``s~`` starts and stays at zero: the
    estimate does not move under saturation at all. The deficit filter is stable by itself (it is the
    nominal closed loop), so ``s_delta`` fades once the commands are feasible again; below 1e-12 it is
    dropped. Adaptation is frozen only with an empty tank (the base cannot act).
    Measured (`tests/test_controller.py`; 60 s of thruster-saturating velocity steps, exact model): the
    plain law falls to the bound 0.5 m_0, this one stays within 0.1 % of the true (burning) mass; with the
-   base 10 % heavier it ends within 1 % of 220 kg; on 60 s of smooth sinusoids it reaches 219.8 kg of 220.
+   base 10 % heavier it ends within 0.5 % of the true 219.3 kg; on 60 s of smooth sinusoids it reaches
+   219.8 kg of 220. What it cannot tell from a mass error is an unmodelled force correlated with the
+   commanded accelerations: under the ``disturbed`` robustness preset (0.3 N constant + 0.2 N at 0.3 Hz
+   on the base) and the same sinusoids the estimate wanders between 191 and 214 kg (the plain law: 194 to
+   214); the projection bounds it, and the H-infinity term carries the tracking.
 
    **Only the base mass is adapted**; link masses and a payload (what
    :class:`~cfsr_gym.disturbance.ModelMismatch` also perturbs) are left to the H-infinity feedback. A
@@ -251,7 +263,6 @@ class HInfController:
         fac = np.array([_factor(g) for g in self.gains])
         self.k_s, self.lam1, self.lam2 = fac[:, 0].copy(), fac[:, 1].copy(), fac[:, 2].copy()
         kv, kp, ki = self.gains.T
-        self._gains_t = (kv.copy(), kp.copy(), ki.copy())
         z = np.zeros((nq, nq))
         dg = np.diag
         self._W = np.block(
@@ -443,16 +454,19 @@ class HInfController:
         pe = r[nq : 2 * nq]
         qd_r = qd_d - pe
         s = edot + pe
-        tau = self._computed_torque(qdd_d - r[:nq], qd_r, base_actuated)
+        qdd_r = qdd_d - r[2 * nq :]
+        plain = self.adaptation_law == "gradient"
+        # K_s = k D(m_0): the mass-dependent part of tau acts on qddot_r alone (the plain law keeps k D_hat)
+        tau = self._computed_torque(qdd_d - r[:nq], qd_r, base_actuated, qdd_d - r[:nq] if plain else qdd_r)
         self.tau_unsat = tau
         out, sat_base, sat_joint = self._saturate(tau, base_actuated)
         frozen = self.anti_windup and (sat_base or sat_joint)
-        if self.adaptation_law == "gradient":
+        if plain:
             if self.adaptation_gain > 0 and not (self.anti_windup and sat_base):
-                self._adapt(qdd_d - r[2 * nq :], qd_r, s, dt)
+                self._adapt(qdd_r, qd_r, s, dt)
         else:
             dtau = out - tau
-            self._adapt_modified(qdd_d - r[:nq], qd_r, s, e, dtau, frozen, base_actuated, dt, ref_residual)
+            self._adapt_modified(qdd_r, qd_r, s, e, dtau, frozen, base_actuated, dt, ref_residual)
         self._integrate(e, dt, sat_base or sat_joint)
         self.e, self.s = e, s
         self._q = None
@@ -472,13 +486,17 @@ class HInfController:
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt must be finite and > 0, got {dt!r}")
 
-    def _computed_torque(self, a: np.ndarray, qd_r: np.ndarray, base_actuated: bool) -> np.ndarray:
-        """Unsaturated ``tau = D_hat a + C_hat qdot_r`` (``a = qddot_r - K_s s``, module docstring 2.);
-        without thrust the base rows are zeroed and the arm's torque takes the free base's reaction."""
+    def _computed_torque(
+        self, a: np.ndarray, qd_r: np.ndarray, base_actuated: bool, a_mass: np.ndarray
+    ) -> np.ndarray:
+        """Unsaturated ``tau = D(m_0) a + C(m_0) qdot_r + (m_hat - m_0) (D_u a_mass + C_u qdot_r)`` with
+        ``a = qddot_r - k s`` (module docstring 2.): ``a_mass = qddot_r`` gives ``K_s = k D(m_0)``, ``a_mass = a``
+        the plain law's ``K_s = k D_hat``; without thrust the base rows are zeroed and the arm's torque takes
+        the free base's reaction."""
         tau = self._D0 @ a + self._coriolis_product(qd_r)
         dm = self.base_mass_estimate - self.m0
         if dm != 0.0:
-            tau[:6] += dm * np.array(self._base_term(a, qd_r))
+            tau[:6] += dm * np.array(self._base_term(a_mass, qd_r))
         if not base_actuated:
             d = self.mass_matrix
             tau[6:] -= d[:6, 6:].T @ np.linalg.solve(d[:6, :6], tau[:6])
@@ -540,7 +558,7 @@ class HInfController:
 
     def _adapt_modified(
         self,
-        acc: np.ndarray,
+        qdd_r: np.ndarray,
         qd_r: np.ndarray,
         s: np.ndarray,
         e: np.ndarray,
@@ -553,30 +571,31 @@ class HInfController:
         """Saturation-aware step (module docstring 3.).
 
         ``self.deficit = [e_dot, e, int e]_delta`` (3, nq) is the error the nominal *sampled* closed loop
-        would show if driven by the saturation deficit alone: per coordinate ``e_ddot = u + d`` held over
-        ``dt`` (the zero-order hold the plant sees), ``u = -(k_v e_dot + k_p e + k_i int e)``,
-        ``d = D_hat^-1 (dtau - C_hat s_delta)``, and the integral row held where the controller held its
-        own. ``s~ = s - s_delta`` is then the error of the unsaturated loop, and the gradient law runs on it
-        with the regressor ``Y' = D_u (a + d) + C_u (qdot_r + s_delta)``.
+        would show if driven by the saturation deficit alone: ``s_delta_dot = D_hat^-1 (dtau - C_hat s_delta
+        - k D(m_0) s_delta)``, so ``e_ddot = s_delta_dot - L1 e_dot - L2 e`` held over ``dt`` (the
+        zero-order hold the plant sees), the integral row held where the controller held its own, less the
+        reference motion the sample-and-hold misses (``ref_residual``). ``s~ = s - s_delta`` is then the
+        error of the unsaturated loop, and the gradient law runs on it with the regressor
+        ``Y' = D_u (qddot_r + s_delta_dot) + C_u (qdot_r + s_delta)``.
         """
         xd = self.deficit
         active = frozen and bool(self.saturated.any())
         res = ref_residual is not None and bool(ref_residual[1].any())
         moving = active or res or dtau.any() or xd.any()
         if moving:
-            kv, kp, ki = self._gains_t
             ed, ee, ei = xd
             sd = ed + self.lam1 * ee + self.lam2 * ei
-            rhs = dtau - self._coriolis_product(sd) if sd.any() else dtau
+            # s_delta_dot = D_hat^-1 (dtau - C_hat s_delta - k D(m_0) s_delta)
+            rhs = dtau - self._coriolis_product(sd) - self._D0 @ (self.k_s * sd) if sd.any() else dtau
             chol, info = _dpotrf(self.mass_matrix, lower=1)
             if info != 0:
                 raise np.linalg.LinAlgError("nominal mass matrix D_hat is not positive definite")
-            d = _dpotrs(chol, rhs, lower=1)[0]
+            sd_dot = _dpotrs(chol, rhs, lower=1)[0]
         else:
             sd = xd[0]
         st = self.s_tilde = s - sd
         if self.adaptation_gain > 0 and base_actuated:
-            x = acc + d if moving else acc
+            x = qdd_r + sd_dot if moving else qdd_r
             y = self._base_term(x, qd_r + sd)
             sl = st[:6].tolist()
             ys = y[0] * sl[0] + y[1] * sl[1] + y[2] * sl[2] + y[3] * sl[3] + y[4] * sl[4] + y[5] * sl[5]
@@ -584,7 +603,7 @@ class HInfController:
             lo, hi = self.base_mass_bounds
             self.base_mass_estimate = min(max(m, lo), hi)
         if moving:
-            c = d - (kv * ed + kp * ee + ki * ei)
+            c = sd_dot - (self.lam1 * ed + self.lam2 * ee)  # e_ddot of the deficit, held over dt
             nxt = np.empty_like(xd)
             nxt[0] = ed + c * dt
             nxt[1] = ee + ed * dt + c * (0.5 * dt * dt)

@@ -356,12 +356,9 @@ public:
     // controller.HInfController.deficit rows (e_dot, e, int e) and the per-coordinate gains
     VectorXd xd_ed = deficit_in.segment(0, NQ), xd_ee = deficit_in.segment(NQ, NQ),
              xd_ei = deficit_in.segment(2 * NQ, NQ), s_tilde = VectorXd::Zero(NQ);
-    VectorXd g_kv(NQ), g_kp(NQ), g_ki(NQ), g_l1(NQ), g_l2(NQ), g_ks(NQ);
+    VectorXd g_l1(NQ), g_l2(NQ), g_ks(NQ);
     for (int i = 0; i < NQ; ++i)
     {
-      g_kv[i] = W(i, i);
-      g_kp[i] = W(i, NQ + i);
-      g_ki[i] = W(i, 2 * NQ + i);
       g_l1[i] = W(NQ + i, NQ + i);
       g_l2[i] = W(NQ + i, 2 * NQ + i);
     }
@@ -418,10 +415,12 @@ public:
       tau.noalias() = D0 * a;
       tau += cor;
       const double dm = mhat - m0;
+      // K_s = k D(m_0): the mass-dependent part acts on qddot_r (the plain law keeps k D_hat, on a)
+      const VectorXd qdd_r = qdd_d - r.tail<NQ>();
       if (dm != 0.0)
       {
         double bt[6];
-        base_term(tr, c, a, qd_r, bt);
+        base_term(tr, c, modified ? qdd_r : a, qd_r, bt);
         for (int i = 0; i < 6; ++i)
           tau[i] += dm * bt[i];
       }
@@ -522,7 +521,8 @@ public:
           if ((sd.array() != 0.0).any())
           {
             VectorXd hq = call_nle(nom, nd, q, v + sd);
-            rhs = dtau - (hq - call_nle(nom, nd, q, v - sd)) * 0.25;
+            const VectorXd ksd = g_ks.cwiseProduct(sd);
+            rhs = dtau - (hq - call_nle(nom, nd, q, v - sd)) * 0.25 - D0 * ksd;
           }
           const MatrixXd dh = mass_matrix(D0, tr, mhat - m0, c);
           Eigen::LLT<MatrixXd> llt(dh);
@@ -538,7 +538,7 @@ public:
         s_tilde = s - sd;
         if (gain > 0 && base_actuated)
         {
-          const VectorXd x = moving ? VectorXd(a + d) : a;
+          const VectorXd x = moving ? VectorXd(qdd_r + d) : qdd_r;
           const VectorXd yv = qd_r + sd;
           double y[6];
           base_term(tr, c, x, yv, y);
@@ -549,7 +549,7 @@ public:
         }
         if (moving)
         {
-          const VectorXd cc = d - (g_kv.cwiseProduct(xd_ed) + g_kp.cwiseProduct(xd_ee) + g_ki.cwiseProduct(xd_ei));
+          const VectorXd cc = d - (g_l1.cwiseProduct(xd_ed) + g_l2.cwiseProduct(xd_ee));
           VectorXd n0 = xd_ed + cc * dt;
           VectorXd n1 = xd_ee + xd_ed * dt + cc * (0.5 * dt * dt);
           if (res)
@@ -579,7 +579,6 @@ public:
       }
       else if (gain > 0 && !(anti_windup && sat_base))
       {
-        const VectorXd qdd_r = qdd_d - r.tail<NQ>();
         double y[6];
         base_term(tr, c, qdd_r, qd_r, y);
         const double ys = y[0] * s[0] + y[1] * s[1] + y[2] * s[2] + y[3] * s[3] + y[4] * s[4] + y[5] * s[5];
