@@ -84,13 +84,14 @@ error state ``x = [e_dot, e, int e]`` per coordinate.
 
    Lyapunov argument: ``V = 1/2 s~^T D s~ + (m_hat - m_b)^2 / (2 Gamma)`` gives, with ``D_dot - 2 C``
    skew, ``V_dot = -k s~^T D_0 s~ + s~^T w`` (one ``k`` for all coordinates, as the defaults give; ``D_0``
-   is positive definite), and the projection only lowers ``V``. The gain on ``D_0`` rather than ``D_hat``
-   keeps ``-k s`` out of the regressor: with it there, a constant disturbance's steady ``s`` made
-   ``Y'^T s~ ~ -k |s|^2`` one-signed, and the estimate climbed 20 % in a 25 s reach. So ``s~`` and the mass error stay bounded whatever the thrusters could
-   not deliver, ``s~ -> 0`` for ``w = 0``, and with an exact model ``s~`` starts and stays at zero: the
-   estimate does not move under saturation at all. The deficit filter is stable by itself (it is the
-   nominal closed loop), so ``s_delta`` fades once the commands are feasible again; below 1e-12 it is
-   dropped. Adaptation is frozen only with an empty tank (the base cannot act).
+   is positive definite), and the projection only lowers ``V``. So ``s~`` and the mass error stay bounded
+   whatever the thrusters could not deliver, ``s~ -> 0`` for ``w = 0``, and with an exact model ``s~``
+   starts and stays at zero: the estimate does not move under saturation at all. The gain on ``D_0``
+   rather than ``D_hat`` keeps ``-k s`` out of the regressor: with it there, a constant disturbance's
+   steady ``s`` made ``Y'^T s~ ~ -k |s|^2`` one-signed, and the estimate climbed 20 % in a 25 s reach.
+   The deficit filter is stable by itself (it is the nominal closed loop), so ``s_delta`` fades once the
+   commands are feasible again; below 1e-12 it is dropped. Adaptation is frozen only with an empty tank
+   (the base cannot act).
    Measured (`tests/test_controller.py`; 60 s of thruster-saturating velocity steps, exact model): the
    plain law falls to the bound 0.5 m_0, this one stays within 0.1 % of the true (burning) mass; with the
    base 10 % heavier it ends within 0.5 % of the true 219.3 kg; on 60 s of smooth sinusoids it reaches
@@ -489,10 +490,10 @@ class HInfController:
     def _computed_torque(
         self, a: np.ndarray, qd_r: np.ndarray, base_actuated: bool, a_mass: np.ndarray
     ) -> np.ndarray:
-        """Unsaturated ``tau = D(m_0) a + C(m_0) qdot_r + (m_hat - m_0) (D_u a_mass + C_u qdot_r)`` with
-        ``a = qddot_r - k s`` (module docstring 2.): ``a_mass = qddot_r`` gives ``K_s = k D(m_0)``, ``a_mass = a``
-        the plain law's ``K_s = k D_hat``; without thrust the base rows are zeroed and the arm's torque takes
-        the free base's reaction."""
+        """Unsaturated ``tau = D(m_0) a + C(m_0) qdot_r + (m_hat - m_0) (D_u a_mass + C_u qdot_r)``,
+        ``a = qddot_r - k s`` (module docstring 2.): ``a_mass = qddot_r`` gives ``K_s = k D(m_0)``,
+        ``a_mass = a`` the plain law's ``K_s = k D_hat``; without thrust the base rows are zeroed and the
+        arm's torque takes the free base's reaction."""
         tau = self._D0 @ a + self._coriolis_product(qd_r)
         dm = self.base_mass_estimate - self.m0
         if dm != 0.0:
