@@ -201,6 +201,7 @@ def test_hyperparameter_files_are_valid():
         algo = name.split("_")[0]
         table = yaml.load(path.read_text(), Loader=yaml.UnsafeLoader)
         assert "default" not in table
+        assert set(table) == set(valid_env_ids()), name  # a block for every registered id
         for env_id in table:
             assert env_id in valid_env_ids(), env_id
             train_mod.check_hyperparams(algo, train_mod.load_hyperparams(algo, env_id, str(path)), name)
@@ -265,3 +266,18 @@ def test_key_values_read_yaml_booleans_and_python_literals():
     }
     with pytest.raises(CLIError, match="key:value"):
         parse_key_values(["novalue"], "--x")
+
+
+def test_curve_callback_without_zoo_siblings_writes_beside_the_working_dir(tmp_path, monkeypatch, capsys):
+    """zoo's --eval-freq -1 --save-freq -1 gives the callback no run folder: it falls back to
+    reach_curves/<env>_<k> in the working directory (it raised at the first curve point before)."""
+    from training.callbacks import ReachCurveCallback
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "reach_curves" / "CFSR-RandomReach-v0_1").mkdir(parents=True)  # an earlier run's
+    cb = ReachCurveCallback(eval_freq=10, n_episodes=1)
+    cb._env_name = "CFSR-RandomReach-v0"
+    cb.locals = {"callback": None}
+    path = cb._resolve_path()
+    assert path == tmp_path / "reach_curves" / "CFSR-RandomReach-v0_2" and path.is_dir()
+    assert "no run folder from zoo" in capsys.readouterr().err

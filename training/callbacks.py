@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -92,6 +93,14 @@ def curve_score(row: dict[str, Any]) -> tuple[float, float, float]:
     return (row["success_5cm"] - row["collision"], row["success_5mm"], -row["final_d_mean_m"])
 
 
+def _fallback_folder(env_name: str) -> Path:
+    """The first ``reach_curves/<env_name>_<k>`` (k = 1, 2, ...) in the working directory not yet there."""
+    k = 1
+    while (Path.cwd() / "reach_curves" / f"{env_name}_{k}").exists():
+        k += 1
+    return Path.cwd() / "reach_curves" / f"{env_name}_{k}"
+
+
 class ReachCurveCallback(BaseCallback):
     """Success-rate learning curve on fixed validation tasks (module docstring).
 
@@ -119,6 +128,7 @@ class ReachCurveCallback(BaseCallback):
         self.log_path = log_path
         self.env_id, self.env_kwargs = env_id, env_kwargs
         self._env = None
+        self._env_name = "env"
         self._next = 0
         self._t0 = 0.0
         self.best: tuple | None = None
@@ -136,9 +146,12 @@ class ReachCurveCallback(BaseCallback):
         for key in ("randomize", "paper_obstacle", "random_obstacles"):  # set by the id itself
             kwargs.pop(key, None)
         self._env = gym.make(env_id, **kwargs)
+        self._env_name = env_id.replace("/", "-")
         self._next = self.num_timesteps  # evaluate the starting policy too (a resumed run continues)
 
     def _resolve_path(self) -> Path:
+        """The run folder: ``log_path``, else zoo's (from its EvalCallback or CheckpointCallback), else a new
+        ``reach_curves/<env>_<k>`` in the working directory."""
         if self.log_path is None:
             # zoo gives its run folder to its EvalCallback and CheckpointCallback, our siblings
             callbacks = getattr(self.locals.get("callback"), "callbacks", [])
@@ -146,12 +159,17 @@ class ReachCurveCallback(BaseCallback):
                 os.path.dirname(c.log_path) for c in callbacks if isinstance(c, EvalCallback) and c.log_path
             ]
             folders += [c.save_path for c in callbacks if isinstance(c, CheckpointCallback)]
-            if not folders:
-                raise ValueError(
-                    "ReachCurveCallback cannot find the run folder: give it log_path, or train with "
-                    "--eval-freq > 0 or --save-freq > 0 (zoo passes its folder to those callbacks)"
+            if folders:
+                self.log_path = folders[0]
+            else:
+                # zoo's --eval-freq -1 and --save-freq -1 leave no sibling that knows the run folder: write
+                # beside the working directory instead of failing after training has started
+                self.log_path = str(_fallback_folder(self._env_name))
+                print(
+                    "ReachCurveCallback: no run folder from zoo (evaluation and checkpoints off); writing "
+                    f"the learning curve to {self.log_path} (give the callback log_path to choose)",
+                    file=sys.stderr,
                 )
-            self.log_path = folders[0]
         path = Path(self.log_path)
         path.mkdir(parents=True, exist_ok=True)
         return path

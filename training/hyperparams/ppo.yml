@@ -36,3 +36,13 @@ CFSR/Reach-v0:
 CFSR/ReachObstacle-v0:
   <<: *reach
   n_timesteps: !!float 2e5
+
+CFSR/ReachClient-v0:
+  <<: *reach
+  n_timesteps: !!float 2e5
+
+# The avoidance family: longer episodes (up to 1500 steps), the cost in info["cost"]; plain PPO does not
+# see it (a constrained learner does)
+CFSR/ReachBlocked-v0:
+  <<: *reach
+  n_timesteps: !!float 1e6

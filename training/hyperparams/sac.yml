@@ -34,3 +34,10 @@ CFSR/Reach-v0:
 CFSR/ReachObstacle-v0:
   <<: *reach
   n_timesteps: !!float 5e4
+
+CFSR/ReachClient-v0:
+  <<: *reach
+  n_timesteps: !!float 5e4
+
+CFSR/ReachBlocked-v0:
+  <<: *reach

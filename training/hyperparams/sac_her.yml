@@ -28,3 +28,15 @@ CFSR/RandomReach-v0: &reach
 
 CFSR/RandomReachObstacle-v0:
   <<: *reach
+
+CFSR/Reach-v0:
+  <<: *reach
+
+CFSR/ReachObstacle-v0:
+  <<: *reach
+
+CFSR/ReachClient-v0:
+  <<: *reach
+
+CFSR/ReachBlocked-v0:
+  <<: *reach
