@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import inspect
 import pickle
 import warnings
@@ -15,7 +16,7 @@ from gymnasium.utils.env_checker import check_env
 import cfsr_gym
 from cfsr_gym.envs import task
 from cfsr_gym.envs.cfsr_env import CFSREnv
-from cfsr_gym.envs.task import RewardWeights
+from cfsr_gym.envs.task import RewardWeights, TaskConfig
 from cfsr_gym.params import RobotParams
 
 IDS = list(cfsr_gym.ENV_IDS)
@@ -126,6 +127,10 @@ def test_documented_defaults_match_code() -> None:
     flat = " ".join(doc.replace('"', "'").split())
     for name, param in sig.parameters.items():
         if name == "self":
+            continue
+        if param.kind is inspect.Parameter.VAR_KEYWORD:  # the task options: every TaskConfig field named
+            for f in dataclasses.fields(TaskConfig):
+                assert f"``{f.name}``" in doc, f.name
             continue
         assert f"{name}={param.default!r}" in flat, name
     w = RewardWeights()
