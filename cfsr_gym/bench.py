@@ -9,6 +9,7 @@ measured here, never asserted in tests.
 from __future__ import annotations
 
 import argparse
+import math
 import platform
 import sys
 import time
@@ -156,17 +157,20 @@ def bench_env(lines: list[str], n_steps: int) -> None:
                 lines.append(f"| {label} | {sps:,.0f} | {sps * env.unwrapped.dt:,.0f} |")
                 if env_id == "CFSR/Reach-v0" and not wrapped:
                     step_us[tracking] = 1e6 / sps
-                if env_id == "CFSR/RandomReachObstacle-v0" and not wrapped and tracking == "DT":
-                    step_us["inner"] = 1e6 / sps
-    # the same env with the keep-out zone checked at agent steps only (the default checks every
-    # controller-rate state): what the safety check costs
-    env = gym.make("CFSR/RandomReachObstacle-v0", inner_clearance=False)
-    sps = n_steps / _run_env(env.unwrapped, n_steps)
-    step_us["agent"] = 1e6 / sps
-    lines.append(
-        f"| `CFSR/RandomReachObstacle-v0` (unwrapped, DT, inner_clearance=False) | {sps:,.0f} | "
-        f"{sps * env.unwrapped.dt:,.0f} |"
-    )
+    # what the controller-rate keep-out check (the default) costs: the same env with it off, the two
+    # alternated three times (best of each), as this host's load drifts within a run
+    pair = {k: gym.make("CFSR/RandomReachObstacle-v0", inner_clearance=k).unwrapped for k in (True, False)}
+    best = {True: math.inf, False: math.inf}
+    for _round in range(3):
+        for k, env in pair.items():
+            best[k] = min(best[k], _run_env(env, n_steps))
+    step_us["inner"], step_us["agent"] = 1e6 * best[True] / n_steps, 1e6 * best[False] / n_steps
+    for k in (True, False):
+        sps = n_steps / best[k]
+        lines.append(
+            f"| `CFSR/RandomReachObstacle-v0` (unwrapped, DT, inner_clearance={k}, best of 3 alternated) "
+            f"| {sps:,.0f} | {sps * pair[k].dt:,.0f} |"
+        )
     lines.append("")
     lines.append(
         f"`CFSR/Reach-v0` unwrapped: a DCT step costs **{step_us['DCT'] / step_us['DT']:.2f}×** a DT step "
