@@ -484,3 +484,40 @@ def test_bounding_sphere_contains_asymmetric_meshes():
     box = BoxObstacle(center=(1.0, 2.0, 3.0), extents=(0.2, 0.4, 0.4))
     assert box.bounding_sphere()[1] == pytest.approx(0.3)
     assert SphereObstacle((0.0, 0.0, 1.0), 0.05).bounding_sphere()[1] == 0.05
+
+
+def test_clearance_between_states_equals_the_batch_minimum():
+    """The motion-bounded controller-rate check returns the same minimum as exact batch distances at every
+    state (a second algorithm), for a sphere, a rotated box and a mesh cone, on a path that comes close."""
+    import gymnasium as gym
+
+    import cfsr_gym  # noqa: F401
+    from cfsr_gym.collision import BoxObstacle, MeshObstacle, SphereObstacle
+    from cfsr_gym.kinematics import BatchKinematics
+
+    cone = trimesh.creation.cone(radius=0.05, height=0.15, sections=32)
+    tf = np.eye(4)
+    tf[:3, 3] = (0.75, -0.2, 0.55)
+    obstacles = [
+        {"type": "sphere", "center": [0.72, 0.12, 0.62], "radius": 0.03},
+        BoxObstacle(center=(0.8, 0.0, 0.85), extents=(0.05, 0.08, 0.04), rotation=np.eye(3), name="box"),
+        MeshObstacle(mesh=cone, transform=tf, name="cone"),
+    ]
+    env = gym.make("CFSR/Reach-v0", obstacles=obstacles).unwrapped
+    assert isinstance(env.obstacles[0], SphereObstacle)
+    kin = BatchKinematics(env.plant)
+    rng = np.random.default_rng(3)
+    q_end = env.sim.q.copy()
+    q_end[6:] += rng.uniform(-0.3, 0.3, 6)
+    for trial in range(6):
+        qs = q_end + np.linspace(1.0, 0.0, 10)[:-1, None] * rng.uniform(-0.05, 0.05, (1, 12)) * (trial + 1)
+        env.plant.forward(q_end)
+        env.scene.update(env.plant.body_placements())
+        end = env.scene.distances().clearance_to_obstacles
+        fk = kin.forward(qs).body_placements
+        T = np.stack([fk[n] for n in env.scene.body_names], axis=1)
+        got = env.scene.obstacle_clearance_between(T, end)
+        want = min(float(env.scene.obstacle_distances_batch(fk).min()), float(end.min()))
+        if want < env.scene.margin:  # exact there (the batch is exact within the scene margin)
+            assert got == pytest.approx(want, abs=1e-9), trial
+        assert got >= want - 1e-9

@@ -629,7 +629,8 @@ class CollisionScene:
         if flat.min() >= stop:
             return best
         order = np.argsort(flat)
-        saved = self._T.copy()
+        lo_all, hi_all = self._body_aabbs(T)  # the nesting test of mesh obstacles reads the AABBs
+        saved = (self._T.copy(), self._lo, self._hi)
         touched: set[int] = set()
         try:
             for idx in order.tolist():
@@ -637,12 +638,13 @@ class CollisionScene:
                     break
                 k, i = divmod(idx, nb)
                 self._T[i] = T[k, i]
+                self._lo, self._hi = lo_all[k], hi_all[k]
                 self._move(i)
                 touched.add(i)
                 for c in cols:
                     best = min(best, self._exact(i, int(c))[0])
         finally:
-            self._T[:] = saved
+            self._T[:], self._lo, self._hi = saved
             for i in touched:
                 self._move(i)
         return best
