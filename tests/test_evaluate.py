@@ -334,3 +334,25 @@ def test_a_diverged_episode_is_logged_not_a_crash(monkeypatch):
     assert np.isnan(log.effort[-1]).all() and np.isfinite(log.effort[0]).all()
     row = ev.episode_metrics(log)
     assert row["diverged"] == 1 and row["success_5cm"] == 0 and math.isfinite(row["peak_force_n"])
+
+
+def test_obstacle_summary_keeps_box_rotation_and_bounding_spheres(tmp_path):
+    """The log holds what the EE-path plot draws: a box's rotation and every obstacle's bounding sphere."""
+    import trimesh
+
+    from cfsr_gym.collision import BoxObstacle, MeshObstacle, SphereObstacle
+    from training.plots import plot_ee_paths
+
+    yaw = np.radians(30)
+    rot = [[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]]
+    box = BoxObstacle(center=(0.8, 0.0, 0.6), extents=(0.1, 0.2, 0.1), rotation=rot, name="b")
+    cone = MeshObstacle(mesh=trimesh.creation.cone(0.05, 0.2), name="c")
+    out = ev._obstacle_summary([SphereObstacle((0.7, 0.1, 0.6), 0.03, "s"), box, cone])
+    assert out[0]["radius"] == 0.03 and out[0]["bounding_radius"] == 0.03
+    np.testing.assert_allclose(out[1]["rotation"], rot)
+    assert out[1]["bounding_radius"] == pytest.approx(0.5 * np.sqrt(0.01 + 0.04 + 0.01))
+    assert "center" not in out[2] and out[2]["bounding_radius"] > 0.1
+    log = ev.EpisodeLog(agent="a", env_id="E", tracking="DT", seed=0, goal=[0.5, 0.0, 0.5], obstacles=out)
+    log.ee = [[1.0, 0.0, 0.6], [0.5, 0.0, 0.5]]
+    plot_ee_paths([log], tmp_path / "p.png", "t")
+    assert (tmp_path / "p.png").stat().st_size > 1000

@@ -175,9 +175,12 @@ def _obstacle_summary(obstacles: list) -> list[dict]:
     out = []
     for o in obstacles:
         entry: dict[str, Any] = {"type": type(o).__name__, "name": getattr(o, "name", "")}
-        for key in ("center", "radius", "extents"):
-            if hasattr(o, key):
+        for key in ("center", "radius", "extents", "rotation"):
+            if getattr(o, key, None) is not None:
                 entry[key] = jsonable(np.asarray(getattr(o, key), dtype=float), math.nan)
+        if hasattr(o, "bounding_sphere"):
+            c, r = o.bounding_sphere()
+            entry["bounding_center"], entry["bounding_radius"] = jsonable(np.asarray(c, float), math.nan), r
         out.append(entry)
     return out
 

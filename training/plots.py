@@ -114,17 +114,37 @@ def plot_ee_paths(logs: list, path: Path, title: str) -> None:
     goal = np.asarray(logs[0].goal)
     ax.scatter(*goal, marker="*", s=120, color="k", label="grasp point")
     u, w = np.meshgrid(np.linspace(0, 2 * np.pi, 16), np.linspace(0, np.pi, 9))
+
+    def sphere(c, r, **kw):
+        ax.plot_wireframe(
+            c[0] + r * np.cos(u) * np.sin(w),
+            c[1] + r * np.sin(u) * np.sin(w),
+            c[2] + r * np.cos(w),
+            lw=0.5,
+            **kw,
+        )
+
     for o in logs[0].obstacles:
+        name = o.get("name", "obstacle")
         if "center" in o and "radius" in o:  # spheres at their true size
-            c, r = np.asarray(o["center"]), float(o["radius"])
-            ax.plot_wireframe(
-                c[0] + r * np.cos(u) * np.sin(w),
-                c[1] + r * np.sin(u) * np.sin(w),
-                c[2] + r * np.cos(w),
-                color="r",
-                lw=0.5,
-                alpha=0.6,
-                label=o.get("name", "obstacle"),
+            sphere(np.asarray(o["center"]), float(o["radius"]), color="r", alpha=0.6, label=name)
+        elif "center" in o and "extents" in o:  # boxes: their 12 edges
+            c, half = np.asarray(o["center"]), 0.5 * np.asarray(o["extents"])
+            rot = np.asarray(o.get("rotation", np.eye(3)))
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+            pts = c + corners @ rot.T
+            for a in range(8):
+                for b in range(a + 1, 8):
+                    if np.count_nonzero(corners[a] != corners[b]) == 1:
+                        ax.plot(*pts[[a, b]].T, color="r", lw=0.8, alpha=0.8, label=name if a == 0 else None)
+                        name = None
+        elif "bounding_center" in o:  # meshes: their bounding sphere
+            sphere(
+                np.asarray(o["bounding_center"]),
+                float(o["bounding_radius"]),
+                color="0.5",
+                alpha=0.4,
+                label=name,
             )
     ax.set_aspect("equal", adjustable="datalim")
     ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title=title)
