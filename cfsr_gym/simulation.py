@@ -343,18 +343,8 @@ class ClosedLoop:
         q_d, qd_d = self._end_reference(q, v)
         plant = self.plant
         acc = plant.forward_dynamics(q, v, tau)
-        return self._result(
-            q_d,
-            qd_d,
-            fuel0,
-            effort,
-            effort_max,
-            saturated,
-            plant.coupling_wrench(q, v, acc[ARM]),
-            plant.coupling_velocity(q, v[ARM]),
-            rec,
-            inner_q,
-        )
+        cw, cv = plant.coupling_wrench(q, v, acc[ARM]), plant.coupling_velocity(q, v[ARM])
+        return self._result(q_d, qd_d, fuel0, effort, effort_max, saturated, cw, cv, log=rec, inner_q=inner_q)
 
     def _inner_step(
         self, q: np.ndarray, v: np.ndarray, k: int, rec: dict | None
