@@ -366,6 +366,7 @@ class NSGA2Planner:
         self.history: list[StepDiagnostics] = []
         self.last_info: StepDiagnostics | None = None
         self._state: PlannerState | None = None
+        self._last_ctx: StepContext | None = None
         self._episode = -1
         self.view = None
 
@@ -606,6 +607,7 @@ class NSGA2Planner:
         """
         t0 = time.perf_counter()
         ctx = self.context(np.asarray(q, float), np.asarray(goal, float), state)
+        self._last_ctx = ctx
         problem = StepProblem(self.evaluator, ctx)
         ss = np.random.SeedSequence((self.seed, state.episode, state.step))
         pymoo_seed, pop_seed = (int(s) for s in ss.generate_state(2))
@@ -683,6 +685,24 @@ class NSGA2Planner:
         self.last_info = diag
         self.history.append(diag)
         return action, diag
+
+    def follow(self, action: np.ndarray, state: PlannerState | None = None) -> None:
+        """Make ``action`` (normalised, nq) the command the planner sent at its last :meth:`plan`.
+
+        DAgger's labelling rule (:mod:`training.distill`): the planner plans at every state the learner
+        visits, its action is the label, and the command the env actually received becomes the planner's
+        "previous command", so that its smoothing, its rate box and its safety-segment entry speed follow the
+        trajectory flown, not the one it would have flown. Following its own action changes nothing.
+        """
+        state = state if state is not None else self._state
+        if state is None or getattr(self, "_last_ctx", None) is None:
+            raise RuntimeError("follow() needs a plan() first (call predict on the episode's observation)")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (self.nq,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be {self.nq} finite numbers, got shape {a.shape}")
+        x = np.clip(a, -1.0, 1.0).astype(np.float32).astype(np.float64) * self.vmax
+        state.qdot_cmd = x
+        state.base_total = self.evaluator.base_total(self._last_ctx, x[None])[0]
 
     # ------------------------------------------------------------------------------ SB3 policy API
     def predict(

@@ -1,0 +1,165 @@
+"""Tests of the planner distillation (training/distill.py): the DAgger labelling rule, cloning, the CLI."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cfsr_gym  # noqa: F401
+from cfsr_gym.episode import FunctionPolicy, Recorder, run_episode
+from planners.nsga2 import NSGA2Planner
+from training import distill as ds
+from training.agents import load_model
+
+ENV = "CFSR/RandomReachObstacle-v0"
+SEED = 5101
+STEPS = 12
+
+
+class _Actions(Recorder):
+    def __init__(self) -> None:
+        self.actions: list[np.ndarray] = []
+        self.obs: list[np.ndarray] = []
+
+    def on_reset(self, env, obs, info) -> None:
+        self.obs.append(np.asarray(obs, np.float32))
+
+    def on_step(self, env, step) -> None:
+        self.actions.append(np.asarray(step.action, np.float32))
+        self.obs.append(np.asarray(step.obs, np.float32))
+
+
+@pytest.fixture(scope="module")
+def planner_run():
+    """The planner's own first steps on one obstacle task: the actions it sent and the observations."""
+    env = gym.make(ENV)
+    rec = _Actions()
+    run_episode(env, NSGA2Planner(env, seed=SEED), SEED, max_steps=STEPS, recorders=[rec])
+    env.close()
+    return np.array(rec.actions), np.array(rec.obs)
+
+
+def _replay(actions: np.ndarray) -> FunctionPolicy:
+    it = iter(actions)
+    return FunctionPolicy(lambda obs: next(it))
+
+
+def test_labels_on_the_planners_own_trajectory_are_its_actions(planner_run):
+    """The labelling rule: a pilot that flies the planner's recorded actions (learner, β = 0) gets, from a
+    fresh planner running alongside, labels equal to those actions, bit for bit."""
+    actions, obs = planner_run
+    env = gym.make(ENV)
+    pilot = ds.DAggerPilot(NSGA2Planner(env, seed=SEED), _replay(actions), beta=0.0)
+    run_episode(env, pilot, SEED, max_steps=STEPS)
+    env.close()
+    assert not any(pilot.from_expert)
+    np.testing.assert_array_equal(np.array(pilot.obs), obs[:-1])
+    np.testing.assert_array_equal(np.array(pilot.labels), actions)
+
+
+def test_the_expert_follows_the_command_flown(planner_run):
+    """When the learner sends something else, the planner's previous command is what the env received, so
+    its next label lies in the rate box around *that* command, not around its own."""
+    actions, _ = planner_run
+    env = gym.make(ENV)
+    expert = NSGA2Planner(env, seed=SEED)
+    flown = np.full_like(actions, 0.5)
+    pilot = ds.DAggerPilot(expert, _replay(flown), beta=0.0)
+    run_episode(env, pilot, SEED, max_steps=3)
+    env.close()
+    np.testing.assert_allclose(expert._state.qdot_cmd, 0.5 * expert.vmax)
+    labels = np.array(pilot.labels)
+    np.testing.assert_array_equal(labels[0], actions[0])  # same first state, same label
+    # Far from the goal the search box is the rate box ±eps1 round the previous command: round the command
+    # flown (0.5 of the limits), far from the planner's own second action (a slow start).
+    assert np.all(np.abs((labels[1] - 0.5) * expert.vmax) <= expert.scenario.eps1 * (1 + 1e-5))
+    assert np.all(np.abs(actions[1]) < 0.1)
+    with pytest.raises(ValueError, match="12 finite numbers"):
+        expert.follow(np.full(12, np.nan))
+
+
+def test_beta_schedule_and_mixing():
+    assert ds.beta_schedule(0, 0.3) == 1.0
+    assert ds.beta_schedule(2, 0.5) == 0.25
+    assert ds.beta_schedule(1, 0.0) == 0.0
+    with pytest.raises(ValueError, match="beta"):
+        ds.DAggerPilot(None, None, beta=1.5)
+
+
+def test_cloning_fits_and_loads_as_an_sb3_bundle(tmp_path):
+    """Cloning a known smooth map: the saved model.zip + vecnormalize.pkl load through the evaluation's
+    loader and predict the labels on held-out observations."""
+    env = gym.make(ENV)
+    rng = np.random.default_rng(0)
+    d, na = env.observation_space.shape[0], env.action_space.shape[0]
+    scale = rng.uniform(0.01, 5.0, d)  # observation dims of very different scales, as in the env
+    offset = rng.normal(0.0, 3.0, d)
+    obs = (rng.normal(size=(3000, d)) * scale + offset).astype(np.float32)
+    w = rng.normal(size=(d, na)) / np.sqrt(d)
+    labels = np.tanh(((obs - offset) / scale) @ w).astype(np.float32)
+    mean, var = ds.obs_statistics(obs[:2500])
+    model = ds.make_student(env, seed=0)
+    loss = ds.fit_bc(model, ds.normalize(obs[:2500], mean, var), labels[:2500], epochs=25, seed=0)
+    assert loss < 0.03  # labels: variance ~0.4
+    path = ds.save_student(model, env, mean, var, tmp_path / "m", {"labels": 2500})
+    agent = load_model(path)
+    pred = np.array([agent.predict(o, deterministic=True)[0] for o in obs[2500:]])
+    rmse = np.sqrt(np.mean((pred - labels[2500:]) ** 2))
+    assert rmse < 0.2, rmse  # untrained: ~0.6
+    env.close()
+
+
+def test_obs_statistics_floor_constant_dims():
+    obs = np.zeros((10, 3))
+    obs[:, 0] = np.arange(10)
+    mean, var = ds.obs_statistics(obs)
+    assert var[1] == var[2] == ds.MIN_OBS_STD**2 and var[0] == pytest.approx(8.25)
+
+
+def test_dataset_round_trip_and_bad_file(tmp_path):
+    data = ds.Dataset.empty(4, 2)
+    data.add({"obs": np.ones((3, 4), np.float32), "label": np.zeros((3, 2), np.float32), "seed": 7,
+              "round": 1, "from_expert": np.array([True, False, True])})  # fmt: skip
+    data.save(tmp_path / "d.npz")
+    back = ds.Dataset.load(tmp_path / "d.npz")
+    assert len(back) == 3 and back.seeds() == [7] and list(back.step) == [0, 1, 2]
+    (tmp_path / "bad.npz").write_text("not a dataset")
+    with pytest.raises(ds.CLIError, match="not a cfsr-distill dataset"):
+        ds.Dataset.load(tmp_path / "bad.npz")
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "training.distill", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+
+
+def test_cli_end_to_end_and_resume(tmp_path):
+    """Two rounds on one tiny task budget: files, curve, a loadable best model; rerunning resumes (no new
+    labels)."""
+    out = tmp_path / "run"
+    args = ["--env", ENV, "-n", "40", "--iterations", "1", "--n-val", "1", "--max-steps", "20",
+            "--epochs", "2", "--workers", "1", "--no-planner-reference", "-o", str(out)]  # fmt: skip
+    res = _cli(*args)
+    assert res.returncode == 0, res.stderr[-3000:]
+    data = ds.Dataset.load(out / "dataset.npz")
+    assert len(data) >= 40 and set(data.round) == {0, 1}
+    assert all(s >= ds.DISTILL_SEED_BASE for s in data.seeds())
+    assert data.from_expert[data.round == 0].all() and not data.from_expert[data.round == 1].all()
+    curve = ds._read_curve(out / "curve.csv")
+    assert [r["round"] for r in curve] == ["0", "1"]
+    assert (out / "best" / "model.zip").is_file() and (out / "curve.png").is_file()
+    load_model(out / "best" / "model.zip")
+    res = _cli(*args)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert len(ds.Dataset.load(out / "dataset.npz")) == len(data)
+
+
+def test_cli_bad_arguments_say_what_is_wrong(tmp_path):
+    res = _cli("--env", "CFSR/Nope-v0", "-o", str(tmp_path))
+    assert res.returncode == 2 and "unknown env id" in res.stderr
+    res = _cli("--env", ENV, "--beta", "2", "-o", str(tmp_path))
+    assert res.returncode == 2 and "--beta must lie in [0, 1]" in res.stderr

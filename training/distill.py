@@ -1,0 +1,614 @@
+"""``cfsr-distill``: the NSGA-II planner distilled into a fast SB3 policy (behaviour cloning + DAgger).
+
+Usage::
+
+    cfsr-distill --env CFSR/RandomReachObstacle-v0 -n 60000 --iterations 3 --workers 2 -o distill/obstacle
+    cfsr-distill --env CFSR/ReachBlocked-v0 -n 60000 --iterations 3 --backend ray -o distill/blocked
+
+The loop (Ross, Gordon & Bagnell, *A reduction of imitation learning ... to no-regret online learning*,
+AISTATS 2011), written here because the ``imitation`` package pins SB3 ~2.2 / gymnasium ~0.29:
+
+* **Round 0 (behaviour cloning).** The planner flies episodes on training tasks; every state it visits is
+  stored with the action it sent.
+* **Round r ≥ 1 (DAgger).** The policy of round r − 1 flies; at each step it is overridden by the planner with
+  probability ``β_r = beta ** r`` (the mixing schedule, per step; ``beta = 0`` is pure DAgger after round 0).
+  Every visited state is stored with the planner's label.
+* **Labelling rule.** The planner runs *alongside* the pilot on the same trajectory: it plans at every
+  visited state (its warm start is its own Pareto set of the previous visited state), its action is the
+  label, and the command the env actually received becomes the planner's "previous command"
+  (:meth:`planners.nsga2.NSGA2Planner.follow`), so that its smoothing, its per-step rate box and its
+  safety-segment entry speed follow the trajectory flown. On the planner's own trajectory the labels are
+  exactly the actions it sent (tests/test_distill.py).
+* **Cloning.** After each round the student, SB3's PPO ``MlpPolicy`` (the architecture of
+  ``training/hyperparams/ppo.yml``), is fitted to the whole aggregated dataset by mean-squared error of its
+  deterministic action (the Gaussian mean) against the label, warm-started from the previous round. Its
+  observations are normalised by the dataset's mean and variance, saved as a ``vecnormalize.pkl`` that
+  SB3's ``VecNormalize`` loads, so the result is a plain SB3 model: ``cfsr-evaluate --agents
+  out/best/model.zip`` and a bundle ``training/baselines/distilled-<Task>/`` run it like any other.
+* **Choice.** Every round's policy is evaluated on the validation seeds (20 000 + k, never in the dataset);
+  ``best/`` is the round with the highest safe success, then fewest collisions, then least fuel.
+
+Training tasks are seeds :data:`DISTILL_SEED_BASE` + k (k = 0, 1, ...), a part of the development range set
+aside for training data: disjoint from the validation (20 000-20 039), test (1000-1019) and acceptance
+seeds. Each episode takes the next unused seed; ``dataset.npz`` keeps the seed of every sample.
+
+Outputs in ``-o``: ``dataset.npz`` (obs, label, seed, round, step, from_expert; checkpointed after every
+batch of episodes, so a stopped run resumes with the same command), ``round_<r>/`` (model.zip,
+vecnormalize.pkl, args.yml), ``curve.csv`` (per round: labels, episodes, validation safe success, success,
+collisions, breaches, cost, fuel, compute, wall time; plus the planner's own row on the same seeds),
+``curve.png``, ``best/`` and ``distill.yml`` (the command, seeds and settings as run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import pickle
+import shutil
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from training.cli import CLIError, check_env_id, parse_key_values
+
+#: First training seed (a development sub-range, see the module docstring).
+DISTILL_SEED_BASE = 100_000
+#: Validation seeds of the curve (the evaluation's validation range).
+VALIDATION_SEED_BASE = 20_000
+#: Smallest observation standard deviation used to normalise (a dimension constant over the dataset, e.g.
+#: an empty obstacle slot, must not turn a 1e-6 change into a ±10 input).
+MIN_OBS_STD = 1e-3
+CURVE_FIELDS = (
+    "round",
+    "agent",
+    "beta",
+    "labels",
+    "episodes",
+    "n_val",
+    "safe_success",
+    "success",
+    "collision",
+    "keepout_breach",
+    "cost_mean",
+    "fuel_kg_mean",
+    "final_d_median_m",
+    "compute_ms_mean",
+    "bc_loss",
+    "wall_s",
+)
+
+
+# --------------------------------------------------------------------------------------------------
+# The pilot: learner and expert on one trajectory
+# --------------------------------------------------------------------------------------------------
+class DAggerPilot:
+    """SB3-style ``predict`` that flies the learner (or, with probability ``beta`` per step, the planner) and
+    records every visited observation with the planner's label (the labelling rule, module docstring).
+
+    Args:
+        expert: a :class:`planners.nsga2.NSGA2Planner` on the same env.
+        learner: anything with SB3's ``predict`` (None: the expert flies, round 0).
+        beta: probability per step that the expert's action is sent.
+        rng: the draw of the mixing (seeded per episode by the caller).
+    """
+
+    def __init__(self, expert: Any, learner: Any = None, beta: float = 1.0, rng=None) -> None:
+        if not 0.0 <= beta <= 1.0:
+            raise ValueError(f"beta must lie in [0, 1], got {beta}")
+        self.expert, self.learner, self.beta = expert, learner, float(beta)
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.obs: list[np.ndarray] = []
+        self.labels: list[np.ndarray] = []
+        self.from_expert: list[bool] = []
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        label, _ = self.expert.predict(observation, None, episode_start)
+        label = np.asarray(label, dtype=np.float32).reshape(-1)
+        self.obs.append(np.asarray(observation, dtype=np.float32).reshape(-1).copy())
+        self.labels.append(label.copy())
+        if self.learner is None or self.rng.random() < self.beta:
+            self.from_expert.append(True)
+            return label, None
+        action = np.asarray(self.learner.predict(observation, deterministic=True)[0], np.float32).reshape(-1)
+        self.expert.follow(action)
+        self.from_expert.append(False)
+        return action, None
+
+
+@dataclass(frozen=True)
+class LabelJob:
+    """One labelled episode (picklable: it runs in a worker process or a Ray task)."""
+
+    env_id: str
+    seed: int
+    round: int
+    beta: float = 1.0
+    learner: str | None = None
+    tracking: str = "DT"
+    env_kwargs: tuple = ()
+    planner_kwargs: tuple = ()
+    max_steps: int | None = None
+
+
+def label_episode(job: LabelJob) -> dict[str, Any]:
+    """Fly one episode of ``job`` (its own env, planner and learner): its samples and how it ended."""
+    import gymnasium as gym
+
+    import cfsr_gym  # noqa: F401
+    from planners.nsga2 import NSGA2Planner
+    from training.agents import load_model
+    from training.evaluate import episode_metrics, run_episode
+
+    env = gym.make(job.env_id, tracking=job.tracking, **dict(job.env_kwargs))
+    try:
+        expert = NSGA2Planner(env, seed=job.seed, **dict(job.planner_kwargs))
+        learner = load_model(job.learner) if job.learner else None
+        rng = np.random.default_rng((job.seed, job.round))
+        pilot = DAggerPilot(expert, learner, job.beta if learner is not None else 1.0, rng)
+        log = run_episode(env, pilot, job.seed, agent_name=f"dagger-{job.round}", max_steps=job.max_steps)
+    finally:
+        env.close()
+    m = episode_metrics(log)
+    return {
+        "obs": np.asarray(pilot.obs, dtype=np.float32),
+        "label": np.asarray(pilot.labels, dtype=np.float32),
+        "from_expert": np.asarray(pilot.from_expert, dtype=bool),
+        "seed": job.seed,
+        "round": job.round,
+        "safe_success": bool(m["safe_success"]),
+        "collision": bool(m["collision"]),
+    }
+
+
+# --------------------------------------------------------------------------------------------------
+# The dataset
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class Dataset:
+    """Aggregated samples: observations (N, D) raw, labels (N, nq) normalised actions, and per sample the
+    training seed, DAgger round, step in its episode and whether the expert's action was sent."""
+
+    obs: np.ndarray
+    label: np.ndarray
+    seed: np.ndarray
+    round: np.ndarray
+    step: np.ndarray
+    from_expert: np.ndarray
+
+    @classmethod
+    def empty(cls, obs_dim: int, act_dim: int) -> Dataset:
+        return cls(
+            np.zeros((0, obs_dim), np.float32),
+            np.zeros((0, act_dim), np.float32),
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int64),
+            np.zeros(0, np.int64),
+            np.zeros(0, bool),
+        )
+
+    def __len__(self) -> int:
+        return int(self.obs.shape[0])
+
+    def add(self, sample: dict[str, Any]) -> None:
+        n = len(sample["obs"])
+        self.obs = np.concatenate([self.obs, sample["obs"]])
+        self.label = np.concatenate([self.label, sample["label"]])
+        self.seed = np.concatenate([self.seed, np.full(n, sample["seed"], np.int64)])
+        self.round = np.concatenate([self.round, np.full(n, sample["round"], np.int64)])
+        self.step = np.concatenate([self.step, np.arange(n, dtype=np.int64)])
+        self.from_expert = np.concatenate([self.from_expert, sample["from_expert"]])
+
+    def save(self, path: Path) -> None:
+        tmp = path.with_name(path.stem + ".tmp.npz")
+        np.savez_compressed(tmp, **asdict(self))
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path) -> Dataset:
+        try:
+            with np.load(path) as z:
+                data = cls(**{k: z[k] for k in ("obs", "label", "seed", "round", "step", "from_expert")})
+        except (OSError, KeyError, ValueError) as exc:
+            raise CLIError(
+                f"{path}: not a cfsr-distill dataset ({exc}); remove it or pick another -o"
+            ) from None
+        if data.obs.shape[0] != data.label.shape[0] or not np.all(np.isfinite(data.obs)):
+            raise CLIError(f"{path}: obs and labels disagree or hold non-finite values; remove it")
+        return data
+
+    def seeds(self) -> list[int]:
+        return sorted({int(s) for s in self.seed})
+
+
+# --------------------------------------------------------------------------------------------------
+# Behaviour cloning
+# --------------------------------------------------------------------------------------------------
+def obs_statistics(obs: np.ndarray, min_std: float = MIN_OBS_STD) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, var) of the dataset's observations, the variance floored at ``min_std**2``."""
+    obs = np.asarray(obs, dtype=np.float64)
+    return obs.mean(axis=0), np.maximum(obs.var(axis=0), min_std**2)
+
+
+def make_student(env: Any, seed: int = 0, hyperparams: dict | None = None) -> Any:
+    """A fresh SB3 PPO model on ``env`` with the policy of ``training/hyperparams/ppo.yml`` (its
+    ``policy_kwargs``), so that a distilled policy can also be fine-tuned by PPO."""
+    from stable_baselines3 import PPO
+
+    hp = dict(hyperparams or {})
+    kwargs = hp.get("policy_kwargs", "dict(log_std_init=-2.0, net_arch=dict(pi=[256, 256], vf=[256, 256]))")
+    if isinstance(kwargs, str):
+        kwargs = eval(kwargs, {"dict": dict})  # zoo's own convention for policy_kwargs strings
+    return PPO("MlpPolicy", env, seed=seed, policy_kwargs=kwargs, device="cpu", verbose=0)
+
+
+def student_actions(model: Any, obs_norm: Any) -> Any:
+    """The policy's deterministic action before clipping (the Gaussian mean) for normalised obs (torch)."""
+    return model.policy.get_distribution(obs_norm).distribution.mean
+
+
+def normalize(obs: np.ndarray, mean: np.ndarray, var: np.ndarray, clip: float = 10.0) -> np.ndarray:
+    """VecNormalize's observation transform (epsilon 1e-8)."""
+    return np.clip((obs - mean) / np.sqrt(var + 1e-8), -clip, clip).astype(np.float32)
+
+
+def fit_bc(
+    model: Any,
+    obs_norm: np.ndarray,
+    labels: np.ndarray,
+    epochs: int = 30,
+    batch_size: int = 256,
+    lr: float = 1e-3,
+    seed: int = 0,
+) -> float:
+    """Fit the policy's mean action to ``labels`` (MSE, Adam, learning rate decayed linearly to lr/10 over
+    the epochs); returns the last epoch's mean loss."""
+    import torch
+
+    if len(obs_norm) != len(labels) or len(labels) == 0:
+        raise ValueError(f"need as many observations as labels (> 0), got {len(obs_norm)}, {len(labels)}")
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    policy = model.policy
+    params = [
+        p for n, p in policy.named_parameters() if not n.startswith(("value_net", "mlp_extractor.value"))
+    ]
+    opt = torch.optim.Adam(params, lr=lr)
+    x_all = torch.as_tensor(obs_norm, dtype=torch.float32)
+    y_all = torch.as_tensor(labels, dtype=torch.float32)
+    n = len(labels)
+    policy.set_training_mode(True)
+    loss_epoch = math.nan
+    for epoch in range(epochs):
+        for g in opt.param_groups:
+            g["lr"] = lr * (1.0 - 0.9 * epoch / max(epochs - 1, 1))
+        perm = rng.permutation(n)
+        total = 0.0
+        for i in range(0, n, batch_size):
+            idx = torch.as_tensor(perm[i : i + batch_size])
+            loss = torch.mean((student_actions(model, x_all[idx]) - y_all[idx]) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        loss_epoch = total / n
+    policy.set_training_mode(False)
+    return loss_epoch
+
+
+def save_student(model: Any, env: Any, mean: np.ndarray, var: np.ndarray, folder: Path, record: dict) -> Path:
+    """``folder/model.zip`` + ``vecnormalize.pkl`` (SB3's VecNormalize, observation statistics only) +
+    ``args.yml`` (algo ppo and the record), loadable by :func:`training.agents.load_model`."""
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    folder.mkdir(parents=True, exist_ok=True)
+    model.save(folder / "model.zip")
+    vn = VecNormalize(DummyVecEnv([lambda: env]), norm_obs=True, norm_reward=False, clip_obs=10.0)
+    vn.obs_rms = RunningMeanStd(shape=mean.shape)
+    vn.obs_rms.mean, vn.obs_rms.var, vn.obs_rms.count = mean.copy(), var.copy(), float(record["labels"])
+    with open(folder / "vecnormalize.pkl", "wb") as fh:
+        pickle.dump(vn, fh)
+    (folder / "args.yml").write_text(yaml.safe_dump({"algo": "ppo", **record}, sort_keys=False))
+    return folder / "model.zip"
+
+
+# --------------------------------------------------------------------------------------------------
+# The loop
+# --------------------------------------------------------------------------------------------------
+def beta_schedule(round_: int, beta: float) -> float:
+    """β_r: 1 in round 0 (the expert flies), ``beta ** r`` after."""
+    return 1.0 if round_ == 0 else float(beta) ** round_
+
+
+@dataclass
+class DistillConfig:
+    env_id: str
+    n_labels: int
+    iterations: int
+    out: Path
+    seed: int = 0
+    beta: float = 0.5
+    epochs: int = 30
+    batch_size: int = 256
+    lr: float = 1e-3
+    n_val: int = 10
+    tracking: str = "DT"
+    env_kwargs: dict = field(default_factory=dict)
+    planner_kwargs: dict = field(default_factory=dict)
+    backend: str = "local"
+    workers: int | None = 2
+    max_steps: int | None = None
+    planner_reference: bool = True
+    command: str = ""
+
+
+def _evaluate(cfg: DistillConfig, agent: str) -> dict[str, Any]:
+    """Validation metrics of ``agent`` (a model path or ``planner``) on the curve's seeds."""
+    from training.evaluate import Job, episode_metrics, run_jobs
+
+    seeds = [VALIDATION_SEED_BASE + k for k in range(cfg.n_val)]
+    jobs = [
+        Job(agent, cfg.env_id, cfg.tracking, s, tuple(sorted(cfg.env_kwargs.items())),
+            tuple(sorted(cfg.planner_kwargs.items())), cfg.max_steps)
+        for s in seeds
+    ]  # fmt: skip
+    logs, failures = run_jobs(jobs, workers=cfg.workers, progress=False, backend=cfg.backend)
+    if failures:
+        raise RuntimeError(f"validation of {agent} failed: {failures[0].error}")
+    rows = [episode_metrics(log) for log in logs]
+
+    def mean(key: str) -> float:
+        vals = [float(r[key]) for r in rows if r[key] == r[key]]
+        return float(np.mean(vals)) if vals else math.nan
+
+    return {
+        "n_val": len(rows),
+        "safe_success": mean("safe_success"),
+        "success": mean("success_5mm"),
+        "collision": mean("collision"),
+        "keepout_breach": mean("keepout_breach"),
+        "cost_mean": mean("cost"),
+        "fuel_kg_mean": mean("fuel_kg"),
+        "final_d_median_m": float(np.median([r["final_d_m"] for r in rows])),
+        "compute_ms_mean": mean("compute_ms_mean"),
+    }
+
+
+def _read_curve(path: Path) -> list[dict[str, Any]]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _write_curve(path: Path, rows: list[dict[str, Any]]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in CURVE_FIELDS})
+
+
+def _score(row: dict[str, Any]) -> tuple[float, float, float]:
+    return (float(row["safe_success"]), -float(row["collision"]), -float(row["fuel_kg_mean"]))
+
+
+def plot_curve(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
+    """Validation safe success (and success, collisions) against planner labels, one point per round."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    own = [r for r in rows if r["agent"] == "distilled"]
+    ref = [r for r in rows if r["agent"] == "planner"]
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    x = [int(r["labels"]) for r in own]
+    for key, style in (("safe_success", "o-"), ("success", "s--"), ("collision", "x:")):
+        ax.plot(x, [float(r[key]) for r in own], style, label=key.replace("_", " "))
+    for r in own:
+        ax.annotate(f"r{r['round']}", (int(r["labels"]), float(r["safe_success"])), fontsize=8,
+                    textcoords="offset points", xytext=(3, 4))  # fmt: skip
+    if ref:
+        ax.axhline(float(ref[0]["safe_success"]), color="k", lw=0.8, label="planner safe success")
+    ax.set_xlabel("planner labels")
+    ax.set_ylabel(f"validation rate (n = {own[0]['n_val'] if own else '?'})")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    ax2.plot(x, [float(r["fuel_kg_mean"]) for r in own], "o-", label="distilled")
+    if ref:
+        ax2.axhline(float(ref[0]["fuel_kg_mean"]), color="k", lw=0.8, label="planner")
+    ax2.set_xlabel("planner labels")
+    ax2.set_ylabel("fuel per episode (kg)")
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
+    """Run (or resume) the BC + DAgger loop of the module docstring; returns the best round's curve row."""
+    import gymnasium as gym
+
+    import cfsr_gym  # noqa: F401
+    from training.evaluate import _init_worker, run_tasks
+
+    out = cfg.out
+    out.mkdir(parents=True, exist_ok=True)
+    env = gym.make(cfg.env_id, tracking=cfg.tracking, **cfg.env_kwargs)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    ds_path = out / "dataset.npz"
+    data = Dataset.load(ds_path) if ds_path.is_file() else Dataset.empty(obs_dim, act_dim)
+    if data.obs.shape[1] != obs_dim or data.label.shape[1] != act_dim:
+        raise CLIError(f"{ds_path} holds {data.obs.shape[1]}-float observations; {cfg.env_id} has {obs_dim}")
+    curve_path = out / "curve.csv"
+    curve = _read_curve(curve_path)
+    t_start = time.time() - (float(curve[-1]["wall_s"]) if curve else 0.0)
+    if cfg.planner_reference and not any(r["agent"] == "planner" for r in curve):
+        curve.append({"round": "", "agent": "planner", "beta": "", "labels": "", "episodes": "",
+                      **_evaluate(cfg, "planner"), "wall_s": round(time.time() - t_start, 1)})  # fmt: skip
+        _write_curve(curve_path, curve)
+    per_round = cfg.n_labels / (cfg.iterations + 1)
+    model = make_student(env, seed=cfg.seed)
+    done_rounds = [int(r["round"]) for r in curve if r["agent"] == "distilled"]
+    if done_rounds:
+        model = model.load(out / f"round_{max(done_rounds)}" / "model.zip", env=None, device="cpu")
+    next_seed = DISTILL_SEED_BASE + (max(data.seeds()) - DISTILL_SEED_BASE + 1 if len(data) else 0)
+    for rnd in range(cfg.iterations + 1):
+        if rnd in done_rounds:
+            continue
+        beta = beta_schedule(rnd, cfg.beta)
+        learner = None if rnd == 0 else str(out / f"round_{rnd - 1}" / "model.zip")
+        quota = round(per_round * (rnd + 1))  # labels the dataset must hold after this round
+        while len(data) < quota:
+            mean_len = len(data) / max(len(data.seeds()), 1) if len(data) else 350.0
+            n_eps = max(1, math.ceil((quota - len(data)) / mean_len))
+            jobs = [
+                LabelJob(cfg.env_id, next_seed + k, rnd, beta, learner, cfg.tracking,
+                         tuple(sorted(cfg.env_kwargs.items())), tuple(sorted(cfg.planner_kwargs.items())),
+                         cfg.max_steps)
+                for k in range(n_eps)
+            ]  # fmt: skip
+            next_seed += n_eps
+            results, failures = run_tasks(
+                label_episode, jobs, cfg.workers, cfg.backend, progress=progress,
+                desc=f"round {rnd} episodes", unit="ep", initializer=_init_worker,
+            )  # fmt: skip
+            if failures:
+                raise RuntimeError(f"labelling failed: {failures[0].error}\n{failures[0].detail}")
+            for r in results:
+                data.add(r)
+            data.save(ds_path)
+        mean, var = obs_statistics(data.obs)
+        loss = fit_bc(
+            model,
+            normalize(data.obs, mean, var),
+            data.label,
+            cfg.epochs,
+            cfg.batch_size,
+            cfg.lr,
+            cfg.seed + rnd,
+        )
+        record = {"env": cfg.env_id, "round": rnd, "labels": len(data), "episodes": len(data.seeds()),
+                  "train_seeds": f"{min(data.seeds())}-{max(data.seeds())}", "bc_loss": loss,
+                  "command": cfg.command}  # fmt: skip
+        path = save_student(model, env, mean, var, out / f"round_{rnd}", record)
+        row = {"round": rnd, "agent": "distilled", "beta": beta, "labels": len(data),
+               "episodes": len(data.seeds()), **_evaluate(cfg, str(path)), "bc_loss": f"{loss:.3g}",
+               "wall_s": round(time.time() - t_start, 1)}  # fmt: skip
+        curve.append(row)
+        _write_curve(curve_path, curve)
+        print(
+            f"cfsr-distill: round {rnd} ({len(data)} labels, β={beta:.3g}, loss {loss:.3g}): validation safe "
+            f"success {row['safe_success']:.2f}, collisions {row['collision']:.2f}, "
+            f"fuel {row['fuel_kg_mean']:.4f} kg",
+            flush=True,
+        )
+    own = [r for r in curve if r["agent"] == "distilled"]
+    best = max(own, key=_score)
+    best_dir = out / "best"
+    shutil.rmtree(best_dir, ignore_errors=True)
+    shutil.copytree(out / f"round_{best['round']}", best_dir)
+    plot_curve(curve, out / "curve.png", f"{cfg.env_id}: distilled planner (DAgger)")
+    record = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items()}
+    record["best_round"] = int(best["round"])
+    record["train_seeds"] = f"{min(data.seeds())}-{max(data.seeds())}"
+    record["validation_seeds"] = f"{VALIDATION_SEED_BASE}-{VALIDATION_SEED_BASE + cfg.n_val - 1}"
+    (out / "distill.yml").write_text(yaml.safe_dump(record, sort_keys=False))
+    env.close()
+    return best
+
+
+# --------------------------------------------------------------------------------------------------
+# CLI
+# --------------------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    from training.evaluate import BACKENDS
+
+    p = argparse.ArgumentParser(
+        prog="cfsr-distill",
+        description="Distil the NSGA-II planner into an SB3 policy (behaviour cloning + DAgger).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--env", required=True, help="env id, e.g. CFSR/RandomReachObstacle-v0")
+    p.add_argument("--seed", type=int, default=0, help="seed of the student's initialisation and training")
+    p.add_argument("-n", "--n-labels", type=int, default=60000, help="total planner labels over all rounds")
+    p.add_argument("--iterations", type=int, default=3, help="DAgger rounds after the cloning round 0")
+    p.add_argument(
+        "--beta", type=float, default=0.5, help="mixing: β_r = beta**r (probability the expert flies)"
+    )
+    p.add_argument("--epochs", type=int, default=30, help="cloning epochs over the dataset per round")
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (decayed to lr/10 per round)")
+    p.add_argument("--n-val", type=int, default=10, help="validation tasks per round (seeds 20000+k)")
+    p.add_argument("--tracking", default="DT", choices=("DT", "DCT"))
+    p.add_argument("--env-kwargs", nargs="*", metavar="KEY:VALUE", help="extra gym.make kwargs")
+    p.add_argument("--planner-kwargs", nargs="*", metavar="KEY:VALUE", help="NSGA2Planner kwargs")
+    p.add_argument("--max-steps", type=int, default=None, help="cap labelled and validation episodes")
+    p.add_argument("--no-planner-reference", action="store_true", help="skip the planner's validation row")
+    p.add_argument("--backend", default="local", choices=BACKENDS)
+    p.add_argument("--workers", type=int, default=2, help="episodes at a time")
+    p.add_argument("-o", "--output-dir", required=True, help="run folder (resumed when it holds a dataset)")
+    return p
+
+
+def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig:
+    check_env_id(args.env)
+    if args.n_labels < 1 or args.iterations < 0 or args.epochs < 1 or args.n_val < 1:
+        raise CLIError("need -n >= 1, --iterations >= 0, --epochs >= 1 and --n-val >= 1")
+    if not 0.0 <= args.beta <= 1.0:
+        raise CLIError(f"--beta must lie in [0, 1], got {args.beta}")
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers must be >= 1, got {args.workers}")
+    return DistillConfig(
+        env_id=args.env,
+        n_labels=args.n_labels,
+        iterations=args.iterations,
+        out=Path(args.output_dir),
+        seed=args.seed,
+        beta=args.beta,
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        n_val=args.n_val,
+        tracking=args.tracking,
+        env_kwargs=parse_key_values(args.env_kwargs, "--env-kwargs"),
+        planner_kwargs=parse_key_values(args.planner_kwargs, "--planner-kwargs"),
+        backend=args.backend,
+        workers=args.workers,
+        max_steps=args.max_steps,
+        planner_reference=not args.no_planner_reference,
+        command="cfsr-distill " + " ".join(argv),
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    from contextlib import ExitStack
+
+    from training.evaluate import ray_session
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        cfg = config_from_args(args, argv)
+        with ExitStack() as stack:
+            if cfg.backend == "ray":
+                stack.enter_context(ray_session(None, num_cpus=cfg.workers))
+            best = distill(cfg)
+    except CLIError as exc:
+        parser.error(str(exc))
+    print(f"cfsr-distill: best round {best['round']} -> {cfg.out / 'best' / 'model.zip'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
