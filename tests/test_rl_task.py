@@ -133,7 +133,7 @@ def test_max_safe_discount_is_the_inequality():
     w, robot = task.RewardWeights(), RobotParams()
     g = task.max_safe_discount(w, robot)
     r_lo = task.alive_reward_floor(w, robot, 0.1)
-    assert g == pytest.approx(0.99066, abs=1e-5)
+    assert g == pytest.approx(0.990577, abs=1e-5)
     # At γ_max the two sides are equal; above it the collision would pay.
     assert w.collision == pytest.approx(w.progress * w.d_cap + r_lo / (1 - g))
     weak = task.RewardWeights(collision=50.0)
@@ -158,6 +158,39 @@ def test_every_shipped_discount_keeps_collisions_unprofitable():
     assert not bad, f"gamma above {g_max:.4f} makes a collision worth more than staying alive: {bad}"
 
 
+def test_inequality_holds_for_the_reward_ppo_trains_on():
+    """Every shipped file that normalises rewards lets VecNormalize scale them but not clip them: through
+    its VecNormalize, a run of worst alive steps then the worst collision step keeps the raw ratio, so the
+    inequality (a property of ratios) holds for the normalised reward too."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    w, robot = task.RewardWeights(), RobotParams()
+    r_lo = task.alive_reward_floor(w, robot, 0.1)
+    hit = w.progress * w.d_cap - w.collision
+    checked = 0
+    for path in sorted((ROOT / "training" / "hyperparams").glob("*.yml")):
+        for env_id, block in yaml.load(path.read_text(), Loader=yaml.UnsafeLoader).items():
+            norm = block.get("normalize", False)
+            kwargs = eval(norm) if isinstance(norm, str) else (dict(norm) if isinstance(norm, dict) else {})
+            if not kwargs.get("norm_reward", bool(norm) and not isinstance(norm, str)):
+                continue
+            gamma = float(block.get("gamma", 0.99))
+            vn = VecNormalize(DummyVecEnv([lambda: gym.make("CFSR/RandomReach-v0")]), gamma=gamma, **kwargs)
+            # A typical stream (small alive rewards: a small return std, where clipping bites), then the
+            # collision step, normalised as VecNormalize.step_wait does (update, then divide).
+            for k in range(300):
+                raw = np.array([hit if k == 299 else -0.5])
+                vn.returns = vn.returns * gamma + raw
+                vn.ret_rms.update(vn.returns)
+            n_hit = float(vn.normalize_reward(np.array([hit]))[0])
+            n_alive = float(vn.normalize_reward(np.array([-r_lo]))[0])  # the worst alive step, same scale
+            vn.close()
+            assert n_hit == pytest.approx(hit / -r_lo * n_alive, rel=1e-6), f"{path.name}:{env_id} clips"
+            assert n_hit < n_alive / (1 - gamma), f"{path.name}:{env_id}: the normalised collision pays"
+            checked += 1
+    assert checked >= 6
+
+
 def test_inequality_holds_on_the_real_env():
     """Premises measured on the env: every alive step earns >= -R_lo, and the collision step earns
     <= w_progress d_cap - w_collision, which is below the alive floor -R_lo / (1 - γ) for the shipped γ."""
@@ -173,7 +206,7 @@ def test_inequality_holds_on_the_real_env():
             obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 12))
             terms = {k: v for k, v in info.items() if k.startswith("reward_")}
             assert set(terms) == {f"reward_{k}" for k in task.RewardWeights().terms}
-            assert len(terms) == 10
+            assert len(terms) == 11
             assert r == pytest.approx(sum(terms.values()))
             if term:
                 break
@@ -195,11 +228,14 @@ def test_inequality_holds_on_the_real_env():
 
 def test_proximity_term_warns_before_contact():
     sc = np.array([np.inf, 0.06, 0.05, 0.025, 0.08, 0.2])
-    assert task.proximity(sc, np.full(6, np.inf), 0.05, 0.1) == pytest.approx(0.5)  # link3 at half margin
-    assert task.proximity(np.full(6, 0.1), np.full(6, np.inf), 0.05, 0.1) == 0.0
-    assert task.proximity(
-        np.full(6, 0.1), np.array([0.5, 0.5, 0.02, 0.5, 0.5, 0.5]), 0.05, 0.1
-    ) == pytest.approx(0.8)
+    assert task.self_proximity(sc, 0.05) == pytest.approx(0.5)  # link3 at half margin
+    assert task.self_proximity(np.full(6, 0.1), 0.05) == 0.0
+    assert task.keepout_proximity(np.full(6, np.inf), 0.1) == 0.0
+    assert task.keepout_proximity(np.array([0.5, 0.5, 0.02, 0.5, 0.5, 0.5]), 0.1) == pytest.approx(0.8)
+    # Separate terms: a robot close to itself *and* inside a keep-out zone pays both (one max hid one).
+    w = task.RewardWeights()
+    terms = task.reward_terms(w, 0.3, 0.3, 0.0, False, 0, False, proximity=0.9, keepout=0.2)
+    assert terms["proximity"] == pytest.approx(-0.45) and terms["keepout"] == pytest.approx(-0.1)
     # On the env: folding the shoulder raises the proximity penalty before the contact ends the episode.
     env = gym.make("CFSR/Reach-v0")
     env.reset(seed=0)

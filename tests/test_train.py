@@ -164,7 +164,7 @@ def test_sac_her_goal_conditioned(tmp_path):
     ("args", "message"),
     [
         (["--algo", "dqn"], "unknown algorithm 'dqn'; valid: a2c,"),
-        (["--algo", "trpo"], "no shipped hyperparameters for 'trpo' (shipped: ppo, sac, sac_her)"),
+        (["--algo", "trpo"], "no shipped hyperparameters for 'trpo' (shipped: ppo, ppo_lag, sac, sac_her)"),
         (["--env", "CFSR/Nope-v0"], "unknown env id 'CFSR/Nope-v0'; valid: CFSR/RandomReach-v0"),
         (
             ["--algo", "sac", "-params", "learnin_rate:0.1"],
@@ -196,9 +196,9 @@ def test_conf_without_the_env_block_names_the_blocks(tmp_path):
 def test_hyperparameter_files_are_valid():
     """Every block of every shipped YAML is zoo's format (no `default:`) and names only valid keys."""
     files = train_mod.packaged_hyperparams()
-    assert set(files) == {"ppo", "sac", "sac_her"}
+    assert set(files) == {"ppo", "ppo_lag", "sac", "sac_her"}
     for name, path in files.items():
-        algo = name.split("_")[0]
+        algo = name if name in train_mod.zoo_algos() else name.split("_")[0]  # sac_her is sac
         table = yaml.load(path.read_text(), Loader=yaml.UnsafeLoader)
         assert "default" not in table
         assert set(table) == set(valid_env_ids()), name  # a block for every registered id

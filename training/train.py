@@ -60,8 +60,12 @@ DISCRETE_ONLY = ("dqn", "qrdqn")
 
 
 def zoo_algos() -> dict[str, Any]:
-    """rl-baselines3-zoo's algorithm table, minus the discrete-action ones."""
+    """rl-baselines3-zoo's algorithm table (with our ``ppo_lag``), minus the discrete-action ones."""
     from rl_zoo3.utils import ALGOS
+
+    from training.ppo_lag import register_with_zoo
+
+    register_with_zoo()
 
     return {k: v for k, v in ALGOS.items() if k not in DISCRETE_ONLY}
 
@@ -104,9 +108,16 @@ def load_hyperparams(algo: str, env_id: str, conf_file: str | None = None) -> di
 
 def valid_hyperparams(algo: str) -> list[str]:
     """Constructor arguments of the algorithm plus the keys zoo handles."""
-    sig = inspect.signature(zoo_algos()[algo].__init__)
+    names: set[str] = set()
+    for klass in zoo_algos()[algo].__mro__:  # a subclass passing **kwargs on (ppo_lag) takes its base's
+        if "__init__" not in vars(klass):
+            continue
+        params = inspect.signature(klass.__init__).parameters
+        names |= {n for n, p in params.items() if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)}
+        if not any(p.kind == p.VAR_KEYWORD for p in params.values()):
+            break
     skip = {"self", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"}
-    return sorted(set(sig.parameters) - skip | set(ZOO_KEYS))
+    return sorted(names - skip | set(ZOO_KEYS))
 
 
 def check_hyperparams(algo: str, params: dict[str, Any], where: str) -> None:
@@ -199,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     print("rl_zoo3.train " + shlex.join(zargv), flush=True)
     old = sys.argv
     sys.argv = ["rl_zoo3.train", *zargv]
+    zoo_algos()  # puts ppo_lag in zoo's table before zoo checks --algo against it
     try:
         zoo_train()
     finally:

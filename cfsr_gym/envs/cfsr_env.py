@@ -37,11 +37,12 @@ See :mod:`cfsr_gym.envs.task`: with the capped approach distance ``d_a`` (to an 
 stands in front of the grasp face until the EE is lined up with e_p, capped at 1 m),
 ``distance = -1.0 d_a``, ``precision = -1.0 (1 - exp(-d_a / 2 cm))``,
 ``progress = 10 (d_a_prev - d_a)``, ``fuel = -10 Δm_fuel``,
-``collision = -350`` (also on divergence / singular attitude), ``limits = -0.05 × violations``,
-``proximity = -0.5 p`` (p in [0, 1]: self-clearance under 5 cm or obstacle clearance under d_critical),
+``collision = -400`` (also on divergence / singular attitude), ``limits = -0.05 × violations``,
+``proximity = -0.5 p_self`` (p_self in [0, 1]: self-clearance under 5 cm), ``keepout = -0.5 p_keep``
+(p_keep in [0, 1]: obstacle clearance under d_critical; a separate term, so neither hides the other),
 ``joints = -0.2 mean(a_joints²)``, ``success = +50``; each term in ``info["reward_<term>"]``.
 Ending by a collision is never worth more than staying alive without progress for every discount
-γ <= 0.9907
+γ <= 0.9905
 (:func:`~cfsr_gym.envs.task.max_safe_discount`). With ``goal_conditioned`` the progress term is 0 and the
 success term depends on d only, so that ``compute_reward(achieved_goal, desired_goal, info)`` reproduces
 the reward for relabelled goals.
@@ -117,6 +118,10 @@ fcl is called only for the others; the value is exact wherever it lies below ``d
 ``INNER_EXACT_BAND``); ``False`` measures at agent steps only.
 
 ## Version history
+* v0 (unreleased, changed in place): self-proximity and obstacle proximity are separate reward terms
+  (``proximity`` and ``keepout``, 0.5 each; they shared one ``max``, so a close self-clearance hid a
+  keep-out breach), collision penalty 350 -> 400 so that the inequality still holds for γ <= 0.99
+  (γ_max 0.9907 -> 0.9906); the shipped PPO files no longer let VecNormalize clip the reward.
 * v0 (unreleased, changed in place): RandomReachObstacle tasks whose obstacle's keep-out zone reaches the
   robot's grasp posture are redrawn (before, about one in three such tasks could not be finished
   without a breach: the arm trails behind the EE); ``inner_clearance``.
@@ -704,12 +709,9 @@ class CFSREnv(gym.Env):
         # A diverged or singular state is penalised like a collision (so it is no escape route).
         d_a = self.d_approach if finite else self.reward_weights.d_cap
         w = self.reward_weights
-        prox = (
-            task_mod.proximity(
-                self.self_clearance, self.clearance_obstacles, w.self_margin, self.scenario.d_critical
-            )
-            if finite
-            else 1.0
+        prox = task_mod.self_proximity(self.self_clearance, w.self_margin) if finite else 1.0
+        keep = (
+            task_mod.keepout_proximity(self.clearance_obstacles, self.scenario.d_critical) if finite else 1.0
         )
         terms = task_mod.reward_terms(
             w,
@@ -723,6 +725,7 @@ class CFSREnv(gym.Env):
             a[6:],
             d_goal=self.d if finite else w.d_cap,
             action_change=a_change,
+            keepout=keep,
         )
         obs = self._get_obs()
         if self.goal_conditioned:

@@ -19,9 +19,11 @@ fuel            ``-w_fuel * fuel_step``                  (kg burnt in this step)
 collision       ``-w_collision`` on a collision, divergence or singular-attitude step, else 0
 limits          ``-w_limits * n_violations``              (joints beyond ±170°, base attitude
                                                           beyond ±30°)
-proximity       ``-w_proximity * p``, ``p = max_bodies max(relu(1 - c_self / self_margin),
-                relu(1 - c_obs / d_critical))`` in [0, 1] (c_self: the body's self-clearance,
-                c_obs: its clearance to the obstacles): a dense warning before a contact
+proximity       ``-w_proximity * p_self``, ``p_self = max_bodies relu(1 - c_self / self_margin)`` in
+                [0, 1] (c_self: the body's self-clearance): a dense warning before a self-contact
+keepout         ``-w_keepout * p_keep``, ``p_keep = max_bodies relu(1 - c_obs / d_critical)`` in [0, 1]
+                (c_obs: the body's clearance to the obstacles): inside a keep-out zone; a term of its
+                own, so that being close to itself never hides an obstacle breach
 joints          ``-w_joints * mean(a_joints^2)``          (normalised joint commands; keeps the
                                                           arm from drifting into itself)
 action_rate     ``-w_action_rate * mean((a - a_prev)^2)`` (all 6 + n normalised commands, a_prev = 0 at
@@ -32,7 +34,7 @@ success         ``+w_success`` on the success step, else 0
 
 **Collision is never an escape.** Every step that does not end the episode earns at least
 ``-R_lo`` with ``R_lo = w_distance d_cap + w_precision + w_fuel m_max + w_limits n_max + w_proximity
-+ w_joints + 4 w_action_rate``
++ w_keepout + w_joints + 4 w_action_rate``
 (``m_max`` the fuel of one agent step at full thrust on every axis, ``n_max`` = joints + 3 base angles;
 the progress term aside, which telescopes), so staying alive
 forever without progress is worth at least ``-R_lo / (1 - γ)``. A step that ends in a collision earns
@@ -43,8 +45,13 @@ never worth more than staying alive without progress when
     w_collision >= w_progress d_cap + R_lo / (1 - γ),
     i.e.  γ <= γ_max = 1 - R_lo / (w_collision - w_progress d_cap).
 
-:func:`max_safe_discount` returns γ_max (0.9907 for the default weights and robot); the shipped
-hyperparameters use γ <= 0.99 (a test checks every file and the inequality on the real env). Success
+:func:`max_safe_discount` returns γ_max (0.9906 for the default weights and robot); the shipped
+hyperparameters use γ <= 0.99 (a test checks every file and the inequality on the real env).
+
+**...also for the reward PPO trains on.** VecNormalize divides rewards by a running return std, which
+scales both sides of the inequality alike, but it also *clips* them (``clip_reward``, 10 by default), which
+can cut the collision penalty below the bound. The shipped PPO files therefore set ``clip_reward`` to
+infinity (tests/test_rl_task.py runs the inequality through VecNormalize). Success
 ends the episode too, and since every alive step is worth <= 0 and the bonus is >= 0, arriving is never
 worse than hovering.
 """
@@ -84,9 +91,13 @@ class RewardWeights:
     """The steep pull within a few cm that lets PPO settle on the goal (docs/choices.md); 0 = off."""
     progress: float = 10.0
     fuel: float = 10.0
-    collision: float = 350.0
+    collision: float = 400.0
     limits: float = 0.05
     proximity: float = 0.5
+    """Weight of the self-proximity term (bodies of the robot closer than ``self_margin`` to each other)."""
+    keepout: float = 0.5
+    """Weight of the keep-out term (a body inside an obstacle's keep-out zone, d_critical); its own term, so
+    that a close self-clearance never hides an obstacle breach (nor the reverse)."""
     joints: float = 0.2
     action_rate: float = 0.0
     success: float = 50.0
@@ -114,7 +125,7 @@ class RewardWeights:
 
 
 #: Terms that do not depend on the goal: HER's relabelled reward takes them from ``info``.
-GOAL_FREE_TERMS = ("fuel", "collision", "limits", "proximity", "joints", "action_rate")
+GOAL_FREE_TERMS = ("fuel", "collision", "limits", "proximity", "keepout", "joints", "action_rate")
 #: RewardWeights fields that shape a term rather than weigh one.
 SHAPE_FIELDS = ("d_cap", "self_margin", "precision_scale", "precision_target")
 
@@ -139,19 +150,24 @@ def alive_reward_floor(
         + weights.fuel * m_max
         + weights.limits * (n_joints + 3)
         + weights.proximity
+        + weights.keepout
         + weights.joints
         + 4.0 * weights.action_rate
     )
 
 
-def proximity(
-    self_clearance: np.ndarray, obstacle_clearance: np.ndarray, self_margin: float, d_critical: float
-) -> float:
-    """``p`` of the proximity term: 0 while every body keeps ``self_margin`` from the other bodies and
-    ``d_critical`` from every obstacle, rising linearly to 1 at contact (module docstring)."""
-    p_self = np.maximum(0.0, 1.0 - np.asarray(self_clearance) / self_margin)
-    p_obs = np.maximum(0.0, 1.0 - np.asarray(obstacle_clearance) / d_critical)
-    return float(max(p_self.max(initial=0.0), p_obs.max(initial=0.0)))
+def self_proximity(self_clearance: np.ndarray, self_margin: float) -> float:
+    """``p_self`` of the self-proximity term: 0 while every body keeps ``self_margin`` from the others,
+    rising linearly to 1 at contact (module docstring)."""
+    p = np.maximum(0.0, 1.0 - np.asarray(self_clearance, dtype=float) / self_margin)
+    return float(p.max(initial=0.0))
+
+
+def keepout_proximity(obstacle_clearance: np.ndarray, d_critical: float) -> float:
+    """``p_keep`` of the keep-out term: 0 while every body keeps ``d_critical`` from every obstacle, rising
+    linearly to 1 at contact (module docstring)."""
+    p = np.maximum(0.0, 1.0 - np.asarray(obstacle_clearance, dtype=float) / d_critical)
+    return float(p.max(initial=0.0))
 
 
 def max_safe_discount(
@@ -541,9 +557,11 @@ def reward_terms(
     joint_action: np.ndarray | None = None,
     d_goal: float | None = None,
     action_change: np.ndarray | None = None,
+    keepout: float = 0.0,
 ) -> dict[str, float]:
     """The reward terms of the module docstring (their sum is the reward); ``d_prev`` and ``d`` are the
-    capped approach distances d_a before and after the step, ``d_goal`` the true d (for the precision term
+    capped approach distances d_a before and after the step, ``proximity`` / ``keepout`` the p of
+    :func:`self_proximity` / :func:`keepout_proximity`, ``d_goal`` the true d (for the precision term
     with ``precision_target="goal"``), ``action_change`` the normalised command minus the previous one."""
     return {
         "distance": -weights.distance * d,
@@ -553,6 +571,7 @@ def reward_terms(
         "collision": -weights.collision if collided else 0.0,
         "limits": -weights.limits * n_limits,
         "proximity": -weights.proximity * proximity,
+        "keepout": -weights.keepout * keepout,
         "joints": -weights.joints
         * (float(np.mean(np.square(joint_action))) if joint_action is not None else 0.0),
         "action_rate": -weights.action_rate

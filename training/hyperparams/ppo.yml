@@ -1,13 +1,15 @@
 # PPO hyperparameters in rl-baselines3-zoo's own format (one block per env id, no `default:`), used as
 #   python -m rl_zoo3.train --algo ppo --env CFSR/RandomReach-v0 --gym-packages cfsr_gym \
 #       -conf training/hyperparams/ppo.yml --vec-env subproc
-# γ must stay <= cfsr_gym.envs.task.max_safe_discount() (0.9907 for the default reward), so that a
-# collision is never worth more than staying alive (tests/test_rl_task.py checks every file).
+# γ must stay <= cfsr_gym.envs.task.max_safe_discount() (0.9906 for the default reward), so that a
+# collision is never worth more than staying alive, and VecNormalize must not clip the reward (clip_reward
+# inf: it only scales it then), so that this holds for the reward PPO trains on (tests/test_rl_task.py
+# checks every file).
 CFSR/RandomReach-v0: &reach
   n_envs: 4
   n_timesteps: !!float 6e5
   policy: 'MlpPolicy'
-  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  normalize: "{'norm_obs': True, 'norm_reward': True, 'clip_reward': float('inf')}"
   n_steps: 512
   batch_size: 256
   gamma: 0.99

@@ -1,0 +1,50 @@
+# PPO-Lagrangian (training/ppo_lag.py) in rl-baselines3-zoo's format, one block per env id:
+#   cfsr-train --algo ppo_lag --env CFSR/ReachBlocked-v0 --seed 0 --vec-env subproc
+# (zoo checks --algo against its table before it imports --gym-packages, so `python -m rl_zoo3.train
+# --algo ppo_lag` cannot find it; cfsr-train adds it to the table first and then runs the same zoo run).
+# PPO's settings of ppo.yml plus the constraint: the mean episode cost (steps in collision, diverged or
+# inside a keep-out zone, info["cost"]) must stay <= cost_limit; the multiplier starts at lagrangian_init and
+# moves by lagrangian_lr per unit of episode cost over the limit, once per rollout (n_steps x n_envs steps).
+CFSR/RandomReachObstacle-v0: &lag
+  n_envs: 4
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': True, 'clip_reward': float('inf')}"
+  n_steps: 512
+  batch_size: 256
+  gamma: 0.99
+  gae_lambda: 0.95
+  n_epochs: 10
+  learning_rate: lin_3e-4
+  ent_coef: 0.0
+  clip_range: 0.2
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[256, 256], vf=[256, 256]))"
+  cost_limit: 1.0
+  lagrangian_lr: 0.05
+  lagrangian_init: 0.5
+  callback:
+    - training.callbacks.ReachCurveCallback:
+        eval_freq: 50000
+        n_episodes: 10
+
+CFSR/ReachBlocked-v0:
+  <<: *lag
+
+# The other ids have no obstacle (cost = collisions and divergence only) or one fixed scene; blocks for
+# completeness, so that every registered id trains with the same command.
+CFSR/RandomReach-v0:
+  <<: *lag
+  n_timesteps: !!float 6e5
+
+CFSR/Reach-v0:
+  <<: *lag
+  n_timesteps: !!float 2e5
+
+CFSR/ReachObstacle-v0:
+  <<: *lag
+  n_timesteps: !!float 2e5
+
+CFSR/ReachClient-v0:
+  <<: *lag
+  n_timesteps: !!float 2e5
