@@ -181,3 +181,26 @@ class _NoCost(ToyCost):
     def step(self, action):
         obs, r, te, tr, _ = super().step(action)
         return obs, r, te, tr, {}
+
+
+def test_transfer_starts_ppo_lag_from_a_ppo_bundle(tmp_path):
+    """A PPO bundle carried into PPO-Lagrangian keeps its actor and reward critic exactly; its cost critic
+    is new and λ starts where asked."""
+    from stable_baselines3 import PPO
+
+    from training.agents import baselines_dir
+    from training.transfer import transfer
+
+    bundle = baselines_dir() / "ppo-RandomReachObstacle-v0"
+    transfer(bundle, "CFSR/ReachBlocked-v0", tmp_path, resets=5, algo="ppo_lag", lagrangian_init=0.7)
+    lag = PPOLag.load(tmp_path / "model.zip", device="cpu")
+    ppo = PPO.load(bundle / "model.zip", device="cpu")
+    assert lag.lagrange_multiplier == 0.7
+    obs = np.random.default_rng(0).normal(size=(16, 82)).astype(np.float32)
+    np.testing.assert_array_equal(
+        lag.predict(obs, deterministic=True)[0], ppo.predict(obs, deterministic=True)[0]
+    )
+    with torch.no_grad():
+        t = torch.as_tensor(obs)
+        torch.testing.assert_close(lag.policy.predict_values(t), ppo.policy.predict_values(t))
+        assert lag.policy.predict_cost_values(t).shape == (16, 1)
