@@ -29,6 +29,8 @@ out of the zone itself).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 #: Fraction of ``|g - c|`` to which a sphere holding the goal is shrunk.
@@ -73,4 +75,49 @@ def detour_length(points: np.ndarray, goal: np.ndarray, centers: np.ndarray, rad
     return straight + np.maximum(length - straight[:, None], 0.0).sum(axis=1)
 
 
-__all__ = ["detour_length"]
+def witness_route(
+    start: np.ndarray,
+    goal: np.ndarray,
+    approach_dir: np.ndarray,
+    clear: Callable[[np.ndarray], np.ndarray],
+    exempt: float,
+    step: float = 0.02,
+    standoffs: tuple[float, ...] = (0.15, 0.25, 0.35, 0.45, 0.6),
+    hops: tuple[float, ...] = (0.15, 0.3),
+) -> np.ndarray | None:
+    """The shortest clear end-effector route ``[start, (via), (pre-grasp), goal]`` among a few candidates.
+
+    The planner's way past the target's own non-grasp parts (a client's overhanging array, say), which no
+    sphere detour can model: candidates are the straight line, a *pre-grasp* point ``goal - e_p s`` on the
+    approach axis for each standoff ``s`` (then straight in along e_p), and a *via* point ``start + h u``
+    (``u`` one of the 26 directions of a cube's faces, edges and corners, ``h`` in ``hops``) before each
+    pre-grasp point. They are tried shortest first; the first whose points, every ``step`` along it, are all
+    ``clear`` (points within ``exempt`` of the goal count as clear: the grasp itself touches the target)
+    is returned. None if none is.
+
+    Args:
+        clear: (M, 3) points -> (M,) bool, True where an end-effector sphere there keeps its clearance.
+    """
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    e_p = np.asarray(approach_dir, dtype=float) / np.linalg.norm(approach_dir)
+    pre = [goal - e_p * s for s in standoffs]
+    dirs = [u for u in (np.array(t, dtype=float) - 1.0 for t in np.ndindex(3, 3, 3)) if np.any(u)]
+    routes = [[start, goal]] + [[start, p, goal] for p in pre]
+    routes += [[start, start + h * u / np.linalg.norm(u), p, goal] for p in pre for u in dirs for h in hops]
+
+    def length(way: list[np.ndarray]) -> float:
+        return float(sum(np.linalg.norm(b - a) for a, b in zip(way[:-1], way[1:], strict=True)))
+
+    for way in sorted(routes, key=length):
+        pts = []
+        for a, b in zip(way[:-1], way[1:], strict=True):
+            m = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
+            pts.append(a + np.linspace(0.0, 1.0, m + 1)[:, None] * (b - a))
+        pts = np.concatenate(pts)
+        check = np.linalg.norm(pts - goal[None], axis=1) > exempt
+        if np.all(clear(pts[check])) if check.any() else True:
+            return np.array(way)
+    return None
+
+
+__all__ = ["detour_length", "witness_route"]

@@ -131,6 +131,7 @@ from cfsr_gym.envs.observation import ObservationLayout
 from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_SAFETY, segment_of
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.simulation import TRACKING_MODES
+from planners.detour import witness_route
 from planners.problem import (
     DISTANCE_MODES,
     StepContext,
@@ -159,10 +160,22 @@ PAPER_PRESET: dict[str, Any] = {
     "keepout_margin": 0.0,
     "detour": False,
     "keepout_brake": None,
+    "target_rows": False,
+    "target_route": False,
 }
 PRESETS = ("default", "paper")
 #: Blend factors from the smoothed command (0) to the selected one (1) tried when smoothing breaks a row.
 BLEND_GRID = np.linspace(0.0, 1.0, 11)
+#: Bodies nearer the target than this (m, lower bound) at t get a linearised target row.
+TARGET_HORIZON = 0.1
+#: Within this distance (m) of the grasp point the end effector has no target row (the grasp touches the
+#: target; the tool-clearance row and the approach funnel govern the contact) and the route's points
+#: are not checked.
+TARGET_EXEMPT = 0.1
+#: Extra clearance (m) of the route's end-effector spheres beyond the EE link's radius and the margin.
+ROUTE_PAD = 0.02
+#: The route's next waypoint is passed once the end effector is this close (m) to it.
+ROUTE_REACHED = 0.03
 
 
 @dataclass
@@ -313,6 +326,9 @@ class NSGA2Planner:
         smoothing_fallback: bool = True,
         detour: bool = True,
         detour_pad: float = 0.0,
+        target_rows: bool = True,
+        target_route: bool = True,
+        target_margin: float = 0.01,
         preset: str = "default",
     ) -> None:
         if preset not in PRESETS:
@@ -361,6 +377,9 @@ class NSGA2Planner:
         self.smoothing_fallback = bool(smoothing_fallback)
         self.detour = bool(detour)
         self.detour_pad = float(detour_pad)
+        self.target_rows = bool(target_rows)
+        self.target_route = bool(target_route)
+        self.target_margin = float(target_margin)
         if preset == "paper":
             self._apply_paper_preset()
         self.history: list[StepDiagnostics] = []
@@ -436,7 +455,11 @@ class NSGA2Planner:
             safety_keepout=self.safety_keepout,
             detour_spheres=self._detour_spheres(v),
             detour_pad=self.detour_pad,
+            target_margin=self.target_margin,
         )
+        has_target = scene is not None and getattr(scene, "_target_index", None) is not None
+        self._scene = scene if has_target else None
+        self._route: np.ndarray | None = None  # computed at the episode's first plan
         self._episode += 1
         q0 = np.zeros(self.nq) if qdot0 is None else np.asarray(qdot0, dtype=float)
         self._state = PlannerState(qdot_cmd=q0.copy(), base_total=q0[:6].copy(), episode=self._episode)
@@ -530,6 +553,9 @@ class NSGA2Planner:
                 state.qdot_entry = np.abs(np.concatenate([state.base_total, state.qdot_cmd[6:]]))
         else:
             state.qdot_entry = None
+        if self.target_route and self._scene is not None:
+            self._update_route(fk.ee_pos[0], goal)
+        target_rows = self._target_rows(fk, d) if self.target_rows and self._scene is not None else None
         d_path = float(self.evaluator.path_length(fk.ee_pos, goal)[0]) if self.evaluator.detour else None
         coupling = self.nominal.coupling_matrix(q) if self.tracking == "DCT" else None
         excess = tuple(self.evaluator.funnel_excess(fk, goal)[0]) if self.align_funnel else (0.0, 0.0)
@@ -548,7 +574,60 @@ class NSGA2Planner:
             funnel_excess=excess,
             d_path=d_path,
             obstacle_distances=dist,
+            target_rows=target_rows,
         )
+
+    # ------------------------------------------------------------------------------ the target's geometry
+    def _target_rows(self, fk, d: float) -> tuple | None:
+        """Rows of the bodies within TARGET_HORIZON of the target at t (StepContext.target_rows)."""
+        names = self._scene.body_names
+        placements = {n: fk.body_placements[n][0] for n in names}
+        dist, p_body, p_obj = self._scene.target_witness(placements, TARGET_HORIZON)
+        keep = np.isfinite(dist)
+        if d < TARGET_EXEMPT:
+            keep[names.index(self.nominal.ee_body)] = False
+        idx = np.flatnonzero(keep)
+        if not len(idx):
+            return None
+        kin_names = list(self.kin.robot.body_names)
+        bodies = np.array([kin_names.index(names[i]) for i in idx])
+        p_local, normal = np.empty((len(idx), 3)), np.empty((len(idx), 3))
+        for j, i in enumerate(idx):
+            T = placements[names[i]]
+            p_local[j] = T[:3, :3].T @ (p_body[i] - T[:3, 3])
+            n = p_body[i] - p_obj[i]
+            normal[j] = n / max(float(np.linalg.norm(n)), 1e-12)
+        return bodies, p_local, normal, dist[idx].copy(), p_body[idx].copy()
+
+    def _route_clear(self, points: np.ndarray) -> np.ndarray:
+        """True where an end-effector sphere (link radius + target margin + ROUTE_PAD) clears the target's
+        non-grasp parts: the point's distance to the target exceeds the radius, or equals its height in
+        front of the grasp face's plane (its nearest target point is on that plane: the approach to the
+        face itself is the funnel's and the tool-clearance row's). Obstacles are f1's sphere detour's."""
+        radius = self.evaluator.ee_radius + self.target_margin + ROUTE_PAD
+        dist = self._scene.sphere_target_distances(points, 0.0)
+        height = (points - self._route_goal[None]) @ -np.asarray(self.scenario.approach_direction, float)
+        return (dist > radius) | ((height > 0.0) & (np.abs(dist - height) < 1e-3))
+
+    def _update_route(self, ee: np.ndarray, goal: np.ndarray) -> None:
+        """At the episode's first step: the route past the target (or none, if the straight line is clear);
+        then drop each waypoint once reached or once the next one is in clear sight (string pulling)."""
+        if self._route is None:
+            self._route_goal = np.asarray(goal, float).copy()
+            e_p = self.scenario.approach_direction
+            route = witness_route(ee, goal, e_p, self._route_clear, TARGET_EXEMPT)
+            self._route = np.asarray(goal, float)[None] if route is None else route[1:]
+        while len(self._route) > 1:
+            nxt = self._route[1]
+            seg = ee[None] + np.linspace(0.0, 1.0, 12)[:, None] * (nxt - ee)[None]
+            seg = seg[np.linalg.norm(seg - goal[None], axis=1) > TARGET_EXEMPT]
+            if np.linalg.norm(self._route[0] - ee) < ROUTE_REACHED or (
+                len(seg) == 0 or bool(np.all(self._route_clear(seg)))
+            ):
+                self._route = self._route[1:]
+            else:
+                break
+        self.evaluator.set_route(self._route)
 
     def initial_population(self, problem: StepProblem, state: PlannerState, rng: np.random.Generator):
         xl, xu = problem.xl, problem.xu

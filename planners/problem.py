@@ -175,6 +175,10 @@ class StepContext:
     d_path: float | None = None
     """The path length to the goal round the keep-out spheres at t (m; :meth:`StepEvaluator.path_length`);
     None = d (no detour)."""
+    target_rows: tuple | None = None
+    """Linearised target rows at q(t): ``(bodies, p_local, normal, d0, p_world)`` (body indices (m,), each
+    body's nearest point in its own frame (m, 3), the unit normal from the target (m, 3), the distance
+    (m,), the nearest point in W (m, 3)); None = no row (:meth:`StepEvaluator.target_distances`)."""
 
     @property
     def progress_reference(self) -> float:
@@ -238,6 +242,8 @@ class StepEvaluator:
             addition), each inflated by d_critical + keepout_margin + the EE link's radius + ``detour_pad``;
             None = the straight d.
         detour_pad: extra inflation (m) of the detour spheres.
+        target_margin: what the linearised target rows keep (m) between a body and the target's
+            non-grasp geometry (:meth:`target_distances`; the rows come with the context).
         keepout_brake: deceleration (m/s^2) a body is assumed to manage towards an obstacle: the keep-out
             rows keep the stopping distance of its closing speed free (:meth:`stopping_distance`, our
             addition); None = the rows at t+1 alone, as (10).
@@ -267,6 +273,7 @@ class StepEvaluator:
         safety_keepout: bool = True,
         detour_spheres: tuple[np.ndarray, np.ndarray] | None = None,
         detour_pad: float = 0.0,
+        target_margin: float = 0.01,
     ) -> None:
         self.kin = kin
         #: Decision variables: the command qdot(t+1), 6 base + n joint velocities.
@@ -320,6 +327,8 @@ class StepEvaluator:
         self.grasp_radius = float(grasp_radius)
         self.grasp_margin = 2e-3
         self.detour_centers = self.detour_radii = None
+        self.route: np.ndarray | None = None
+        self.target_margin = float(target_margin)
         if detour_spheres is not None and len(detour_spheres[0]):
             centers, radii = (np.asarray(a, dtype=float) for a in detour_spheres)
             # What the EE point must keep from a centre for the EE link to stay out of the keep-out zone.
@@ -329,14 +338,39 @@ class StepEvaluator:
 
     @property
     def detour(self) -> bool:
-        """f1 is the path length round the keep-out spheres (:mod:`planners.detour`), not the straight d."""
-        return self.detour_centers is not None
+        """f1 is a path length (round the keep-out spheres, :mod:`planners.detour`, and/or along the route
+        past the target), not the straight d."""
+        return self.detour_centers is not None or self.route is not None
+
+    def set_route(self, waypoints: np.ndarray | None) -> None:
+        """The rest of the end-effector route (K, 3), its last point the goal; None or one point = none."""
+        w = None if waypoints is None else np.asarray(waypoints, dtype=float).reshape(-1, 3)
+        self.route = w if w is not None and len(w) > 1 else None
 
     def path_length(self, ee_pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """f1's length (m), (N,): round the inflated keep-out spheres with a detour, else straight."""
-        if not self.detour:
-            return np.linalg.norm(np.atleast_2d(ee_pos) - np.asarray(goal)[None], axis=1)
-        return detour_length(ee_pos, goal, self.detour_centers, self.detour_radii)
+        """f1's length (m), (N,): to the route's next waypoint and along the rest of it, when there is a
+        route; round the inflated keep-out spheres with a detour; else straight."""
+        p = np.atleast_2d(ee_pos)
+        target, rest = np.asarray(goal, dtype=float), 0.0
+        if self.route is not None:
+            target = self.route[0]
+            rest = float(np.linalg.norm(np.diff(self.route, axis=0), axis=1).sum())
+        if self.detour_centers is None:
+            return np.linalg.norm(p - target[None], axis=1) + rest
+        return detour_length(p, target, self.detour_centers, self.detour_radii) + rest
+
+    def target_distances(self, ctx: StepContext, fk: KinematicsBatch) -> np.ndarray:
+        """(N, m) first-order body-target distances at the candidates: ``d0 + n . (p(t+1) - p(t))`` with
+        ``p`` each row's nearest body point carried by its body (exact for a translation, second order in
+        the rotation over one step)."""
+        bodies, p_local, normal, d0, p_world = ctx.target_rows
+        names = self.kin.robot.body_names
+        out = np.empty((fk.ee_pos.shape[0], len(bodies)))
+        for j, b in enumerate(bodies):
+            T = fk.body_placements[names[b]]  # (N, 4, 4)
+            p1 = T[:, :3, :3] @ p_local[j] + T[:, :3, 3]
+            out[:, j] = d0[j] + (p1 - p_world[j]) @ normal[j]
+        return out
 
     # ------------------------------------------------------------------------------ pieces
     def base_total(self, ctx: StepContext, x: np.ndarray) -> np.ndarray:
@@ -470,6 +504,9 @@ class StepEvaluator:
             names += [f"keepout[{b},{k}]" for b in range(self._n_bodies()) for k in range(ctx.n_obstacles)]
         if ctx.segment == SEGMENT_SAFETY and self.tool_clearance_row:
             names.append("tool_clearance")
+        if ctx.target_rows is not None:
+            body = self.kin.robot.body_names
+            names += [f"target[{body[b]}]" for b in ctx.target_rows[0]]
         return names
 
     def _n_bodies(self) -> int:
@@ -565,6 +602,8 @@ class StepEvaluator:
             grasp = spread - (self.grasp_radius - self.grasp_margin)
             no_contact = -tc - self.tool_tolerance
             g.append((np.minimum(no_contact, grasp) / LENGTH_SCALE)[:, None])
+        if ctx.target_rows is not None:
+            g.append((self.target_margin - self.target_distances(ctx, fk)) / LENGTH_SCALE)
         G = np.concatenate(g, axis=1)
         return Evaluation(
             F=np.stack(f, axis=1),

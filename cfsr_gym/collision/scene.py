@@ -584,6 +584,64 @@ class CollisionScene:
                     self._move(i)
         return (dist, exact) if return_exact else dist
 
+    def target_witness(
+        self, placements: Mapping[str, np.ndarray], horizon: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each body's surface distance to the target and the two nearest points, at ``placements``.
+
+        The planner's linearised target rows (:mod:`planners.problem`) start from these. Exact (fcl) for the
+        bodies whose lower bound lies below ``horizon`` (m); ``inf`` (and NaN points) for the others, for
+        every body without a target, and for a body touching it (distance 0: no direction to keep).
+        The scene's placements are left unchanged.
+
+        Returns:
+            (n_bodies,) distances (m), (n_bodies, 3) nearest points on the bodies and (n_bodies, 3) on the
+            target, in W.
+        """
+        nb = len(self.body_names)
+        dist = np.full(nb, np.inf)
+        p_body, p_obj = np.full((nb, 3), np.nan), np.full((nb, 3), np.nan)
+        k = self._target_index
+        if k is None:
+            return dist, p_body, p_obj
+        T = np.stack([np.asarray(placements[n], dtype=float) for n in self.body_names])[None]
+        lo, hi = self._body_aabbs(T)
+        lower = self._lower_bounds(T, lo, hi)[0, :, k]
+        saved = (self._T.copy(), self._lo, self._hi)
+        try:
+            self._T[:] = T[0]
+            self._lo, self._hi = lo[0], hi[0]
+            req = fcl.DistanceRequest(enable_nearest_points=True)
+            for i in np.flatnonzero(lower < horizon):
+                self._move(i)
+                # BVH against BVH: fcl gives these nearest points in W (for convex primitives it may give
+                # them in the objects' own frames).
+                res = fcl.DistanceResult()
+                d = float(fcl.distance(self._mesh(i), self._obj_objs[k], req, res))
+                if d > 0:
+                    dist[i], p_body[i], p_obj[i] = d, res.nearest_points[0], res.nearest_points[1]
+        finally:
+            self._T[:], self._lo, self._hi = saved
+            for i in range(nb):
+                self._move(i)
+        return dist, p_body, p_obj
+
+    def sphere_target_distances(self, points: np.ndarray, radius: float) -> np.ndarray:
+        """(M,) surface distance (m) from spheres of ``radius`` at ``points`` (M, 3) to the target (fcl; 0 on
+        overlap; inf without a target): the planner's check of an end-effector route past the target."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        out = np.full(len(pts), np.inf)
+        k = self._target_index
+        if k is None:
+            return out
+        obj = fcl.CollisionObject(fcl.Sphere(float(radius)), fcl.Transform())
+        target = self._obj_objs[k]
+        req = fcl.DistanceRequest()
+        for m, p in enumerate(pts):
+            obj.setTranslation(p)
+            out[m] = max(float(fcl.distance(obj, target, req, fcl.DistanceResult(-math.inf))), 0.0)
+        return out
+
     def obstacle_clearance_between(
         self, placements: np.ndarray, end_clearance: np.ndarray, exact_below: float = math.inf
     ) -> float:
