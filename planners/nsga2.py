@@ -167,7 +167,7 @@ PRESETS = ("default", "paper")
 #: Blend factors from the smoothed command (0) to the selected one (1) tried when smoothing breaks a row.
 BLEND_GRID = np.linspace(0.0, 1.0, 11)
 #: Bodies nearer the target than this (m, lower bound) at t get a linearised target row.
-TARGET_HORIZON = 0.1
+TARGET_HORIZON = 0.25
 #: Within this distance (m) of the grasp point the end effector has no target row (the grasp touches the
 #: target; the tool-clearance row and the approach funnel govern the contact) and the route's points
 #: are not checked.

@@ -603,7 +603,12 @@ class StepEvaluator:
             no_contact = -tc - self.tool_tolerance
             g.append((np.minimum(no_contact, grasp) / LENGTH_SCALE)[:, None])
         if ctx.target_rows is not None:
-            g.append((self.target_margin - self.target_distances(ctx, fk)) / LENGTH_SCALE)
+            d_t = self.target_distances(ctx, fk)
+            room = 0.0
+            if self.keepout_brake is not None:  # braking room, as the keep-out rows keep
+                closing = np.maximum(ctx.target_rows[3][None, :] - d_t, 0.0) / self.dt
+                room = closing**2 / (2.0 * self.keepout_brake)
+            g.append((self.target_margin + room - d_t) / LENGTH_SCALE)
         G = np.concatenate(g, axis=1)
         return Evaluation(
             F=np.stack(f, axis=1),

@@ -89,3 +89,48 @@ def test_task_options_are_checked():
         gym.make("CFSR/RandomReach-v0", base_attitude_noise=1.0)
     with pytest.raises(ValueError, match="at most 3 obstacles"):
         gym.make("CFSR/ReachBlocked-v0", random_obstacles=2)
+
+
+def test_client_tasks_draw_under_the_wing_clear_of_the_ring():
+    """RandomReachClient-v0: grasp points on the +X face under the array wing, outside the docking ring's
+    annulus, wide starts, and a grasp posture whose arm keeps 3 cm off the client (the end effector aside)."""
+    from cfsr_gym.client import WING_HEIGHT
+
+    env = gym.make("CFSR/RandomReachClient-v0")
+    u = env.unwrapped
+    centre = np.asarray(u.scenario0.grasp_point, dtype=float)
+    d0 = []
+    for seed in range(5000, 5010):
+        env.reset(seed=seed)
+        off = u.goal - centre
+        assert off[0] == 0.0 and -0.15 <= off[1] <= 0.15 and -0.15 <= off[2] <= 0.05
+        assert u.goal[2] < centre[2] + WING_HEIGHT - 0.1  # the wing is overhead
+        assert not 0.01 < np.linalg.norm(off[1:]) < 0.13
+        assert u._goal_pose_target_clearance() >= START_MARGIN
+        assert not u.collision.is_collision
+        d0.append(u.d)
+    assert max(d0) > 0.8 and u.episode_limit == task_mod.episode_limit(u.d)
+
+
+def test_obstacle_blind_greedy_hits_the_client():
+    """The client family's reason to exist: the greedy agent, which steers the EE straight at the grasp
+    point and knows nothing of the wing, collides with the client on most tasks."""
+    env = gym.make("CFSR/RandomReachClient-v0")
+    agent = make_agent("greedy", env)
+    hits = 0
+    for seed in range(6000, 6020):
+        obs, _ = env.reset(seed=seed)
+        for _ in range(1500):
+            obs, _, term, trunc, info = env.step(agent.predict(obs, deterministic=True)[0])
+            if term or trunc:
+                break
+        hits += bool(info["is_collision"])
+    assert hits >= 6  # 9 of these 20 (45 %) on main; none of them is a breach of an obstacle
+
+
+def test_grasp_options_are_checked():
+    with pytest.raises(ValueError, match="grasp_region must be"):
+        gym.make("CFSR/RandomReach-v0", grasp_region=(0.1, -0.1, 0.0, 0.1))
+    env = gym.make("CFSR/RandomReach-v0", grasp_region=(-0.05, 0.05, -0.05, 0.05), grasp_avoid=(0.0, 0.2))
+    with pytest.raises(ValueError, match="lies inside grasp_avoid"):
+        env.reset(seed=0)

@@ -26,10 +26,21 @@ ENV_IDS: dict[str, dict] = {
         "start_offset": (0.2, 0.6),
         "base_attitude_noise": 0.3490658503988659,  # 20 degrees
     },
+    # the client with the grasp point drawn under its array wing, clear of the docking ring, and starts
+    # as wide as the blocked family's, from above the wing's plane: the arm has to come round the wing
+    "CFSR/RandomReachClient-v0": {
+        "target_mesh": "cfsr_gym:client",
+        "randomize": True,
+        "grasp_region": (-0.15, 0.15, -0.15, 0.05),
+        "grasp_avoid": (0.01, 0.13),
+        "start_offset": (0.2, 0.6),
+        "start_azimuth": (-2.6179938779914944, -0.5235987755982988),  # -150 to -30 degrees: above
+        "base_attitude_noise": 0.3490658503988659,  # 20 degrees
+    },
 }
 #: Ids whose episodes the env truncates itself by the task's start distance (task.episode_limit); their
 #: TimeLimit is only the hard cap.
-SCALED_LIMIT_IDS = ("CFSR/ReachBlocked-v0",)
+SCALED_LIMIT_IDS = ("CFSR/ReachBlocked-v0", "CFSR/RandomReachClient-v0")
 
 
 def register_envs() -> None:

@@ -493,7 +493,23 @@ class CFSREnv(gym.Env):
         if self.obstacles and float(self.clearance_obstacles.min()) < limit:
             return False
         cfg = self.task_config
-        return not ((cfg.random_obstacles or cfg.blocked_obstacles) and self._goal_pose_clearance() < limit)
+        if (cfg.random_obstacles or cfg.blocked_obstacles) and self._goal_pose_clearance() < limit:
+            return False
+        # A randomised task on a target mesh (the client): the grasp posture must keep the arm off the
+        # target's other parts (its array wing), START_MARGIN away, the end effector aside.
+        on_mesh = cfg.randomize and self._target_mesh is not None
+        return not (on_mesh and self._goal_pose_target_clearance() < START_MARGIN)
+
+    def _goal_pose_target_clearance(self) -> float:
+        """Smallest distance (m) from a body other than the end effector to the target in the grasp posture;
+        -inf where there is none."""
+        q_goal = self._grasp_posture(self.sim.q, self.goal)
+        if not np.all(np.isfinite(q_goal)):
+            return -math.inf
+        placements = self._kinematics().forward(q_goal[None]).body_placements
+        dist = self.scene.obstacle_distances_batch(placements, include_target=True)[0, :, 0]
+        others = [i for i, n in enumerate(self.scene.body_names) if n != self.plant.ee_body]
+        return float(dist[others].min())
 
     def _goal_pose_clearance(self) -> float:
         """Obstacle clearance (m) of the robot in its grasp posture: the configuration nearest the start that

@@ -246,6 +246,15 @@ class TaskConfig:
     start_offset: tuple[float, float] = (0.0, 0.0)
     """Extra start distance: the base is moved by a uniform draw in this range (m), back from the face
     and to a side (30-60 degrees off -e_p, any azimuth)."""
+    start_azimuth: tuple[float, float] = (-math.pi, math.pi)
+    """Range (rad) of the side offset's azimuth round the approach axis: 0 along ``e_p x Z``, -90° up
+    (for the default e_p = -X: 0 is +Y, -90° is +Z, +90° is -Z)."""
+    grasp_region: tuple[float, float, float, float] | None = None
+    """``(y_lo, y_hi, z_lo, z_hi)``: offsets (m) of the grasp point from the face centre, instead of
+    ±``grasp_face_halfwidth`` in both (the client family draws under its array wing)."""
+    grasp_avoid: tuple[float, float] = (0.0, 0.0)
+    """``(r_in, r_out)``: grasp points whose offset from the face centre falls in this annulus (m) are
+    redrawn (the client's docking ring plus the end effector's radius; (0, 0) = none)."""
 
     def __post_init__(self) -> None:
         for name in ("random_obstacles", "blocked_obstacles"):
@@ -254,10 +263,19 @@ class TaskConfig:
                 raise ValueError(f"TaskConfig.{name} must be an integer in 0..3 (3 slots), got {n!r}")
         if self.paper_obstacle and (self.random_obstacles or self.blocked_obstacles):
             raise ValueError("choose either paper_obstacle or sampled obstacles, not both")
-        for name in ("obstacle_radius", "blocking_size", "start_offset"):
+        for name in ("obstacle_radius", "blocking_size", "start_offset", "grasp_avoid"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
                 raise ValueError(f"TaskConfig.{name} must be a range (lo, hi), 0 <= lo <= hi, got {(lo, hi)}")
+        lo, hi = self.start_azimuth
+        if not (math.isfinite(lo) and math.isfinite(hi) and -math.pi <= lo <= hi <= math.pi):
+            raise ValueError(f"TaskConfig.start_azimuth must be (lo, hi) in [-pi, pi] rad, got {(lo, hi)}")
+        if self.grasp_region is not None:
+            r = tuple(self.grasp_region)
+            if len(r) != 4 or not all(math.isfinite(v) for v in r) or r[0] > r[1] or r[2] > r[3]:
+                raise ValueError(
+                    f"TaskConfig.grasp_region must be (y_lo, y_hi, z_lo, z_hi) with lo <= hi, got {r!r}"
+                )
         for name in ("grasp_face_halfwidth", "base_position_noise", "base_attitude_noise", "joint_noise"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -279,7 +297,12 @@ def parse_task_config(**fields: Any) -> TaskConfig:
             f"unknown env argument(s) {unknown}: not a CFSREnv argument nor a task option "
             f"(TaskConfig fields: {sorted(valid)})"
         )
-    for name in ("obstacle_radius", "blocking_size", "start_offset"):
+    if fields.get("grasp_region") is not None:
+        val = fields["grasp_region"]
+        if not (isinstance(val, (list, tuple)) and len(val) == 4):
+            raise ValueError(f"grasp_region must be (y_lo, y_hi, z_lo, z_hi) in m, got {val!r}")
+        fields["grasp_region"] = tuple(float(v) for v in val)
+    for name in ("obstacle_radius", "blocking_size", "start_offset", "grasp_avoid", "start_azimuth"):
         if name in fields:
             val = fields[name]
             if not (isinstance(val, (list, tuple)) and len(val) == 2):
@@ -308,6 +331,25 @@ class Episode:
     obstacles: list[Obstacle]
 
 
+#: Draws of a grasp offset outside ``grasp_avoid`` before giving up.
+GRASP_DRAWS = 100
+
+
+def _grasp_offset(config: TaskConfig, rng: np.random.Generator) -> np.ndarray:
+    """(y, z) offset of the grasp point from the face centre (``grasp_region``, outside ``grasp_avoid``)."""
+    h = config.grasp_face_halfwidth
+    y_lo, y_hi, z_lo, z_hi = config.grasp_region if config.grasp_region is not None else (-h, h, -h, h)
+    r_in, r_out = config.grasp_avoid
+    for _ in range(GRASP_DRAWS):
+        off = np.array([rng.uniform(y_lo, y_hi), rng.uniform(z_lo, z_hi)])
+        if not r_in < float(np.linalg.norm(off)) < r_out:
+            return off
+    raise ValueError(
+        f"no grasp point in {GRASP_DRAWS} draws: grasp_region {(y_lo, y_hi, z_lo, z_hi)} lies inside "
+        f"grasp_avoid {config.grasp_avoid}; widen the region or narrow the annulus"
+    )
+
+
 def sample_episode(
     config: TaskConfig,
     scenario: ScenarioParams,
@@ -319,7 +361,7 @@ def sample_episode(
     q0 = scenario.q0_for(n_joints)
     goal = np.array(scenario.grasp_point, dtype=float)
     if config.randomize:
-        goal[1:] += rng.uniform(-config.grasp_face_halfwidth, config.grasp_face_halfwidth, 2)
+        goal[1:] += _grasp_offset(config, rng)
         q0[:3] += goal - np.array(scenario.grasp_point)  # keep the same relative start
         q0[:3] += rng.uniform(-config.base_position_noise, config.base_position_noise, 3)
         q0[3:6] += rng.uniform(-config.base_attitude_noise, config.base_attitude_noise, 3)
@@ -333,7 +375,7 @@ def sample_episode(
                 u = np.cross(e_p, [0.0, 1.0, 0.0])
             u /= np.linalg.norm(u)
             v = np.cross(e_p, u)
-            polar, azim = np.radians(rng.uniform(30.0, 60.0)), rng.uniform(-np.pi, np.pi)
+            polar, azim = np.radians(rng.uniform(30.0, 60.0)), rng.uniform(*config.start_azimuth)
             side = np.cos(azim) * u + np.sin(azim) * v
             q0[:3] += rng.uniform(*config.start_offset) * (-np.cos(polar) * e_p + np.sin(polar) * side)
     obstacles: list[Obstacle] = []

@@ -1,0 +1,91 @@
+"""The planner against the target's own geometry: linearised fcl rows, the route past it, the client task."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cfsr_gym  # noqa: F401
+from planners.detour import witness_route
+from planners.nsga2 import TARGET_EXEMPT, NSGA2Planner
+from training.evaluate import episode_metrics, run_episode
+
+
+@pytest.fixture(scope="module")
+def client_start():
+    env = gym.make("CFSR/ReachClient-v0")
+    obs, _ = env.reset(seed=0)
+    planner = NSGA2Planner(env, seed=0)
+    planner.predict(obs, episode_start=np.array([True]))
+    return env, planner
+
+
+def test_target_rows_are_fcls_distance_to_first_order(client_start):
+    """At the client's start the EE link and link4 hover 4.5 cm over the wing: they get rows, and for a
+    base translation (no rotation) the predicted distances equal fcl's (exactly off a face, to second order
+    near an edge)."""
+    env, planner = client_start
+    u = env.unwrapped
+    state = planner._state
+    ctx = planner.context(u.sim.q.copy(), u.goal.copy(), state)
+    names = [planner.kin.robot.body_names[b] for b in ctx.target_rows[0]]
+    assert {"link4", "link5"} <= set(names)
+    assert all(0.03 < d < 0.5 for d in ctx.target_rows[3])
+    x = np.zeros((3, planner.nq))
+    x[0, 2] = -0.01  # down towards the wing at 1 cm/s
+    x[1, 0] = 0.02  # towards +X
+    x[2, 1] = -0.015
+    q1 = ctx.q[None] + x * planner.dt
+    fk = planner.kin.forward(q1)
+    pred = planner.evaluator.target_distances(ctx, fk)
+    for n in range(3):
+        placements = {b: fk.body_placements[b][n] for b in planner._scene.body_names}
+        exact = planner._scene.target_witness(placements, 1.0)[0]
+        for j in range(len(names)):
+            want = exact[planner._scene.body_names.index(names[j])]
+            assert pred[n, j] == pytest.approx(want, abs=1e-5)  # edges: second order in a 2 mm move
+    # the rows: the downward candidate is closer than the others, every one keeps the 1 cm margin
+    names_g = planner.evaluator.constraint_names(ctx)
+    G = planner.evaluator.evaluate(ctx, x).G
+    rows = [i for i, nm in enumerate(names_g) if nm.startswith("target[")]
+    assert len(rows) == len(names) and np.all(G[:, rows] <= 0)
+    assert pred[0].min() < pred[1].min()
+
+
+def test_the_route_goes_round_the_wing_and_is_straight_on_the_cube(client_start):
+    env, planner = client_start
+    u = env.unwrapped
+    route = witness_route(u.ee, u.goal, u.scenario.approach_direction, planner._route_clear, TARGET_EXEMPT)
+    assert route is not None and len(route) >= 3  # not the straight line: a pre-grasp point at least
+    pre = route[-2]
+    e_p = np.asarray(u.scenario.approach_direction, float)
+    assert np.allclose(np.cross(u.goal - pre, e_p), 0.0, atol=1e-9) and (u.goal - pre) @ e_p > 0.25
+    pts = np.concatenate(
+        [a + np.linspace(0, 1, 50)[:, None] * (b - a) for a, b in zip(route[:-1], route[1:])]
+    )
+    pts = pts[np.linalg.norm(pts - u.goal, axis=1) > TARGET_EXEMPT]
+    assert planner._route_clear(pts).all()
+    assert not planner._route_clear(u.ee + np.linspace(0, 1, 50)[:, None] * (u.goal - u.ee)).all()
+    cube = gym.make("CFSR/Reach-v0")
+    obs, _ = cube.reset(seed=0)
+    p = NSGA2Planner(cube, seed=0)
+    p.predict(obs, episode_start=np.array([True]))
+    assert len(p._route) == 1 and p.evaluator.route is None  # the paper's scenario keeps f1 = d
+
+
+def test_the_planner_solves_reach_client():
+    """The acceptance of the avoidance issue: ReachClient-v0 at the paper's nu = 1 mm, no collision."""
+    env = gym.make("CFSR/ReachClient-v0")
+    m = episode_metrics(run_episode(env, NSGA2Planner(env, seed=0), 0, agent_name="planner"))
+    assert m["safe_success"] and not m["collision"] and m["final_d_m"] < 1e-3
+
+
+def test_rows_and_route_can_be_switched_off_and_are_off_in_the_paper_preset():
+    env = gym.make("CFSR/ReachClient-v0")
+    obs, _ = env.reset(seed=0)
+    for kw in ({"target_rows": False, "target_route": False}, {"preset": "paper"}):
+        p = NSGA2Planner(env, seed=0, **kw)
+        p.predict(obs, episode_start=np.array([True]))
+        ctx = p.context(env.unwrapped.sim.q.copy(), env.unwrapped.goal.copy(), p._state)
+        assert ctx.target_rows is None and p.evaluator.route is None
