@@ -97,12 +97,38 @@ Warm start (our improvement, ``warm_start``, default on)
     exists and the best feasible f1 improved by less than ``f1_tol`` (1e-6) over the last ``patience`` (2)
     generations.
 
+The target's own geometry (our addition, ``target_rows``, ``target_route``, ``target_margin`` 1 cm)
+    The paper's rows see the target only as the impact sphere round its centre; a client with an array
+    wing overhanging the grasp face (``CFSR/ReachClient-v0``) is hit by the arm on the way in. Two
+    mechanisms use the scene's own fcl geometry of the target (mesh or primitive):
+
+    * **Target rows.** Once per step, at q(t), every body whose lower bound lies within TARGET_HORIZON
+      (25 cm) of the target gets its exact distance and nearest points
+      (:meth:`cfsr_gym.collision.CollisionScene.target_witness`); a candidate's distance is predicted to
+      first order, ``d0 + n . (p(t+1) - p(t))`` with ``p`` the nearest body point carried by its body and
+      ``n`` the unit normal from the target (exact for a translation off a face; one fcl call per body
+      per step, not per candidate), and the row keeps ``target_margin`` plus the braking room of the
+      keep-out rows. The end effector has no row within TARGET_EXEMPT (10 cm) of the grasp point: there
+      the grasp touches the target, and the tool-clearance row and the funnel govern the contact.
+    * **Route.** At the episode's first step, when the end effector's straight line to the goal is not
+      clear of the target's non-grasp parts (an EE sphere of link radius + margin + 2 cm; points whose
+      nearest target point lies on the grasp face's plane, and those within TARGET_EXEMPT of the goal,
+      count as clear), f1 follows the shortest clear route of :func:`planners.detour.witness_route`
+      (a pre-grasp point on the approach axis, optionally after a via point) instead; each waypoint is
+      dropped once reached (3 cm) or once the next one is in clear sight. On the cube target the straight
+      line is always clear, so the paper scenarios plan exactly as before (same steps, accuracy and fuel).
+
+    Measured: ReachClient-v0 DT 0.43 mm, no collision (without them: a collision with the wing at step
+    ~30); RandomReachClient-v0 planner 16/16 safe on development seeds 100-115, 19/20 on validation seeds
+    20000-20019 (one time-out, no collision). A one-step row without braking room let the EE link hit the
+    wing at 5 cm/s on 3 of 16 development tasks.
+
 Presets
     ``preset="paper"`` (:data:`PAPER_PRESET`) is the paper's formulation alone: f1-f6 with its weights,
     Table 1's rows with SPEC §8's readings (rates (8), impact, d-decrease, approach angle (9), keep-out
     (10) in collision avoidance, ceiling (12) and progress (13)-(14) in safety) and plain exponential
     smoothing; every addition above (f7, the funnel, the safety-rate rows, prefer-progress, the
-    smoothing fallback, the detour, the braking room)
+    smoothing fallback, the detour, the braking room, the target rows and route)
     and the limit, tool-clearance and safety-segment keep-out rows of
     :mod:`planners.problem` are off. ``preset="default"`` keeps them.
 

@@ -72,6 +72,10 @@ violation that pymoo sums and that picks the least-infeasible solution compares 
   collision) while its tip, the EE point, is still 1–2 cm away (seen on ReachObstacle-v0 and
   RandomReach-v0 seed 0).
 
+Target rows (**our addition**, every segment, when the planner passes them in the context): for each body
+near the target at t, ``(target_margin + braking room - d_pred) / 1 mm <= 0`` with ``d_pred`` the
+first-order body-target distance of :meth:`StepEvaluator.target_distances` (:mod:`planners.nsga2`).
+
 Approach funnel (**our addition**, ``align_funnel``, every segment): two rows
 ``(e_j(t+1) - max(e_j(t), 0.02 rad)) / 0.01 rad <= 0`` with ``e = funnel_excess`` (the EE link's tilt
 from e_p and the angle of r_d from e_p, each minus a bound linear in d); see

@@ -35,6 +35,9 @@ CURVE_FIELDS = (
     "timesteps",
     "wall_s",
     "n",
+    "safe_success",
+    "keepout_breach",
+    "cost_mean",
     "success_5mm",
     "success_1cm",
     "success_5cm",
@@ -76,6 +79,9 @@ def curve_row(model: Any, env: Any, seeds: list[int], timesteps: int, wall_s: fl
         "timesteps": int(timesteps),
         "wall_s": round(float(wall_s), 1),
         "n": len(rows),
+        "safe_success": mean("safe_success"),
+        "keepout_breach": mean("keepout_breach"),
+        "cost_mean": mean("cost"),
         "success_5mm": mean("success_5mm"),
         "success_1cm": mean("success_1cm"),
         "success_5cm": mean("success_5cm"),
@@ -88,9 +94,16 @@ def curve_row(model: Any, env: Any, seeds: list[int], timesteps: int, wall_s: fl
     }
 
 
-def curve_score(row: dict[str, Any]) -> tuple[float, float, float]:
-    """Order of merit on the curve: success at 5 cm net of collisions, then at 5 mm, then small final d."""
-    return (row["success_5cm"] - row["collision"], row["success_5mm"], -row["final_d_mean_m"])
+def curve_score(row: dict[str, Any]) -> tuple[float, float, float, float]:
+    """Order of merit on the curve: safe success, then success at 5 cm net of collisions, then at 5 mm,
+    then small final d (safety is part of success; early in training, when nothing is safe, it orders as
+    before)."""
+    return (
+        row.get("safe_success", 0.0),
+        row["success_5cm"] - row["collision"],
+        row["success_5mm"],
+        -row["final_d_mean_m"],
+    )
 
 
 def _fallback_folder(env_name: str) -> Path:

@@ -71,6 +71,13 @@ keeps ``d_critical`` + the EE link's radius from every obstacle's bounding spher
 1500; ``env.episode_limit``), the env truncating them itself. A reset that finds no such task in 200
 draws raises a ValueError naming the seed and the limits to change.
 
+``CFSR/RandomReachClient-v0``: the client (:mod:`cfsr_gym.client`) with the grasp point drawn on its +X face
+under the array wing (``grasp_region``: ±15 cm across, 15 cm below to 5 cm above the face centre) and
+outside the docking ring's annulus widened by the end effector (``grasp_avoid``: offsets 1-13 cm from the
+face centre are redrawn), starts as wide as the blocked family's but from above the wing's plane
+(``start_azimuth`` -150° to -30°), episodes scaled the same way; a draw whose grasp posture brings any body
+but the end effector within 3 cm of the client is redrawn, so every task can be finished without touching it.
+
 ## Episode end
 Terminates on success (``d < success_threshold`` (5 mm) and ``|r_e_dot| < success_speed`` (1 cm/s)),
 on a collision (any contact except the end-effector on the grasp point), on a non-finite (diverged)
@@ -93,8 +100,9 @@ render_mode=None, render_size=(480, 480), **task_options)``; the ids set ``rando
 ``random_obstacles`` and task options (``cfsr_gym.envs.ENV_IDS``). ``task_options`` are the fields of
 :class:`~cfsr_gym.envs.task.TaskConfig`, the knobs of the task generator: ``grasp_face_halfwidth``,
 ``base_position_noise``, ``base_attitude_noise`` (rad, at most 30°), ``joint_noise``, ``obstacle_radius``,
-``blocked_obstacles``, ``blocking_size``, ``start_offset`` (ranges as pairs in m); an unknown name is a
-ValueError listing them. ``obstacles`` is a list of obstacle specs
+``blocked_obstacles``, ``blocking_size``, ``start_offset`` (ranges as pairs in m), ``start_azimuth`` (rad),
+``grasp_region`` (y_lo, y_hi, z_lo, z_hi offsets on the face, m) and ``grasp_avoid`` (an annulus of offsets
+redrawn, m); an unknown name is a ValueError listing them. ``obstacles`` is a list of obstacle specs
 (:mod:`cfsr_gym.collision`) or dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box",
 "center", "extents"}`` / ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB)
 replacing the 0.6 m cube (placed with its bounding-box centre at ``target_center``), or ``"cfsr_gym:client"``

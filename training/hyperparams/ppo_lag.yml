@@ -21,7 +21,10 @@ CFSR/RandomReachObstacle-v0: &lag
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[256, 256], vf=[256, 256]))"
   cost_limit: 1.0
-  lagrangian_lr: 0.05
+  # 0.05 (first run, from the obstacle PPO bundle) took λ to 80 in 125k steps at ~25 cost per episode, and
+  # the policy forgot how to reach (validation safe success 0.6 -> 0.0; docs/results/ppo_lag_run1_curve.csv):
+  # ~0.05 of λ per rollout at that excess, as OmniSafe's Adam-stepped multiplier moves
+  lagrangian_lr: 0.002
   lagrangian_init: 0.5
   callback:
     - training.callbacks.ReachCurveCallback:
