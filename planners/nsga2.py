@@ -836,7 +836,8 @@ class NSGA2Planner:
         if start or (state is None and self._state is None) or self.view is None:
             view = _planning_view(self.env)
             fields = (getattr(view, "layout", None) or ObservationLayout()).decode(flat)
-            state = self.reset(view=view, obstacle_slots=fields["obstacles"])
+            layout = getattr(view, "layout", None) or ObservationLayout()
+            state = self.reset(view=view, obstacle_slots=layout.obstacle_spheres(fields))
             qdot = np.clip(fields["qdot"], -self.vmax, self.vmax)
             state.qdot_cmd, state.base_total = qdot.copy(), qdot[:6].copy()
         elif state is None:

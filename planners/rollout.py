@@ -17,7 +17,7 @@ import numpy as np
 from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs.cfsr_env import PlanningView
 from cfsr_gym.envs.observation import ObservationLayout
-from cfsr_gym.envs.task import approach_direction, approach_vector
+from cfsr_gym.envs.task import approach_direction, approach_vector, shape_code
 from cfsr_gym.episode import Recorder, Step, run_episode
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.params import RobotParams, ScenarioParams
@@ -53,11 +53,14 @@ def observation(
     fk = kin.forward(q[None])
     ee = fk.ee_pos[0]
     jac = kin.ee_jacobian(q[None], fk)[0]
-    obs_slots = np.zeros(4 * layout.max_obstacles)
+    w = layout.slot_width
+    obs_slots = np.zeros(w * layout.max_obstacles)  # centre, bounding radius (and shape code)
     for i, o in enumerate(view.obstacles[: layout.max_obstacles]):
-        c = getattr(o, "center", None)
-        obs_slots[4 * i : 4 * i + 3] = c
-        obs_slots[4 * i + 3] = getattr(o, "radius", 0.0)
+        c, r = o.bounding_sphere()
+        obs_slots[w * i : w * i + 3] = c
+        obs_slots[w * i + 3] = r
+        if layout.shape_codes:
+            obs_slots[w * i + 4] = shape_code(o)
     values = dict(
         q=q,
         qdot=qdot,

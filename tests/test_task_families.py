@@ -134,3 +134,51 @@ def test_grasp_options_are_checked():
     env = gym.make("CFSR/RandomReach-v0", grasp_region=(-0.05, 0.05, -0.05, 0.05), grasp_avoid=(0.0, 0.2))
     with pytest.raises(ValueError, match="lies inside grasp_avoid"):
         env.reset(seed=0)
+
+
+def test_clutter_tasks_hold_mixed_obstacles_a_witness_and_every_slot():
+    """ReachClutter-v0: 4-8 obstacles round the approach, the first a non-convex piece of debris, the others
+    spheres and boxes; the EE point's straight path keeps d_critical + the EE link's radius from every
+    bounding sphere (the family's witness), the start and the grasp posture keep d_critical + 3 cm (exact
+    distances), and the observation (110 floats) holds every obstacle: centre, a bounding radius that
+    contains it, and its shape code. The existing ids keep their 82 floats."""
+    from cfsr_gym.collision import MeshObstacle
+
+    env = gym.make("CFSR/ReachClutter-v0")
+    u = env.unwrapped
+    assert env.observation_space.shape == (110,)
+    assert gym.make("CFSR/RandomReachObstacle-v0").observation_space.shape == (82,)
+    d_crit = u.scenario.d_critical
+    for seed in range(5000, 5004):
+        obs, _ = env.reset(seed=seed)
+        obstacles = u.obstacles
+        assert 4 <= len(obstacles) <= 8 and isinstance(obstacles[0], MeshObstacle)
+        mesh = obstacles[0].world_mesh()
+        assert mesh.volume < 0.8 * mesh.convex_hull.volume  # non-convex (an L bracket: ~0.6)
+        kinds = {task_mod.shape_code(o) for o in obstacles[1:]}
+        assert kinds <= {1.0, 2.0}
+        line = _segment_points(u.ee.copy(), u.goal.copy())
+        for o in obstacles:
+            c, r = o.bounding_sphere()
+            assert np.linalg.norm(line - c, axis=1).min() - r >= d_crit + 0.04 - 1e-9
+            if task_mod.shape_code(o) != 1.0:  # (a sphere is its own; its mesh is drawn circumscribed)
+                assert np.linalg.norm(o.world_mesh().vertices - c, axis=1).max() <= r * (1 + 1e-9) + 1e-12
+        assert float(u.clearance_obstacles.min()) >= d_crit + START_MARGIN
+        assert u._goal_pose_clearance() >= d_crit + START_MARGIN
+        slots = u.layout.decode(obs)["obstacles"].reshape(8, 5)
+        for k, o in enumerate(obstacles):
+            c, r = o.bounding_sphere()
+            np.testing.assert_allclose(slots[k, :4], [*c, r], atol=1e-6)
+            assert slots[k, 4] == task_mod.shape_code(o)
+        assert not slots[len(obstacles) :].any()
+        spheres = u.layout.obstacle_spheres(u.layout.decode(obs))
+        assert spheres.shape == (8, 4)
+
+
+def test_clutter_options_are_checked():
+    with pytest.raises(ValueError, match="clutter_obstacles must be integers 0 <= lo <= hi <= 8"):
+        gym.make("CFSR/RandomReach-v0", clutter_obstacles=(4, 9))
+    with pytest.raises(ValueError, match="cannot be combined"):
+        gym.make("CFSR/ReachClutter-v0", random_obstacles=1)
+    with pytest.raises(ValueError, match="clutter_obstacles must be a pair"):
+        gym.make("CFSR/RandomReach-v0", clutter_obstacles=4)

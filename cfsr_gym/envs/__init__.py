@@ -37,10 +37,18 @@ ENV_IDS: dict[str, dict] = {
         "start_azimuth": (-2.6179938779914944, -0.5235987755982988),  # -150 to -30 degrees: above
         "base_attitude_noise": 0.3490658503988659,  # 20 degrees
     },
+    # 4-8 spheres, boxes and a non-convex piece of debris scattered round the straight approach (clear of
+    # the EE point's straight path by d_critical; the arm behind it has to thread them), wide starts
+    "CFSR/ReachClutter-v0": {
+        "randomize": True,
+        "clutter_obstacles": (4, 8),
+        "start_offset": (0.2, 0.6),
+        "base_attitude_noise": 0.3490658503988659,  # 20 degrees
+    },
 }
 #: Ids whose episodes the env truncates itself by the task's start distance (task.episode_limit); their
 #: TimeLimit is only the hard cap.
-SCALED_LIMIT_IDS = ("CFSR/ReachBlocked-v0", "CFSR/RandomReachClient-v0")
+SCALED_LIMIT_IDS = ("CFSR/ReachBlocked-v0", "CFSR/RandomReachClient-v0", "CFSR/ReachClutter-v0")
 
 
 def register_envs() -> None:

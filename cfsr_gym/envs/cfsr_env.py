@@ -71,6 +71,15 @@ keeps ``d_critical`` + the EE link's radius from every obstacle's bounding spher
 1500; ``env.episode_limit``), the env truncating them itself. A reset that finds no such task in 200
 draws raises a ValueError naming the seed and the limits to change.
 
+``CFSR/ReachClutter-v0``: ``clutter_obstacles`` (4-8; draws that cannot place them all are redrawn, so
+the smaller counts come up more often) obstacles of ``clutter_size`` (3-6 cm) round the straight approach
+(:func:`~cfsr_gym.envs.task.sample_clutter`): the first a non-convex piece of debris (a bent bracket,
+:func:`~cfsr_gym.envs.task.debris_mesh`), the others spheres and rotated boxes, each centred 20-80 % of the
+way and off the straight EE line by its bounding radius + d_critical + the EE link's radius + 1-15 cm (the
+EE point's straight path is the witness; the arm trailing behind it is not on it), with the wide starts of
+the blocked family. Its observation has 8 obstacle slots of 5 floats (centre, bounding radius, shape code:
+1 sphere, 2 box, 3 mesh): 110 floats for the paper robot; every other id keeps 3 slots of 4 (82).
+
 ``CFSR/RandomReachClient-v0``: the client (:mod:`cfsr_gym.client`) with the grasp point drawn on its +X face
 under the array wing (``grasp_region``: ±15 cm across, 15 cm below to 5 cm above the face centre) and
 outside the docking ring's annulus widened by the end effector (``grasp_avoid``: offsets 1-13 cm from the
@@ -101,8 +110,9 @@ render_mode=None, render_size=(480, 480), **task_options)``; the ids set ``rando
 :class:`~cfsr_gym.envs.task.TaskConfig`, the knobs of the task generator: ``grasp_face_halfwidth``,
 ``base_position_noise``, ``base_attitude_noise`` (rad, at most 30°), ``joint_noise``, ``obstacle_radius``,
 ``blocked_obstacles``, ``blocking_size``, ``start_offset`` (ranges as pairs in m), ``start_azimuth`` (rad),
-``grasp_region`` (y_lo, y_hi, z_lo, z_hi offsets on the face, m) and ``grasp_avoid`` (an annulus of offsets
-redrawn, m); an unknown name is a ValueError listing them. ``obstacles`` is a list of obstacle specs
+``grasp_region`` (y_lo, y_hi, z_lo, z_hi offsets on the face, m), ``grasp_avoid`` (an annulus of offsets
+redrawn, m), ``clutter_obstacles`` (a count range) and ``clutter_size`` (m); an unknown name is a ValueError
+listing them. ``obstacles`` is a list of obstacle specs
 (:mod:`cfsr_gym.collision`) or dicts ``{"type": "sphere", "center": [...], "radius": r}`` / ``{"type": "box",
 "center", "extents"}`` / ``{"type": "mesh", "path": file}``; ``target_mesh`` a mesh file (STL/OBJ/GLB)
 replacing the 0.6 m cube (placed with its bounding-box centre at ``target_center``), or ``"cfsr_gym:client"``
@@ -280,9 +290,13 @@ class CFSREnv(gym.Env):
         )
         cfg = self.task_config
         self.user_obstacles = parse_obstacles(obstacles)
+        self._slots = task_mod.obstacle_slots(cfg)
         n_obs = len(self.user_obstacles) + cfg.random_obstacles + cfg.blocked_obstacles + int(paper_obstacle)
-        if n_obs > 3:
-            raise ValueError("at most 3 obstacles in total (the observation has 3 obstacle slots)")
+        n_obs += cfg.clutter_obstacles[1]
+        if n_obs > self._slots:
+            raise ValueError(
+                f"at most {self._slots} obstacles in total (the observation has {self._slots} obstacle slots)"
+            )
         self.episode_limit: int | None = None
         self._target_mesh = _load_target_mesh(target_mesh)
         self.success_threshold = float(success_threshold)
@@ -342,7 +356,9 @@ class CFSREnv(gym.Env):
         #: Arm joints n and generalized coordinates nq = 6 + n of the robot (12 for the paper robot).
         self.n_joints, self.nq = self.plant.n_joints, self.plant.nq
         self.scenario0.q0_for(self.n_joints)  # a wrong number of joint_angles is a ValueError here
-        self.layout = ObservationLayout.for_robot(self.plant, max_obstacles=3)
+        self.layout = ObservationLayout.for_robot(
+            self.plant, max_obstacles=self._slots, shape_codes=self._slots > task_mod.DEFAULT_SLOTS
+        )
         # rows of the arm bodies in the scene's self-clearance (all but the base)
         self._arm_rows = np.array([i for i, b in enumerate(self.plant.body_names) if b != "base"], dtype=int)
         self._adjacent = adjacent_body_pairs(self.plant)
@@ -389,9 +405,11 @@ class CFSREnv(gym.Env):
             ("last_action", -1.0, 1.0),
         ):
             lo[sl[name]], hi[sl[name]] = a, b
-        obs_lo = lo[sl["obstacles"]].reshape(-1, 4)
-        obs_hi = hi[sl["obstacles"]].reshape(-1, 4)
+        obs_lo = lo[sl["obstacles"]].reshape(-1, self.layout.slot_width)
+        obs_hi = hi[sl["obstacles"]].reshape(-1, self.layout.slot_width)
         obs_lo[:, 3], obs_hi[:, 3] = 0.0, 1.0
+        if self.layout.shape_codes:
+            obs_lo[:, 4], obs_hi[:, 4] = 0.0, 3.0
         lo[sl["obstacles"]], hi[sl["obstacles"]] = obs_lo.ravel(), obs_hi.ravel()
         return lo, hi
 
@@ -430,9 +448,16 @@ class CFSREnv(gym.Env):
         to OBSTACLE_REDRAWS times until the start and the grasp posture keep out of their keep-out zones;
         False if no draw does (the caller draws a new episode)."""
         cfg = self.task_config
-        sampled_any = cfg.random_obstacles or cfg.blocked_obstacles
+        sampled_any = cfg.random_obstacles or cfg.blocked_obstacles or cfg.clutter_obstacles[1]
         for _redraw in range(OBSTACLE_REDRAWS if sampled_any else 1):
             obstacles = list(self.user_obstacles) + ep.obstacles
+            if cfg.clutter_obstacles[1]:
+                clutter = task_mod.sample_clutter(
+                    cfg, self.plant.ee_position(ep.q0), ep.grasp_point, rng, len(obstacles), self.scenario0
+                )
+                if clutter is None:
+                    return False  # no clutter set for this start: draw another task
+                obstacles += clutter
             if cfg.blocked_obstacles:
                 blocking = task_mod.sample_blocking_obstacles(
                     cfg, self.plant.ee_position(ep.q0), ep.grasp_point, rng, len(obstacles), self.scenario0
@@ -501,7 +526,8 @@ class CFSREnv(gym.Env):
         if self.obstacles and float(self.clearance_obstacles.min()) < limit:
             return False
         cfg = self.task_config
-        if (cfg.random_obstacles or cfg.blocked_obstacles) and self._goal_pose_clearance() < limit:
+        sampled = cfg.random_obstacles or cfg.blocked_obstacles or cfg.clutter_obstacles[1]
+        if sampled and self._goal_pose_clearance() < limit:
             return False
         # A randomised task on a target mesh (the client): the grasp posture must keep the arm off the
         # target's other parts (its array wing), START_MARGIN away, the end effector aside.
@@ -598,9 +624,11 @@ class CFSREnv(gym.Env):
         self.segment = task_mod.segment_of(self.d, obstacle_clear, self.scenario)
 
     def _obstacle_slots(self) -> np.ndarray:
-        slots = np.zeros((self.layout.max_obstacles, 4))
+        slots = np.zeros((self.layout.max_obstacles, self.layout.slot_width))
         for k, ob in enumerate(self.obstacles[: self.layout.max_obstacles]):
             slots[k, :3], slots[k, 3] = ob.bounding_sphere()
+            if self.layout.shape_codes:
+                slots[k, 4] = task_mod.shape_code(ob)
         return slots
 
     def _get_obs(self):

@@ -30,7 +30,8 @@ approach_dir       3      ``approach_vec / (|approach_vec| + 5 mm)``
                           aim point at every scale (|.| ~ 1 far away, -> 0 at the aim point), so the
                           last centimetres are as visible to a policy as the first metre
 obstacles          4*K    per obstacle slot: centre (3, m) and bounding radius (1, m); empty
-                          slots are all zero
+                   (5*K)  slots are all zero; with ``shape_codes`` (``CFSR/ReachClutter-v0``) a fifth
+                          entry per slot: 1 sphere, 2 box, 3 mesh (0 empty)
 fuel               1      fuel remaining (kg)
 segment            1      0 obstacle-free, 1 collision avoidance, 2 safety (paper Table 1)
 last_action        6+n    previous normalised action in [-1, 1]
@@ -88,6 +89,8 @@ class ObservationLayout:
     n_joints: int = 6
     n_bodies: int = 6
     n_arm_bodies: int | None = None
+    shape_codes: bool = False
+    """Each obstacle slot carries a shape code after its bounding sphere (5 floats instead of 4)."""
 
     def __post_init__(self) -> None:
         for name, low in (("max_obstacles", 0), ("n_joints", 1), ("n_bodies", 1)):
@@ -103,7 +106,7 @@ class ObservationLayout:
             )
 
     @classmethod
-    def for_robot(cls, robot, max_obstacles: int = 3) -> ObservationLayout:
+    def for_robot(cls, robot, max_obstacles: int = 3, shape_codes: bool = False) -> ObservationLayout:
         """The layout of a :class:`~cfsr_gym.dynamics.RobotModel` (its joints, bodies and arm bodies)."""
         names = robot.body_names
         return cls(
@@ -111,7 +114,17 @@ class ObservationLayout:
             n_joints=robot.n_joints,
             n_bodies=len(names),
             n_arm_bodies=sum(1 for b in names if b != "base"),
+            shape_codes=bool(shape_codes),
         )
+
+    @property
+    def slot_width(self) -> int:
+        """Floats per obstacle slot: 4 (centre, bounding radius), 5 with ``shape_codes``."""
+        return 5 if self.shape_codes else 4
+
+    def obstacle_spheres(self, obs_fields: dict[str, np.ndarray]) -> np.ndarray:
+        """(K, 4) centre and bounding radius of every slot of a decoded observation (empty slots zero)."""
+        return np.asarray(obs_fields["obstacles"], dtype=float).reshape(-1, self.slot_width)[:, :4]
 
     @property
     def nq(self) -> int:
@@ -124,7 +137,7 @@ class ObservationLayout:
         out = []
         for name, n in FIELDS:
             if n < 0:
-                n = 4 * self.max_obstacles
+                n = self.slot_width * self.max_obstacles
             elif name in _SIZED_BY:
                 n = sizes[_SIZED_BY[name]]
             out.append((name, n))

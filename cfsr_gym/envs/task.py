@@ -64,8 +64,9 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
+import trimesh
 
-from cfsr_gym.collision import BoxObstacle, Obstacle, SphereObstacle
+from cfsr_gym.collision import BoxObstacle, MeshObstacle, Obstacle, SphereObstacle
 from cfsr_gym.params import RobotParams, ScenarioParams, check_positive
 
 #: The paper-scenario obstacle of ``CFSR/ReachObstacle-v0``: a 2 cm-radius sphere beside the straight
@@ -219,6 +220,19 @@ def approach_distance(goal_vec: np.ndarray, e_p: np.ndarray, d_cap: float) -> np
     return np.minimum(np.linalg.norm(approach_vector(goal_vec, e_p), axis=-1), d_cap)
 
 
+#: Obstacle slots of the observation: the default ids' 3 (4 floats each: 82 in all for the paper robot)
+#: and the clutter family's 8 (5 floats each, with a shape code).
+DEFAULT_SLOTS = 3
+CLUTTER_SLOTS = 8
+#: Shape codes of the clutter observation's slots (0: empty).
+SHAPE_CODES = {"SphereObstacle": 1.0, "BoxObstacle": 2.0, "MeshObstacle": 3.0}
+
+
+def shape_code(obstacle: Obstacle) -> float:
+    """The observation's shape code of an obstacle: 1 sphere, 2 box, 3 mesh."""
+    return SHAPE_CODES[type(obstacle).__name__]
+
+
 @dataclass(frozen=True)
 class TaskConfig:
     """How episodes are drawn. ``randomize`` samples the grasp point on the target's +X face and the
@@ -252,6 +266,11 @@ class TaskConfig:
     grasp_region: tuple[float, float, float, float] | None = None
     """``(y_lo, y_hi, z_lo, z_hi)``: offsets (m) of the grasp point from the face centre, instead of
     ±``grasp_face_halfwidth`` in both (the client family draws under its array wing)."""
+    clutter_obstacles: tuple[int, int] = (0, 0)
+    """``(lo, hi)``: a uniform number of clutter obstacles in this range is scattered round the straight
+    approach (:func:`sample_clutter`): spheres, boxes and, first, one non-convex piece of debris."""
+    clutter_size: tuple[float, float] = (0.03, 0.06)
+    """Range of a clutter obstacle's size (m): a sphere's radius, half a box's edges, the debris arm."""
     grasp_avoid: tuple[float, float] = (0.0, 0.0)
     """``(r_in, r_out)``: grasp points whose offset from the face centre falls in this annulus (m) are
     redrawn (the client's docking ring plus the end effector's radius; (0, 0) = none)."""
@@ -263,7 +282,17 @@ class TaskConfig:
                 raise ValueError(f"TaskConfig.{name} must be an integer in 0..3 (3 slots), got {n!r}")
         if self.paper_obstacle and (self.random_obstacles or self.blocked_obstacles):
             raise ValueError("choose either paper_obstacle or sampled obstacles, not both")
-        for name in ("obstacle_radius", "blocking_size", "start_offset", "grasp_avoid"):
+        lo, hi = self.clutter_obstacles
+        if not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in (lo, hi)) or not (
+            0 <= lo <= hi <= CLUTTER_SLOTS
+        ):
+            raise ValueError(
+                f"TaskConfig.clutter_obstacles must be integers 0 <= lo <= hi <= {CLUTTER_SLOTS} (the "
+                f"clutter observation has {CLUTTER_SLOTS} slots), got {(lo, hi)!r}"
+            )
+        if hi and (self.random_obstacles or self.blocked_obstacles or self.paper_obstacle):
+            raise ValueError("clutter_obstacles cannot be combined with other sampled or paper obstacles")
+        for name in ("obstacle_radius", "blocking_size", "start_offset", "grasp_avoid", "clutter_size"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
                 raise ValueError(f"TaskConfig.{name} must be a range (lo, hi), 0 <= lo <= hi, got {(lo, hi)}")
@@ -287,6 +316,26 @@ class TaskConfig:
             )
 
 
+def obstacle_slots(config: TaskConfig) -> int:
+    """Obstacle slots of the observation for a task config: CLUTTER_SLOTS for the clutter family, else 3."""
+    return CLUTTER_SLOTS if config.clutter_obstacles[1] > 0 else DEFAULT_SLOTS
+
+
+def debris_mesh(size: float, rng: np.random.Generator) -> trimesh.Trimesh:
+    """A non-convex piece of debris about ``size`` (m) across: a bent bracket, two plates at right angles
+    (an L in section, ``size`` by ``2 size`` each, 0.3 ``size`` thick), randomly oriented, centred on its
+    bounding box."""
+    a, t = float(size), 0.3 * float(size)
+    plate = trimesh.creation.box(extents=(2 * a, 2 * a, t))
+    plate.apply_translation((0.0, 0.0, -a + t / 2))
+    wall = trimesh.creation.box(extents=(t, 2 * a, 2 * a))
+    wall.apply_translation((-a + t / 2, 0.0, 0.0))
+    mesh = trimesh.util.concatenate([plate, wall])
+    mesh.apply_transform(trimesh.transformations.random_rotation_matrix(rng.random(3)))
+    mesh.apply_translation(-0.5 * (mesh.bounds[0] + mesh.bounds[1]))
+    return mesh
+
+
 def parse_task_config(**fields: Any) -> TaskConfig:
     """A :class:`TaskConfig` from gym.make kwargs (its field names); unknown names are a ValueError listing
     the env's task options."""
@@ -302,7 +351,20 @@ def parse_task_config(**fields: Any) -> TaskConfig:
         if not (isinstance(val, (list, tuple)) and len(val) == 4):
             raise ValueError(f"grasp_region must be (y_lo, y_hi, z_lo, z_hi) in m, got {val!r}")
         fields["grasp_region"] = tuple(float(v) for v in val)
-    for name in ("obstacle_radius", "blocking_size", "start_offset", "grasp_avoid", "start_azimuth"):
+    if "clutter_obstacles" in fields:
+        val = fields["clutter_obstacles"]
+        if not (isinstance(val, (list, tuple)) and len(val) == 2):
+            raise ValueError(f"clutter_obstacles must be a pair (lo, hi) of counts, got {val!r}")
+        fields["clutter_obstacles"] = (val[0], val[1])
+    pairs = (
+        "obstacle_radius",
+        "blocking_size",
+        "start_offset",
+        "grasp_avoid",
+        "start_azimuth",
+        "clutter_size",
+    )
+    for name in pairs:
         if name in fields:
             val = fields[name]
             if not (isinstance(val, (list, tuple)) and len(val) == 2):
@@ -484,6 +546,81 @@ def sample_blocking_obstacles(
             if gaps and min(gaps) < sc.d_critical + 0.05:
                 continue
             if detour_witness(start_ee, goal, [*out, ob], sc.d_critical + ee_radius) is None:
+                continue
+            out.append(ob)
+            break
+        else:
+            return None
+    return out
+
+
+def sample_clutter(
+    config: TaskConfig,
+    start_ee: np.ndarray,
+    goal: np.ndarray,
+    rng: np.random.Generator,
+    first_index: int,
+    scenario: ScenarioParams,
+    ee_radius: float = 0.04,
+) -> list[Obstacle] | None:
+    """Scatter ``clutter_obstacles`` obstacles round the straight start-goal line, or None if a draw fails.
+
+    Each obstacle's centre lies 20-80 % of the way along the line, off it in a random direction by its
+    bounding radius + d_critical + the EE link's radius + 1-15 cm: so the end-effector point's straight
+    path keeps the keep-out distance from every one of them (the family's witness: that path, checked at
+    1 cm steps), while the arm behind it, which does not follow that line, has to thread between them. The
+    first is a non-convex piece of debris (:func:`debris_mesh`), the others spheres or boxes (rotated) at
+    random. Every pair keeps 2 cm between bounding spheres; none comes within d_critical + 5 cm of the
+    grasp point or lies behind the target face.
+    """
+    lo, hi = config.clutter_obstacles
+    n = int(rng.integers(lo, hi + 1))
+    sc = scenario
+    start_ee, goal = np.asarray(start_ee, dtype=float), np.asarray(goal, dtype=float)
+    line = goal - start_ee
+    axis = line / max(float(np.linalg.norm(line)), 1e-12)
+    u = np.cross(axis, [0.0, 0.0, 1.0])
+    if np.linalg.norm(u) < 1e-6:
+        u = np.cross(axis, [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    e_p = np.asarray(sc.approach_direction, dtype=float)
+    face = float(np.dot(goal, -e_p))
+    out: list[Obstacle] = []
+    for k in range(n):
+        for _ in range(100):
+            size = rng.uniform(*config.clutter_size)
+            kind = "mesh" if k == 0 else ("sphere" if rng.random() < 0.5 else "box")
+            name = f"obstacle{first_index + k}"
+            if kind == "sphere":
+                radius = size
+            elif kind == "box":
+                half = rng.uniform(0.5, 1.0, 3) * size
+                radius = float(np.linalg.norm(half))
+            else:
+                mesh = debris_mesh(size, rng)
+                radius = float(trimesh.nsphere.minimum_nsphere(mesh.vertices)[1])
+            phi = rng.uniform(0.0, 2 * np.pi)
+            off = radius + sc.d_critical + ee_radius + rng.uniform(0.01, 0.15)
+            c = start_ee + rng.uniform(0.2, 0.8) * line + off * (np.cos(phi) * u + np.sin(phi) * v)
+            if kind == "sphere":
+                ob: Obstacle = SphereObstacle(center=tuple(c), radius=radius, name=name)
+            elif kind == "box":
+                rot = trimesh.transformations.random_rotation_matrix(rng.random(3))[:3, :3]
+                ob = BoxObstacle(center=tuple(c), extents=tuple(2 * half), rotation=rot, name=name)
+            else:
+                tf = np.eye(4)
+                tf[:3, 3] = c
+                ob = MeshObstacle(mesh=mesh, transform=tf, name=name)
+            bc, br = ob.bounding_sphere()
+            if float(np.dot(bc, -e_p)) - br <= face + 0.02:
+                continue
+            if np.linalg.norm(bc - goal) - br < sc.d_critical + 0.05:
+                continue
+            if _segment_distance(start_ee, goal, bc) - br < sc.d_critical + ee_radius:
+                continue
+            gaps = [np.linalg.norm(bc - oc) - br - orad for oc, orad in (o.bounding_sphere() for o in out)]
+            if gaps and min(gaps) < 0.02:
                 continue
             out.append(ob)
             break

@@ -51,3 +51,10 @@ CFSR/ReachObstacle-v0:
 CFSR/ReachClient-v0:
   <<: *lag
   n_timesteps: !!float 2e5
+
+CFSR/RandomReachClient-v0:
+  <<: *lag
+
+# 110-float observation (8 obstacle slots with a shape code): policies of the other ids do not load here
+CFSR/ReachClutter-v0:
+  <<: *lag

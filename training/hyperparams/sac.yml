@@ -41,3 +41,10 @@ CFSR/ReachClient-v0:
 
 CFSR/ReachBlocked-v0:
   <<: *reach
+
+CFSR/RandomReachClient-v0:
+  <<: *reach
+
+# 110-float observation (8 obstacle slots with a shape code): policies of the other ids do not load here
+CFSR/ReachClutter-v0:
+  <<: *reach
