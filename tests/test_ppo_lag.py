@@ -204,3 +204,19 @@ def test_transfer_starts_ppo_lag_from_a_ppo_bundle(tmp_path):
         t = torch.as_tensor(obs)
         torch.testing.assert_close(lag.policy.predict_values(t), ppo.policy.predict_values(t))
         assert lag.policy.predict_cost_values(t).shape == (16, 1)
+
+
+def test_combined_advantage_weighs_standardised_advantages():
+    """Scale-free: multiplying the reward advantages by 1000 (what reward normalisation changes) leaves
+    the combination unchanged; λ = 0 is the reward's alone, λ -> inf the negative cost's."""
+    from training.ppo_lag import combine_advantages
+
+    rng = np.random.default_rng(0)
+    a_r, a_c = rng.normal(size=(64, 4)), rng.exponential(size=(64, 4))
+    np.testing.assert_allclose(
+        combine_advantages(a_r, a_c, 0.7), combine_advantages(1000 * a_r, a_c, 0.7), atol=1e-5
+    )
+    z = (a_r - a_r.mean()) / a_r.std()
+    np.testing.assert_allclose(combine_advantages(a_r, a_c, 0.0), z, atol=1e-5)
+    zc = (a_c - a_c.mean()) / a_c.std()
+    np.testing.assert_allclose(combine_advantages(a_r, a_c, 1e6), -zc, atol=1e-4)

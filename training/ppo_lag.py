@@ -17,8 +17,9 @@ solved on its Lagrangian ``L(π, λ) = J_r(π) − λ (J_c(π) − cost_limit)``
   reward critic, trained by MSE on the cost's TD(λ) returns with the policy's optimizer) estimates the
   discounted cost; the cost advantage ``A_c`` is GAE of ``c_t`` with the same γ and λ_GAE, bootstrapped on
   time-limit truncation as SB3 does for the reward.
-* **Policy.** PPO's clipped surrogate on the combined advantage ``A = (A_r − λ A_c) / (1 + λ)`` (the
-  ``1 + λ`` keeps its scale as λ grows; SB3 then normalises it per minibatch). The reward critic, the
+* **Policy.** PPO's clipped surrogate on the combined advantage ``A = (Â_r − λ Â_c) / (1 + λ)``, each
+  advantage standardised over the rollout first (:func:`combine_advantages`; the ``1 + λ`` keeps its scale
+  as λ grows; SB3 then normalises it per minibatch). The reward critic, the
   clipping, the entropy term and everything else are SB3's PPO unchanged.
 
 The cost is read from ``info["cost"]`` of every step (0 when absent); it is never normalised (VecNormalize
@@ -40,12 +41,24 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.utils import obs_as_tensor
 
-__all__ = ["CostActorCriticPolicy", "PPOLag", "multiplier_update", "register_with_zoo"]
+__all__ = ["CostActorCriticPolicy", "PPOLag", "combine_advantages", "multiplier_update", "register_with_zoo"]
 
 
 def multiplier_update(lam: float, mean_episode_cost: float, cost_limit: float, lr: float) -> float:
     """``max(0, λ + lr · (Ĵ_c − cost_limit))``: one projected gradient-ascent step on the multiplier."""
     return max(0.0, float(lam) + float(lr) * (float(mean_episode_cost) - float(cost_limit)))
+
+
+def _standardize(a: np.ndarray) -> np.ndarray:
+    return (a - a.mean()) / (a.std() + 1e-8)
+
+
+def combine_advantages(adv_r: np.ndarray, adv_c: np.ndarray, lam: float) -> np.ndarray:
+    """``(Â_r − λ Â_c) / (1 + λ)`` with each advantage standardised over the rollout first (OmniSafe's
+    default). Without it the scales do not match: VecNormalize divides the rewards by their return std
+    (tens to hundreds here) while the cost stays 0/1 per step, so any λ > 0 let the cost's advantage drown
+    the reward's (measured: reaching fell from 9/10 to 2/10 validation tasks in 100k steps at λ <= 1.8)."""
+    return ((_standardize(adv_r) - lam * _standardize(adv_c)) / (1.0 + lam)).astype(np.float32)
 
 
 class CostActorCriticPolicy(ActorCriticPolicy):
@@ -178,7 +191,7 @@ class PPOLag(PPO):
         self.cost_returns = (adv + values).astype(np.float32)
         self.cost_advantages = adv
         lam = self.lagrange_multiplier
-        buf.advantages = ((buf.advantages - lam * adv) / (1.0 + lam)).astype(np.float32)
+        buf.advantages = combine_advantages(buf.advantages, adv, lam)
 
     # ------------------------------------------------------------------------------------ update
     def train(self) -> None:
