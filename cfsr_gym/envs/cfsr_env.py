@@ -457,6 +457,8 @@ class CFSREnv(gym.Env):
                 )
                 if clutter is None:
                     return False  # no clutter set for this start: draw another task
+                if not self._spheres_clear(ep, clutter):
+                    continue  # cheap bound first: most crowded draws fail here, before a scene is built
                 obstacles += clutter
             if cfg.blocked_obstacles:
                 blocking = task_mod.sample_blocking_obstacles(
@@ -491,15 +493,17 @@ class CFSREnv(gym.Env):
         return False
 
     def _spheres_clear(self, ep: task_mod.Episode, spheres: list) -> bool:
-        """Cheap pre-check of sampled spheres (before a collision scene is built for them): every body's
-        capsule (a bound on its cylinder) keeps ``d_critical + START_MARGIN`` from them at the start and
-        in the grasp posture (:meth:`_goal_pose_clearance` then checks the exact geometry)."""
+        """Cheap pre-check of sampled obstacles (before a collision scene is built for them): every body's
+        capsule (a bound on its cylinder) keeps ``d_critical + START_MARGIN`` from their bounding spheres
+        (the spheres themselves for sphere obstacles) at the start and in the grasp posture
+        (:meth:`_goal_pose_clearance` then checks the exact geometry)."""
         kin = self._kinematics()
         self._grasp_posture(ep.q0, ep.grasp_point)
         if not np.all(np.isfinite(self._q_goal)):
             return False
-        centers = np.array([o.center for o in spheres], dtype=float)
-        radii = np.array([o.radius for o in spheres], dtype=float)
+        bounds = [o.bounding_sphere() for o in spheres]
+        centers = np.array([c for c, _ in bounds], dtype=float)
+        radii = np.array([r for _, r in bounds], dtype=float)
         fk = kin.forward(np.stack([ep.q0, self._q_goal]))
         dist = primitive_distances(fk, self.plant.body_shapes, centers, radii, self.plant.body_names)
         return bool(dist.min() >= self.scenario0.d_critical + START_MARGIN)
