@@ -236,7 +236,12 @@ def test_curves_of_different_steps_are_interpolated(tmp_path):
     def write(name, steps, s5):
         path = tmp_path / name
         rows = [",".join(CURVE_FIELDS)]
-        rows += [f"{t},{t / 10},10,0,0,{v},0,0,0,0.1,0.1,0" for t, v in zip(steps, s5)]
+        for t, v in zip(steps, s5):
+            row = dict.fromkeys(CURVE_FIELDS, 0)
+            row.update(
+                timesteps=t, wall_s=t / 10, n=10, success_5cm=v, final_d_mean_m=0.1, final_d_median_m=0.1
+            )
+            rows.append(",".join(str(row[k]) for k in CURVE_FIELDS))
         path.write_text("\n".join(rows) + "\n")
         return path
 
