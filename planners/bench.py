@@ -3,7 +3,7 @@
 :func:`planner_benchmark_lines` runs :class:`~planners.nsga2.NSGA2Planner` with its defaults on the first
 ``n_steps`` agent steps of ``CFSR/Reach-v0`` (DT, seed 0) and of ``CFSR/ReachObstacle-v0`` (mesh
 distances), once warm-started (default) and once cold (uniform initial population), plus a warm DT row of
-``CFSR/ReachBlocked-v0`` (the avoidance family), and reports
+each later family (:data:`NEW_IDS`: blocked, client, random client, clutter), and reports
 
 * planning time per step (mean, p95) and generations per step;
 * candidate evaluations per second, end to end (``n_evals`` / planning time: NSGA-II, pymoo overhead,
@@ -85,6 +85,10 @@ def _episode(env_id: str, n_steps: int, warm_start: bool, tracking: str = "DT") 
     }
 
 
+#: The task families after the paper's (warm DT rows; their budget is 50 ms per step, the paper's 33 ms).
+NEW_IDS = ("CFSR/ReachBlocked-v0", "CFSR/ReachClient-v0", "CFSR/RandomReachClient-v0", "CFSR/ReachClutter-v0")
+
+
 def planner_benchmark_lines(n_steps: int) -> list[str]:
     """Markdown lines of the planner benchmark (see module docstring) over ``n_steps`` agent steps."""
     if n_steps < 1:
@@ -93,8 +97,9 @@ def planner_benchmark_lines(n_steps: int) -> list[str]:
     for env_id in ("CFSR/Reach-v0", "CFSR/ReachObstacle-v0"):
         for tracking, warm in (("DT", True), ("DT", False), ("DCT", True)):
             rows.append((env_id, tracking, warm, _episode(env_id, n_steps, warm, tracking)))
-    # the avoidance family: obstacles across the approach, a start up to 1.1 m away
-    rows.append(("CFSR/ReachBlocked-v0", "DT", True, _episode("CFSR/ReachBlocked-v0", n_steps, True)))
+    # the avoidance families: obstacles across the approach, the client's wing, clutter; starts up to 1.1 m
+    for env_id in NEW_IDS:
+        rows.append((env_id, "DT", True, _episode(env_id, n_steps, True)))
     r0 = rows[0][3]
     lines = [
         "## Planner",

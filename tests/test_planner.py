@@ -410,8 +410,9 @@ def test_planner_benchmark_lines():
     lines = planner_benchmark_lines(2)
     assert lines[0] == "## Planner"
     rows = [line for line in lines if line.startswith("| `CFSR/")]
-    assert len(rows) == 7 and {"warm", "cold"} == {r.split("|")[3].strip() for r in rows}
-    assert any("ReachBlocked-v0" in r for r in rows)
+    assert len(rows) == 10 and {"warm", "cold"} == {r.split("|")[3].strip() for r in rows}
+    for name in ("ReachBlocked-v0", "ReachClient-v0", "RandomReachClient-v0", "ReachClutter-v0"):
+        assert any(f"/{name}`" in r for r in rows), name
     assert {"DT", "DCT"} == {r.split("|")[2].strip() for r in rows}
     with pytest.raises(ValueError, match="n_steps"):
         planner_benchmark_lines(0)

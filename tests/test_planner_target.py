@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import cfsr_gym  # noqa: F401
+from cfsr_gym.kinematics import BatchKinematics
 from planners.detour import witness_route
 from planners.nsga2 import TARGET_EXEMPT, NSGA2Planner
 from training.evaluate import episode_metrics, run_episode
@@ -89,3 +90,26 @@ def test_rows_and_route_can_be_switched_off_and_are_off_in_the_paper_preset():
         p.predict(obs, episode_start=np.array([True]))
         ctx = p.context(env.unwrapped.sim.q.copy(), env.unwrapped.goal.copy(), p._state)
         assert ctx.target_rows is None and p.evaluator.route is None
+
+
+@pytest.mark.parametrize("env_id", ["CFSR/Reach-v0", "CFSR/ReachClient-v0"])
+def test_target_witness_points_are_in_the_world_frame(env_id):
+    """The witness (primitive pairs on the cube, BVH pairs on the client) gives each body's target distance
+    as the scene reports it, and nearest points in W that are that far apart, the target's on its surface."""
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    u = env.unwrapped
+    scene = u.planning_view().scene
+    kin = BatchKinematics(u.plant)
+    placements = {n: kin.forward(u.sim.q[None]).body_placements[n][0] for n in scene.body_names}
+    dist, pa, pb = scene.target_witness(placements, 10.0)
+    ref = scene.obstacle_distances_batch({n: p[None] for n, p in placements.items()}, include_target=True)
+    checked = 0
+    for i in np.flatnonzero(np.isfinite(dist)):
+        if dist[i] < scene.margin:  # the batch is exact within the scene's margin, a lower bound beyond
+            assert dist[i] == pytest.approx(ref[0, i, 0], abs=1e-6)
+            checked += 1
+        assert np.linalg.norm(pa[i] - pb[i]) == pytest.approx(dist[i], abs=1e-6)
+        # the target's point is on its surface: a tiny sphere there touches it
+        assert scene.sphere_target_distances(pb[i][None], 1e-4)[0] == pytest.approx(0.0, abs=1e-6)
+    assert checked >= 1

@@ -612,12 +612,16 @@ class CollisionScene:
             self._T[:] = T[0]
             self._lo, self._hi = lo[0], hi[0]
             req = fcl.DistanceRequest(enable_nearest_points=True)
+            prim = self._obj_prims[k]
             for i in np.flatnonzero(lower < horizon):
                 self._move(i)
-                # BVH against BVH: fcl gives these nearest points in W (for convex primitives it may give
-                # them in the objects' own frames).
+                # Both primitives (the cube target): GJK, ~6 µs, points in W; else BVH against BVH (~110 µs;
+                # fcl gives a shape-BVH pair's points swapped).
                 res = fcl.DistanceResult()
-                d = float(fcl.distance(self._mesh(i), self._obj_objs[k], req, res))
+                if prim is not None and not self._is_mesh[i]:
+                    d = float(fcl.distance(self._prim(i), prim, req, res))
+                else:
+                    d = float(fcl.distance(self._mesh(i), self._obj_objs[k], req, res))
                 if d > 0:
                     dist[i], p_body[i], p_obj[i] = d, res.nearest_points[0], res.nearest_points[1]
         finally:
