@@ -537,13 +537,7 @@ def sample_blocking_obstacles(
                 cy, sy = np.cos(yaw), np.sin(yaw)
                 rot = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
                 ob = BoxObstacle(center=tuple(center), extents=tuple(ext), rotation=rot, name=name)
-            c, r = ob.bounding_sphere()
-            if float(np.dot(c, -e_p)) - r <= face + 0.02:
-                continue
-            if np.linalg.norm(c - goal) - r < sc.d_critical + 0.05:
-                continue
-            gaps = [np.linalg.norm(c - oc) - r - orad for oc, orad in (o.bounding_sphere() for o in out)]
-            if gaps and min(gaps) < sc.d_critical + 0.05:
+            if not _placement_ok(ob, goal, e_p, face, out, sc.d_critical + 0.05, sc):
                 continue
             if detour_witness(start_ee, goal, [*out, ob], sc.d_critical + ee_radius) is None:
                 continue
@@ -552,6 +546,26 @@ def sample_blocking_obstacles(
         else:
             return None
     return out
+
+
+def _placement_ok(
+    ob: Obstacle,
+    goal: np.ndarray,
+    e_p: np.ndarray,
+    face: float,
+    placed: list[Obstacle],
+    min_gap: float,
+    sc: ScenarioParams,
+) -> bool:
+    """A sampled obstacle's bounding sphere stands in front of the target face (2 cm), keeps d_critical +
+    5 cm from the grasp point and ``min_gap`` (m) from every obstacle already placed."""
+    c, r = ob.bounding_sphere()
+    if float(np.dot(c, -e_p)) - r <= face + 0.02:
+        return False
+    if np.linalg.norm(c - goal) - r < sc.d_critical + 0.05:
+        return False
+    gaps = [np.linalg.norm(c - oc) - r - orad for oc, orad in (o.bounding_sphere() for o in placed)]
+    return not (gaps and min(gaps) < min_gap)
 
 
 def sample_clutter(
@@ -613,14 +627,9 @@ def sample_clutter(
                 tf[:3, 3] = c
                 ob = MeshObstacle(mesh=mesh, transform=tf, name=name)
             bc, br = ob.bounding_sphere()
-            if float(np.dot(bc, -e_p)) - br <= face + 0.02:
-                continue
-            if np.linalg.norm(bc - goal) - br < sc.d_critical + 0.05:
-                continue
             if _segment_distance(start_ee, goal, bc) - br < sc.d_critical + ee_radius:
                 continue
-            gaps = [np.linalg.norm(bc - oc) - br - orad for oc, orad in (o.bounding_sphere() for o in out)]
-            if gaps and min(gaps) < 0.02:
+            if not _placement_ok(ob, goal, e_p, face, out, 0.02, sc):
                 continue
             out.append(ob)
             break
