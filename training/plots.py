@@ -146,12 +146,29 @@ def plot_ee_paths(logs: list, path: Path, title: str) -> None:
                 alpha=0.4,
                 label=name,
             )
+    _draw_client(ax, logs[0])
     ax.set_aspect("equal", adjustable="datalim")
     ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title=title)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def _draw_client(ax, log) -> None:
+    """The shipped client (bus, array wing, docking ring) as translucent faces, when the episode's env had
+    it as its target (``target_mesh="cfsr_gym:client"``), at the scenario's target centre."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from cfsr_gym.client import client_mesh
+    from cfsr_gym.params import ScenarioParams
+
+    if (getattr(log, "env_kwargs", None) or {}).get("target_mesh") != "cfsr_gym:client":
+        return
+    mesh = client_mesh()
+    mesh.apply_translation(np.asarray(ScenarioParams().target_center, dtype=float))
+    ax.add_collection3d(Poly3DCollection(mesh.triangles, alpha=0.15, facecolor="0.55", edgecolor="none"))
+    ax.plot([], [], color="0.55", lw=6, alpha=0.4, label="client")
 
 
 def plot_bars(summary: list[dict[str, Any]], key: str, path: Path, ylabel: str) -> None:
