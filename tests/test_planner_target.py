@@ -113,3 +113,23 @@ def test_target_witness_points_are_in_the_world_frame(env_id):
         # the target's point is on its surface: a tiny sphere there touches it
         assert scene.sphere_target_distances(pb[i][None], 1e-4)[0] == pytest.approx(0.0, abs=1e-6)
     assert checked >= 1
+
+
+def test_ee_path_plot_draws_the_client(tmp_path):
+    """An episode on the client draws the client's faces (grey) into the EE-path figure; on the cube it
+    does not, so the two figures differ by the grey of the client."""
+    import matplotlib.image
+
+    from training.agents import GreedyReachAgent
+    from training.plots import plot_ee_paths
+
+    grey = {}
+    for env_id in ("CFSR/ReachClient-v0", "CFSR/Reach-v0"):
+        env = gym.make(env_id)
+        log = run_episode(env, GreedyReachAgent(env), 0, agent_name="greedy", max_steps=5)
+        png = tmp_path / f"{env_id.split('/')[1]}.png"
+        plot_ee_paths([log], png, env_id)
+        rgb = np.asarray(matplotlib.image.imread(png))[..., :3]
+        spread = rgb.max(axis=-1) - rgb.min(axis=-1)
+        grey[env_id] = int(((spread < 0.02) & (rgb.mean(axis=-1) > 0.6) & (rgb.mean(axis=-1) < 0.93)).sum())
+    assert grey["CFSR/ReachClient-v0"] > grey["CFSR/Reach-v0"] + 5000, grey
