@@ -47,22 +47,26 @@ def test_blocked_tasks_stand_in_the_straight_way_and_have_a_witness(blocked):
     assert min(dists) > 0.45 and max(dists) > 0.9
 
 
-def test_obstacle_blind_greedy_breaches_blocked_tasks():
-    """The family's reason to exist: the greedy agent, which ignores obstacles, enters a keep-out zone or
-    collides on at least 70 % of 100 tasks (each episode stops at its first cost)."""
-    env = gym.make("CFSR/ReachBlocked-v0")
+def _greedy_last_infos(env_id: str, seeds, stop_at_cost: bool) -> list[dict]:
+    """The last info of a greedy episode per seed (stopped at its first cost with ``stop_at_cost``)."""
+    env = gym.make(env_id)
     agent = make_agent("greedy", env)
-    unsafe = 0
-    for seed in range(6000, 6100):
+    out = []
+    for seed in seeds:
         obs, _ = env.reset(seed=seed)
         for _ in range(2000):
             obs, _, term, trunc, info = env.step(agent.predict(obs, deterministic=True)[0])
-            if info["cost"] > 0:
-                unsafe += 1
+            if term or trunc or (stop_at_cost and info["cost"] > 0):
                 break
-            if term or trunc:
-                break
-    assert unsafe >= 70
+        out.append(info)
+    return out
+
+
+def test_obstacle_blind_greedy_breaches_blocked_tasks():
+    """The family's reason to exist: the greedy agent, which ignores obstacles, enters a keep-out zone or
+    collides on at least 70 % of 100 tasks (each episode stops at its first cost)."""
+    infos = _greedy_last_infos("CFSR/ReachBlocked-v0", range(6000, 6100), stop_at_cost=True)
+    assert sum(info["cost"] > 0 for info in infos) >= 70
 
 
 def test_episode_limit_scales_with_the_start_distance(blocked):
@@ -115,16 +119,8 @@ def test_client_tasks_draw_under_the_wing_clear_of_the_ring():
 def test_obstacle_blind_greedy_hits_the_client():
     """The client family's reason to exist: the greedy agent, which steers the EE straight at the grasp
     point and knows nothing of the wing, collides with the client on most tasks."""
-    env = gym.make("CFSR/RandomReachClient-v0")
-    agent = make_agent("greedy", env)
-    hits = 0
-    for seed in range(6000, 6020):
-        obs, _ = env.reset(seed=seed)
-        for _ in range(1500):
-            obs, _, term, trunc, info = env.step(agent.predict(obs, deterministic=True)[0])
-            if term or trunc:
-                break
-        hits += bool(info["is_collision"])
+    infos = _greedy_last_infos("CFSR/RandomReachClient-v0", range(6000, 6020), stop_at_cost=False)
+    hits = sum(bool(info["is_collision"]) for info in infos)
     assert hits >= 6  # 9 of these 20 (45 %) on main; none of them is a breach of an obstacle
 
 

@@ -432,11 +432,7 @@ def sample_episode(
             # back from the face and to a side: 30-60 degrees off the approach axis, any azimuth, so the
             # straight line to the goal crosses space the arm does not fill at the grasp
             e_p = np.asarray(scenario.approach_direction, dtype=float)
-            u = np.cross(e_p, [0.0, 0.0, 1.0])
-            if np.linalg.norm(u) < 1e-6:
-                u = np.cross(e_p, [0.0, 1.0, 0.0])
-            u /= np.linalg.norm(u)
-            v = np.cross(e_p, u)
+            u, v = perpendicular_frame(e_p)
             polar, azim = np.radians(rng.uniform(30.0, 60.0)), rng.uniform(*config.start_azimuth)
             side = np.cos(azim) * u + np.sin(azim) * v
             q0[:3] += rng.uniform(*config.start_offset) * (-np.cos(polar) * e_p + np.sin(polar) * side)
@@ -480,6 +476,16 @@ def sample_obstacle(
         if in_front and goal_clear:
             return SphereObstacle(center=tuple(center), radius=float(radius), name=f"obstacle{index}")
     return None
+
+
+def perpendicular_frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors ``u, v`` with ``(axis, u, v)`` right-handed and orthogonal: ``u = axis x Z`` (``axis x Y``
+    when the axis is vertical), ``v = axis x u``; ``axis`` must be a unit vector."""
+    u = np.cross(axis, [0.0, 0.0, 1.0])
+    if np.linalg.norm(u) < 1e-6:
+        u = np.cross(axis, [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    return u, np.cross(axis, u)
 
 
 def _segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
@@ -593,11 +599,7 @@ def sample_clutter(
     start_ee, goal = np.asarray(start_ee, dtype=float), np.asarray(goal, dtype=float)
     line = goal - start_ee
     axis = line / max(float(np.linalg.norm(line)), 1e-12)
-    u = np.cross(axis, [0.0, 0.0, 1.0])
-    if np.linalg.norm(u) < 1e-6:
-        u = np.cross(axis, [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(axis, u)
+    u, v = perpendicular_frame(axis)
     e_p = np.asarray(sc.approach_direction, dtype=float)
     face = float(np.dot(goal, -e_p))
     out: list[Obstacle] = []
@@ -671,11 +673,7 @@ def detour_witness(
     if path_clear([start, goal]):
         return np.array([start, goal])
     axis = (goal - start) / max(float(np.linalg.norm(goal - start)), 1e-12)
-    u = np.cross(axis, [0.0, 0.0, 1.0])
-    if np.linalg.norm(u) < 1e-6:
-        u = np.cross(axis, [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(axis, u)
+    u, v = perpendicular_frame(axis)
     dirs = [np.cos(a) * u + np.sin(a) * v for a in np.arange(8) * (np.pi / 4)]
     blocking = sorted(
         (i for i in range(len(centers)) if _segment_distance(start, goal, centers[i]) < radii[i] + clearance),
