@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import gymnasium as gym
 import numpy as np
@@ -116,6 +117,10 @@ def test_html_is_self_contained(episode, tmp_path) -> None:
 
 def test_screenshot_shows_the_scene(episode, tmp_path) -> None:
     if find_chromium() is None:
+        if os.environ.get("CFSR_REQUIRE_CHROMIUM"):
+            pytest.fail(
+                "CFSR_REQUIRE_CHROMIUM is set (.ci/run installed Chromium) but no Chromium is on PATH"
+            )
         pytest.skip(
             "the replay screenshot test needs a Chromium binary on PATH (chromium, chromium-browser or "
             "google-chrome; e.g. `apt-get install chromium`): it renders the plotly WebGL scene headless"

@@ -841,10 +841,10 @@ class CFSREnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'.")
             return None
-        from cfsr_gym.envs.render import SceneRenderer
+        from cfsr_gym.envs.shaded import make_renderer
 
         if self._renderer is None:
-            self._renderer = SceneRenderer(self.render_size, human=self.render_mode == "human")
+            self._renderer = make_renderer(self.render_size, human=self.render_mode == "human")
         frame = self._renderer.draw(self)
         return frame if self.render_mode == "rgb_array" else None
 

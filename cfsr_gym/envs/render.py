@@ -1,7 +1,8 @@
 """Headless rendering (matplotlib Agg, no display or GPU), GIF animation and a self-contained 3-D replay.
 
-* :class:`SceneRenderer` draws the base, the arm, the target, obstacles and the grasp point into an
-  RGB array (``render_mode="rgb_array"``) or a window (``"human"``).
+* :class:`SceneRenderer` draws the base, the arm, the target, obstacles and the grasp point as a
+  matplotlib wireframe: the fallback of ``render_mode="rgb_array"`` / ``"human"`` where no GL exists
+  (the shaded frames are :mod:`cfsr_gym.envs.shaded`'s).
 * :func:`save_gif` writes frames as an animated GIF (Pillow).
 * :func:`record_episode` saves a first frame (PNG), a GIF and a 3-D HTML replay of an episode (run by
   :func:`cfsr_gym.episode.run_episode`); the replay itself (:func:`record_frame`,
@@ -16,9 +17,17 @@ from pathlib import Path
 import numpy as np
 
 from cfsr_gym.envs.replay import export_replay_html, record_frame
+from cfsr_gym.envs.shaded import make_renderer
 from cfsr_gym.episode import FunctionPolicy, RandomPolicy, Recorder, Step, run_episode
 
-__all__ = ["SceneRenderer", "export_replay_html", "record_episode", "record_frame", "save_gif"]
+__all__ = [
+    "SceneRenderer",
+    "export_replay_html",
+    "make_renderer",
+    "record_episode",
+    "record_frame",
+    "save_gif",
+]
 
 _BOX_EDGES = [(0, 1), (1, 3), (3, 2), (2, 0), (4, 5), (5, 7), (7, 6), (6, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
 
