@@ -158,6 +158,21 @@ def _zoo_yaml(path: Path) -> dict:
     return dict(data) if isinstance(data, dict) else {}
 
 
+def _run_meta(path: Path) -> list[Path]:
+    """Folders that may hold a model's ``args.yml``/``config.yml``: its own and zoo's ``<EnvName>/``."""
+    folder = path.parent
+    return [folder] + sorted(p for p in folder.iterdir() if p.is_dir() and (p / "args.yml").is_file())
+
+
+def model_env_wrapper(path: str | Path) -> Any:
+    """The ``env_wrapper`` a model was trained with (from its ``config.yml``), or None."""
+    for d in _run_meta(Path(path)):
+        cfg = _zoo_yaml(d / "config.yml")
+        if cfg:
+            return cfg.get("env_wrapper")
+    return None
+
+
 def model_files(path: str | Path) -> tuple[Path, str | None, Path | None]:
     """(model .zip, algo name or None, VecNormalize .pkl or None) for a model file in any of the layouts
     we write: a bundle (``model.zip`` + ``vecnormalize.pkl`` + ``args.yml``), a zoo run folder
@@ -168,7 +183,7 @@ def model_files(path: str | Path) -> tuple[Path, str | None, Path | None]:
     if not path.is_file():
         raise FileNotFoundError(f"no model file {path}")
     folder = path.parent
-    meta = [folder] + sorted(p for p in folder.iterdir() if p.is_dir() and (p / "args.yml").is_file())
+    meta = _run_meta(path)
     algo = None
     for d in meta:
         algo = _zoo_yaml(d / "args.yml").get("algo") or _zoo_yaml(d / "config.yml").get("algo")
@@ -181,9 +196,26 @@ def model_files(path: str | Path) -> tuple[Path, str | None, Path | None]:
     return path, algo, vec
 
 
-def load_model(path: str | Path, device: str = "cpu") -> SB3Agent:
+def load_model(path: str | Path, device: str = "cpu", env: Any = None) -> Any:
     """Load an SB3 model trained by ``cfsr-train`` / rl-baselines3-zoo (``.zip``) as an :class:`SB3Agent`,
-    with its VecNormalize observation statistics (:func:`model_files`)."""
+    with its VecNormalize observation statistics (:func:`model_files`). A model trained as a residual on the
+    greedy prior (``env_wrapper: training.residual.GreedyResidual`` in its ``config.yml``) comes back as a
+    :class:`~training.residual.ResidualAgent` on ``env``, which it then needs."""
+    from training.residual import ResidualAgent, residual_scale
+
+    agent = _load_sb3(path, device)
+    scale = residual_scale(model_env_wrapper(path))
+    if scale is None:
+        return agent
+    if env is None:
+        raise ValueError(
+            f"{path} was trained as a residual on the greedy prior (training.residual.GreedyResidual): "
+            "load it with load_model(path, env=env), the env it will act in"
+        )
+    return ResidualAgent(agent, env, scale)
+
+
+def _load_sb3(path: str | Path, device: str) -> SB3Agent:
     from training.train import zoo_algos
 
     path, algo, vec = model_files(path)
@@ -228,10 +260,11 @@ def resolve_bundled(name: str, env_id: str | None = None) -> str:
     raise ValueError(f"no bundled {name!r} model for {env_id}; {name} bundles: {', '.join(family)}")
 
 
-def load_bundled(name: str, device: str = "cpu", env_id: str | None = None) -> SB3Agent:
+def load_bundled(name: str, device: str = "cpu", env_id: str | None = None, env: Any = None) -> Any:
     """Load a bundled baseline, e.g. ``load_bundled("ppo-RandomReach-v0")`` or, per task,
-    ``load_bundled("ppo", env_id="CFSR/RandomReachObstacle-v0")`` (:func:`resolve_bundled`)."""
-    return load_model(baselines_dir() / resolve_bundled(name, env_id) / "model.zip", device=device)
+    ``load_bundled("ppo", env_id="CFSR/RandomReachObstacle-v0")`` (:func:`resolve_bundled`); ``env`` for a
+    residual policy (:func:`load_model`)."""
+    return load_model(baselines_dir() / resolve_bundled(name, env_id) / "model.zip", device=device, env=env)
 
 
 def bundled_specs() -> list[str]:
@@ -272,10 +305,10 @@ def make_agent(spec: str, env: Any, seed: int = 0, planner_kwargs: dict | None =
     if spec.startswith(BUNDLED_PREFIX):
         spec_env = getattr(env, "spec", None)
         agent = load_bundled(
-            spec[len(BUNDLED_PREFIX) :], env_id=spec_env.id if spec_env is not None else None
+            spec[len(BUNDLED_PREFIX) :], env_id=spec_env.id if spec_env is not None else None, env=env
         )
     else:
-        agent = load_model(spec)
+        agent = load_model(spec, env=env)
     _check_spaces(spec, agent, env)
     return agent
 

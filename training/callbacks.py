@@ -64,11 +64,17 @@ class _NormalizedPolicy:
         return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
-def curve_row(model: Any, env: Any, seeds: list[int], timesteps: int, wall_s: float) -> dict[str, Any]:
-    """Evaluate ``model`` on ``env`` reset with each seed; one row of :data:`CURVE_FIELDS`."""
+def curve_row(
+    model: Any, env: Any, seeds: list[int], timesteps: int, wall_s: float, residual: float | None = None
+) -> dict[str, Any]:
+    """Evaluate ``model`` on ``env`` reset with each seed; one row of :data:`CURVE_FIELDS`. ``residual``: the
+    scale of a model trained as a residual on the greedy prior (:mod:`training.residual`), else None."""
     from training.evaluate import episode_metrics, run_episode
+    from training.residual import ResidualAgent
 
-    agent = _NormalizedPolicy(model)
+    agent: Any = _NormalizedPolicy(model)
+    if residual is not None:
+        agent = ResidualAgent(agent, env, residual)
     rows = [episode_metrics(run_episode(env, agent, seed)) for seed in seeds]
     d = np.array([r["final_d_m"] for r in rows])
 
@@ -141,6 +147,7 @@ class ReachCurveCallback(BaseCallback):
         self.log_path = log_path
         self.env_id, self.env_kwargs = env_id, env_kwargs
         self._env = None
+        self._residual: float | None = None
         self._env_name = "env"
         self._next = 0
         self._t0 = 0.0
@@ -159,6 +166,11 @@ class ReachCurveCallback(BaseCallback):
         for key in ("randomize", "paper_obstacle", "random_obstacles"):  # set by the id itself
             kwargs.pop(key, None)
         self._env = gym.make(env_id, **kwargs)
+        from training.residual import GreedyResidual
+
+        self._residual = None  # a residual learner is evaluated with its prior, as it trains
+        if self.training_env.env_is_wrapped(GreedyResidual)[0]:
+            self._residual = float(self.training_env.get_attr("scale", [0])[0])
         self._env_name = env_id.replace("/", "-")
         self._next = self.num_timesteps  # evaluate the starting policy too (a resumed run continues)
 
@@ -193,7 +205,9 @@ class ReachCurveCallback(BaseCallback):
         self._next = self.num_timesteps + self.eval_freq
         path = self._resolve_path()
         seeds = [CURVE_SEED_BASE + k for k in range(self.n_episodes)]
-        row = curve_row(self.model, self._env, seeds, self.num_timesteps, time.perf_counter() - self._t0)
+        row = curve_row(
+            self.model, self._env, seeds, self.num_timesteps, time.perf_counter() - self._t0, self._residual
+        )
         csv_path = path / "reach_curve.csv"
         new = not csv_path.exists()
         with open(csv_path, "a", newline="") as fh:

@@ -28,8 +28,22 @@ CFSR/RandomReach-v0: &reach
         eval_freq: 50000
         n_episodes: 10
 
-CFSR/RandomReachObstacle-v0:
+# The avoidance tasks: the same residual on the greedy reach as ppo_lag.yml's (training/residual.py), the
+# same budget and curve, so that the constrained learner is compared with plain PPO on equal terms; plain
+# PPO does not see info["cost"], only the reward's keep-out and collision terms.
+CFSR/RandomReachObstacle-v0: &avoid
   <<: *reach
+  n_timesteps: !!float 1e6
+  env_wrapper:
+    - training.residual.GreedyResidual:
+        scale: 0.5
+  callback:
+    - training.callbacks.ReachCurveCallback:
+        eval_freq: 25000
+        n_episodes: 20
+
+CFSR/ReachBlocked-v0:
+  <<: *avoid
 
 CFSR/Reach-v0:
   <<: *reach
@@ -42,12 +56,6 @@ CFSR/ReachObstacle-v0:
 CFSR/ReachClient-v0:
   <<: *reach
   n_timesteps: !!float 2e5
-
-# The avoidance family: longer episodes (up to 1500 steps), the cost in info["cost"]; plain PPO does not
-# see it (a constrained learner does)
-CFSR/ReachBlocked-v0:
-  <<: *reach
-  n_timesteps: !!float 1e6
 
 CFSR/RandomReachClient-v0:
   <<: *reach

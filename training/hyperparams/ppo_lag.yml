@@ -5,9 +5,9 @@
 # PPO's settings of ppo.yml plus the constraint: the mean episode cost (steps in collision, diverged or
 # inside a keep-out zone, info["cost"]) must stay <= cost_limit; the multiplier starts at lagrangian_init and
 # moves by lagrangian_lr per unit of episode cost over the limit, once per rollout (n_steps x n_envs steps).
-CFSR/RandomReachObstacle-v0: &lag
+CFSR/RandomReach-v0: &lag
   n_envs: 4
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 6e5
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': True, 'clip_reward': float('inf')}"
   n_steps: 512
@@ -31,14 +31,25 @@ CFSR/RandomReachObstacle-v0: &lag
         eval_freq: 50000
         n_episodes: 10
 
-CFSR/ReachBlocked-v0:
+# The avoidance tasks: a residual on the greedy reach (training/residual.py; the evaluation adds the same
+# prior when it loads the model), so what is learnt is the avoidance, not the reaching; curve on 20
+# validation tasks every 25k steps (safe success decides the best point).
+CFSR/RandomReachObstacle-v0: &avoid
   <<: *lag
+  n_timesteps: !!float 1e6
+  env_wrapper:
+    - training.residual.GreedyResidual:
+        scale: 0.5
+  callback:
+    - training.callbacks.ReachCurveCallback:
+        eval_freq: 25000
+        n_episodes: 20
+
+CFSR/ReachBlocked-v0:
+  <<: *avoid
 
 # The other ids have no obstacle (cost = collisions and divergence only) or one fixed scene; blocks for
 # completeness, so that every registered id trains with the same command.
-CFSR/RandomReach-v0:
-  <<: *lag
-  n_timesteps: !!float 6e5
 
 CFSR/Reach-v0:
   <<: *lag

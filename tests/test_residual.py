@@ -1,0 +1,110 @@
+"""The residual learner on the greedy prior (training/residual.py): the wrapper and the evaluation's agent
+compose actions by the same rule, a zero residual is the greedy agent, and a saved residual model loads
+back with its prior."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cfsr_gym  # noqa: F401
+from cfsr_gym.episode import run_episode
+from training.agents import GreedyReachAgent, load_model, make_agent
+from training.residual import GreedyResidual, ResidualAgent, residual_action, residual_scale
+
+ENV = "CFSR/RandomReachObstacle-v0"
+
+
+class _Const:
+    """A policy that always answers the same action."""
+
+    def __init__(self, a):
+        self.a = np.asarray(a, dtype=np.float32)
+        self.model = None
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.a.copy(), state
+
+
+def test_residual_action_is_clipped_sum():
+    prior = np.array([0.9, -0.2, 0.0, -1.0])
+    res = np.array([1.0, 3.0, -0.4, -1.0])  # 3.0 acts as 1.0, the env's own rule for out-of-range actions
+    a = residual_action(prior, res, 0.5)
+    assert a.dtype == np.float32
+    assert np.allclose(a, [1.0, 0.3, -0.2, -1.0])
+    assert np.isnan(residual_action(prior, np.array([np.nan, 0, 0, 0]), 0.5)[0])  # the env will raise
+
+
+def test_zero_residual_is_the_greedy_agent():
+    """Through the wrapper, a zero residual reproduces the greedy agent's episode state for state."""
+    env = gym.make(ENV)
+    ref = run_episode(env, GreedyReachAgent(env), 20_001)
+    wrapped = GreedyResidual(gym.make(ENV), scale=0.5)
+    wrapped.reset(seed=20_001)
+    n = 0
+    while True:
+        obs, _, term, trunc, info = wrapped.step(np.zeros(12, dtype=np.float32))
+        n += 1
+        if term or trunc:
+            break
+    assert n == ref.n_steps and np.array_equal(obs, ref.obs)
+    assert info["is_success"] == ref.info["is_success"]
+
+
+def test_agent_and_wrapper_compose_alike():
+    """ResidualAgent on the plain env and the wrapper with the same residual take the same steps."""
+    res = np.linspace(-0.6, 0.6, 12).astype(np.float32)
+    env = gym.make(ENV)
+    log = run_episode(env, ResidualAgent(_Const(res), env, 0.3), 20_002, max_steps=40)
+    wrapped = GreedyResidual(gym.make(ENV), scale=0.3)
+    wrapped.reset(seed=20_002)
+    for _ in range(log.n_steps):
+        obs, *_ = wrapped.step(res)
+    assert log.n_steps == 40 and np.array_equal(obs, log.obs)
+    # and the residual changed something: not the greedy episode
+    greedy = run_episode(env, GreedyReachAgent(env), 20_002, max_steps=40)
+    assert not np.allclose(greedy.obs, log.obs)
+
+
+def test_bad_input_is_a_clear_error():
+    with pytest.raises(ValueError, match="scale must be a finite number > 0"):
+        GreedyResidual(gym.make(ENV), scale=0.0)
+    w = GreedyResidual(gym.make(ENV))
+    with pytest.raises(RuntimeError, match="before reset"):
+        w.step(np.zeros(12))
+    w.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(12,\)"):
+        w.step(np.zeros(11))
+    with pytest.raises(ValueError):  # NaN reaches the env, which names it
+        w.step(np.full(12, np.nan))
+
+
+def test_residual_scale_reads_zoo_env_wrapper():
+    assert residual_scale(None) is None
+    assert residual_scale("training.residual.GreedyResidual") == 0.5
+    assert residual_scale([{"training.residual.GreedyResidual": {"scale": 0.25}}]) == 0.25
+    assert residual_scale([{"rl_zoo3.wrappers.TimeFeatureWrapper": {}}]) is None
+
+
+def test_saved_residual_model_loads_with_its_prior(tmp_path):
+    """A model whose config.yml names the wrapper comes back as a ResidualAgent; without an env, a clear
+    error says why it needs one."""
+    from stable_baselines3 import PPO
+
+    env = GreedyResidual(gym.make(ENV), scale=0.25)
+    model = PPO("MlpPolicy", env, n_steps=8, batch_size=8, policy_kwargs={"net_arch": [8]}, device="cpu")
+    model.save(tmp_path / "model.zip")
+    (tmp_path / "config.yml").write_text(
+        "algo: ppo\nenv_wrapper:\n- training.residual.GreedyResidual:\n    scale: 0.25\n"
+    )
+    with pytest.raises(ValueError, match="residual on the greedy prior"):
+        load_model(tmp_path / "model.zip")
+    plain = gym.make(ENV)
+    agent = make_agent(str(tmp_path / "model.zip"), plain)
+    assert isinstance(agent, ResidualAgent) and agent.scale == 0.25
+    obs, _ = plain.reset(seed=3)
+    a, _ = agent.predict(obs, episode_start=np.array([True]))
+    r, _ = model.predict(obs, deterministic=True)
+    g, _ = GreedyReachAgent(plain).predict(obs, episode_start=np.array([True]))
+    assert np.allclose(a, residual_action(g, r, 0.25))
