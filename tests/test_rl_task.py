@@ -144,7 +144,7 @@ def test_max_safe_discount_is_the_inequality():
 def _shipped_gammas() -> dict[str, float]:
     out = {}
     for path in sorted((ROOT / "training" / "hyperparams").glob("*.yml")):
-        table = yaml.load(path.read_text(), Loader=yaml.UnsafeLoader)
+        table = yaml.safe_load(path.read_text())  # as zoo reads it
         for env_id, block in table.items():
             out[f"{path.name}:{env_id}"] = float(block.get("gamma", 0.99))
     return out
@@ -169,7 +169,7 @@ def test_inequality_holds_for_the_reward_ppo_trains_on():
     hit = w.progress * w.d_cap - w.collision
     checked = 0
     for path in sorted((ROOT / "training" / "hyperparams").glob("*.yml")):
-        for env_id, block in yaml.load(path.read_text(), Loader=yaml.UnsafeLoader).items():
+        for env_id, block in yaml.safe_load(path.read_text()).items():
             norm = block.get("normalize", False)
             kwargs = eval(norm) if isinstance(norm, str) else (dict(norm) if isinstance(norm, dict) else {})
             if not kwargs.get("norm_reward", bool(norm) and not isinstance(norm, str)):

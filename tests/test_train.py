@@ -199,7 +199,7 @@ def test_hyperparameter_files_are_valid():
     assert set(files) == {"ppo", "ppo_lag", "sac", "sac_her"}
     for name, path in files.items():
         algo = name if name in train_mod.zoo_algos() else name.split("_")[0]  # sac_her is sac
-        table = yaml.load(path.read_text(), Loader=yaml.UnsafeLoader)
+        table = yaml.safe_load(path.read_text())  # as zoo reads it
         assert "default" not in table
         assert set(table) == set(valid_env_ids()), name  # a block for every registered id
         for env_id in table:
@@ -286,3 +286,23 @@ def test_curve_callback_without_zoo_siblings_writes_beside_the_working_dir(tmp_p
     path = cb._resolve_path()
     assert path == tmp_path / "reach_curves" / "CFSR-RandomReach-v0_2" and path.is_dir()
     assert "no run folder from zoo" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flags", [["--eval-freq", "-1"], ["--eval-freq", "-1", "--save-freq", "-1"]])
+def test_curve_lands_in_zoo_run_folder_with_evaluation_and_checkpoints_off(tmp_path, flags):
+    """zoo's --eval-freq -1 (its --save-freq is -1 by default) leaves the curve callback no sibling that
+    knows the run folder; it finds zoo's own <log>/<algo>/<env>_<id> from the command line, not cwd."""
+    res = cfsr_train(
+        "--algo", "ppo", "--env", "CFSR/RandomReach-v0", "-n", "128", "--seed", "2", *flags,
+        "--max-episode-steps", "30", "-f", str(tmp_path / "logs"),
+        "-params", "n_envs:1", "n_steps:64", "batch_size:32", "n_epochs:1",
+        "policy_kwargs:'dict(net_arch=[16])'",
+        "callback:[{'training.callbacks.ReachCurveCallback': {'eval_freq': 64, 'n_episodes': 1, "
+        "'env_kwargs': {'max_episode_steps': 30}}}]",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-3000:]
+    folder = tmp_path / "logs" / "ppo" / "CFSR-RandomReach-v0_1"
+    curve = read_csv(folder / "reach_curve.csv")
+    assert [int(r["timesteps"]) for r in curve] == [1, 65]
+    assert not (tmp_path / "reach_curves").exists() and "no run folder from zoo" not in res.stderr

@@ -112,6 +112,26 @@ def curve_score(row: dict[str, Any]) -> tuple[float, float, float, float]:
     )
 
 
+def zoo_run_folder(env_name: str, argv: list[str] | None = None) -> Path | None:
+    """The folder rl-baselines3-zoo is writing this run to, found the way zoo names it:
+    ``<-f log folder, default logs>/<algo>/<env_name>_<id>``, the newest one whose ``<env_name>/config.yml``
+    zoo has written (it does so before training starts). None when the command line is not zoo's
+    (``--algo`` missing) or no such folder exists."""
+    argv = list(sys.argv if argv is None else argv)
+    log, algo = "logs", None
+    for flag, value in zip(argv[:-1], argv[1:], strict=True):
+        if flag in ("-f", "--log-folder"):
+            log = value
+        elif flag == "--algo":
+            algo = value
+    if algo is None:
+        return None
+    runs = [p for p in (Path(log) / algo).glob(f"{env_name}_*") if (p / env_name / "config.yml").is_file()]
+    if not runs:
+        return None
+    return max(runs, key=lambda p: (p / env_name / "config.yml").stat().st_mtime)
+
+
 def _fallback_folder(env_name: str) -> Path:
     """The first ``reach_curves/<env_name>_<k>`` (k = 1, 2, ...) in the working directory not yet there."""
     k = 1
@@ -175,8 +195,9 @@ class ReachCurveCallback(BaseCallback):
         self._next = self.num_timesteps  # evaluate the starting policy too (a resumed run continues)
 
     def _resolve_path(self) -> Path:
-        """The run folder: ``log_path``, else zoo's (from its EvalCallback or CheckpointCallback), else a new
-        ``reach_curves/<env>_<k>`` in the working directory."""
+        """The run folder: ``log_path``, else zoo's (from its EvalCallback or CheckpointCallback, else from
+        its command line, :func:`zoo_run_folder`), else a new ``reach_curves/<env>_<k>`` in the working
+        directory, with a warning."""
         if self.log_path is None:
             # zoo gives its run folder to its EvalCallback and CheckpointCallback, our siblings
             callbacks = getattr(self.locals.get("callback"), "callbacks", [])
@@ -184,14 +205,19 @@ class ReachCurveCallback(BaseCallback):
                 os.path.dirname(c.log_path) for c in callbacks if isinstance(c, EvalCallback) and c.log_path
             ]
             folders += [c.save_path for c in callbacks if isinstance(c, CheckpointCallback)]
+            run = zoo_run_folder(self._env_name)
             if folders:
                 self.log_path = folders[0]
+            elif run is not None:
+                # --eval-freq -1 and --save-freq -1 leave no sibling that knows the folder: zoo's own naming
+                self.log_path = str(run)
             else:
-                # zoo's --eval-freq -1 and --save-freq -1 leave no sibling that knows the run folder: write
-                # beside the working directory instead of failing after training has started
+                # not run by zoo's CLI: write beside the working directory instead of failing after training
+                # has started
                 self.log_path = str(_fallback_folder(self._env_name))
                 print(
-                    "ReachCurveCallback: no run folder from zoo (evaluation and checkpoints off); writing "
+                    "ReachCurveCallback: no run folder from zoo (no evaluation or checkpoint callback and no "
+                    "zoo command line); writing "
                     f"the learning curve to {self.log_path} (give the callback log_path to choose)",
                     file=sys.stderr,
                 )

@@ -94,7 +94,7 @@ def load_hyperparams(algo: str, env_id: str, conf_file: str | None = None) -> di
     """The env id's block of the zoo hyperparameter file (zoo merges nothing else)."""
     path = hyperparams_file(algo, conf_file)
     try:
-        table = yaml.load(path.read_text(), Loader=yaml.UnsafeLoader) or {}  # zoo's loader (!!python tags)
+        table = yaml.safe_load(path.read_text()) or {}  # zoo's own loader (ExperimentManager), no python tags
     except yaml.YAMLError as exc:
         raise CLIError(f"{path}: not valid YAML ({exc})") from None
     if not isinstance(table, dict) or env_id not in table:
