@@ -12,15 +12,178 @@ trained and how to train it again. :func:`training.agents.load_model` reads the 
 from __future__ import annotations
 
 import argparse
+import csv
+import shlex
 import shutil
 import sys
 from pathlib import Path
+from typing import Any
 
-from training.agents import baselines_dir
+import yaml
+
+from training.agents import _zoo_yaml, baselines_dir
+
+#: The repository root (paths inside it are recorded relative to it).
+REPO = Path(__file__).resolve().parents[1]
+#: Flags whose value is a folder or file of the run's machine, and what a record calls it instead.
+_PATH_FLAGS = {"-f": "logs", "--log-folder": "logs", "-i": None, "--trained-agent": None}
+
+
+def portable_path(path: str, flag: str | None = None) -> str:
+    """``path`` as a record holds it: relative to the repository when inside it, ``logs`` for zoo's log
+    folder, else ``<its folder's name>/<its name>`` (no machine paths)."""
+    p = Path(path)
+    if not p.is_absolute():
+        return path
+    try:
+        return str(p.resolve().relative_to(REPO))
+    except ValueError:
+        pass
+    if flag is not None and _PATH_FLAGS.get(flag):
+        return _PATH_FLAGS[flag]
+    return str(Path(p.parent.name) / p.name) if p.parent.name else p.name
+
+
+def portable_command(command: str) -> str:
+    """Zoo's logged command line (argv joined by spaces) without machine paths: the interpreter as
+    ``python`` (``python .../bin/cfsr-train`` as ``cfsr-train``), every absolute path :func:`portable_path`'s
+    way."""
+    tokens = command.split()  # zoo joined argv with spaces, unquoted: no shlex here
+    if len(tokens) > 1 and Path(tokens[0]).name.startswith("python") and Path(tokens[1]).parent.name == "bin":
+        tokens = [Path(tokens[1]).name, *tokens[2:]]  # `python .../bin/cfsr-train ...` is `cfsr-train ...`
+    out = []
+    for k, tok in enumerate(tokens):
+        if k == 0 and Path(tok).name.startswith("python"):
+            out.append("python")
+        elif tok.startswith("/"):
+            out.append(portable_path(tok, tokens[k - 1] if k else None))
+        else:
+            out.append(tok)
+    return " ".join(out)
+
+
+def command_from_args(args: dict[str, Any]) -> str:
+    """A runnable command equivalent to the run zoo's ``args.yml`` describes (zoo's own ``command.txt`` joins
+    the argv without quoting, so a ``-params`` value with spaces does not survive it), without machine
+    paths; ``cfsr-train`` for the algorithms zoo's own CLI cannot find (``ppo_lag``)."""
+    algo = args["algo"]
+    zoo = algo != "ppo_lag"
+    cmd = ["python", "-m", "rl_zoo3.train"] if zoo else ["cfsr-train"]
+    cmd += ["--algo", algo, "--env", args["env"]]
+    if zoo:
+        cmd += ["--gym-packages", *(args.get("gym_packages") or ["cfsr_gym"])]
+    if args.get("conf_file"):
+        cmd += ["-conf", portable_path(str(args["conf_file"]))]
+    cmd += ["--seed", str(args["seed"]), "--vec-env", str(args.get("vec_env", "dummy"))]
+    cmd += [
+        "--num-threads",
+        str(args.get("num_threads", -1)),
+        "-f",
+        portable_path(str(args["log_folder"]), "-f"),
+    ]
+    for key, flag in (
+        ("eval_freq", "--eval-freq"),
+        ("eval_episodes", "--eval-episodes"),
+        ("save_freq", "--save-freq"),
+    ):
+        if args.get(key) is not None:
+            cmd += [flag, str(args[key])]
+    if int(args.get("n_timesteps") or -1) > 0:
+        cmd += ["-n", str(int(args["n_timesteps"]))]
+    if args.get("trained_agent"):
+        cmd += ["-i", portable_path(str(args["trained_agent"]), "-i")]
+    if args.get("env_kwargs"):
+        cmd += ["--env-kwargs", *(f"{k}:{v!r}" for k, v in args["env_kwargs"].items())]
+    if args.get("hyperparams"):
+        cmd += ["-params", *(f"{k}:{v!r}" for k, v in args["hyperparams"].items())]
+    return " ".join(_quote(t) for t in cmd)
+
+
+def _quote(token: str) -> str:
+    """Shell quoting that keeps a Python literal readable (double quotes round single-quoted strings)."""
+    if token == shlex.quote(token):
+        return token
+    if '"' not in token and not any(c in token for c in "$`\\!"):
+        return f'"{token}"'
+    return shlex.quote(token)
+
+
+def _flag(tokens: list[str], *names: str) -> str | None:
+    for name in names:
+        if name in tokens[:-1]:
+            return tokens[tokens.index(name) + 1]
+    return None
+
+
+def write_record(out: Path, notes: str = "") -> dict[str, Any]:
+    """``record.yml`` of a bundle folder, from what it holds (zoo's ``command.txt``, ``args.yml``,
+    ``config.yml``, the model and its curve), and ``command.txt`` / ``args.yml`` rewritten without machine
+    paths. Fields: the command as it ran, algo, env, seed, the YAML's ``n_timesteps`` and ``-n`` (which
+    wins), the model's own step count, the initial model (``-i``), the curve's validation seeds and the
+    row the bundle was picked at, the residual prior if any."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    from training.callbacks import CURVE_SEED_BASE
+    from training.residual import residual_scale
+
+    out = Path(out)
+    logged = portable_command((out / "command.txt").read_text().strip())
+    args = _zoo_yaml(out / "args.yml")
+    command = command_from_args(args)
+    (out / "command.txt").write_text(command + "\n")
+    for key in ("log_folder", "trained_agent", "conf_file"):
+        if args.get(key):
+            args[key] = portable_path(str(args[key]), {"log_folder": "-f", "trained_agent": "-i"}.get(key))
+    (out / "args.yml").write_text(yaml.safe_dump(dict(args), sort_keys=True))
+    config = _zoo_yaml(out / "config.yml")
+    tokens = shlex.split(command)
+    data, _, _ = load_from_zip_file(out / "model.zip", device="cpu", load_data=True)
+    curve_kwargs: dict = {}
+    for entry in config.get("callback") or []:
+        if isinstance(entry, dict) and "training.callbacks.ReachCurveCallback" in entry:
+            curve_kwargs = entry["training.callbacks.ReachCurveCallback"] or {}
+    picked = None
+    if (out / "reach_curve.csv").is_file():
+        with open(out / "reach_curve.csv") as fh:
+            rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+        steps = int(data["num_timesteps"])
+        at = [r for r in rows if int(r["timesteps"]) == steps]
+        picked = {"timesteps": steps, "row": at[0] if at else None}
+    n_curve = int(curve_kwargs.get("n_episodes", 10))
+    record = {
+        "command": command,
+        "command_as_logged": logged,
+        "algo": args.get("algo"),
+        "env": args.get("env"),
+        "seed": args.get("seed"),
+        "n_timesteps_yaml": config.get("n_timesteps"),
+        "n_timesteps_flag": int(_flag(tokens, "-n", "--n-timesteps") or -1),
+        "model_num_timesteps": int(data["num_timesteps"]),
+        "initial_model": _flag(tokens, "-i", "--trained-agent"),
+        "curve_seeds": f"{CURVE_SEED_BASE}-{CURVE_SEED_BASE + n_curve - 1}" if curve_kwargs else None,
+        "curve_eval_freq": curve_kwargs.get("eval_freq"),
+        "picked_at": picked,
+        "residual_scale": residual_scale(config.get("env_wrapper")),
+        "notes": notes,
+    }
+    (out / "record.yml").write_text(yaml.safe_dump(record, sort_keys=False))
+    return record
+
+
+def _run_label(curve: Path, k: int) -> str:
+    """``seed<S>_<run folder>`` for a run's curve, S its zoo seed (``args.yml`` beside it), else its index."""
+    seeds = [_zoo_yaml(p).get("seed") for p in sorted(curve.parent.glob("*/args.yml"))]
+    seed = seeds[0] if seeds and seeds[0] is not None else k
+    return f"seed{seed}_{curve.parent.name}"
 
 
 def bundle(
-    run_dir: Path, name: str, curves: list[Path], final: bool = False, root: Path | None = None
+    run_dir: Path,
+    name: str,
+    curves: list[Path],
+    final: bool = False,
+    root: Path | None = None,
+    notes: str = "",
 ) -> Path:
     run_dir = Path(run_dir)
     meta = [p for p in run_dir.iterdir() if p.is_dir() and (p / "config.yml").is_file()]
@@ -49,9 +212,11 @@ def bundle(
         cdir = out / "curves"
         cdir.mkdir(exist_ok=True)
         for k, c in enumerate(curves):
-            shutil.copy(c, cdir / f"seed{k}_{Path(c).parent.name}.csv")
+            shutil.copy(c, cdir / f"{_run_label(Path(c), k)}.csv")
         algo = name.split("-", 1)[0]
         plot_reach_curves({algo: sorted(cdir.glob("*.csv"))}, out / "learning_curve.png", title=name)
+    if (out / "command.txt").is_file():
+        write_record(out, notes)
     return out
 
 
@@ -61,9 +226,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("name", help="bundle name, e.g. ppo-RandomReach-v0")
     p.add_argument("--curves", nargs="*", type=Path, default=[], help="reach_curve.csv of every seed")
     p.add_argument("--final", action="store_true", help="zoo's final model instead of the curve's best")
+    p.add_argument("--notes", default="", help="what the record should say besides the command (free text)")
     args = p.parse_args(argv)
     try:
-        print(bundle(args.run_dir, args.name, args.curves, args.final))
+        print(bundle(args.run_dir, args.name, args.curves, args.final, notes=args.notes))
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
     return 0
