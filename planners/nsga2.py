@@ -18,7 +18,11 @@ Choice (paper §3 "weighted objectives")
     collision-avoidance segment, where Table 1 drops the d-decrease constraint, the choice is made among
     the feasible candidates of the final population that do decrease d, when there are any
     (``prefer_progress``, default on; our choice: without it the f1/f6 compromise drifts away from a grasp
-    point that lies in the warning zone).
+    point that lies in the warning zone), and among those only the ones that make at least
+    ``avoid_progress`` (default 0.5) of the largest feasible decrease of f1 (our choice: in clutter, where
+    some obstacle is always within d_sphere and the episode never leaves this segment, the weighted choice
+    kept picking the candidates of most f6 and least progress, and 3 of 20 test tasks crawled to their time
+    limit; every candidate kept is feasible, so the keep-out rows still hold).
 
 Fuel-aware choice (our addition, ``fuel_weight``, default 0.1)
     A seventh objective ``f7 = (m_b ||dv_cmd||_1 + I_b ||dw_cmd||_1 / l) / (I_sp g0)``: the fuel (kg) the
@@ -303,6 +307,8 @@ class NSGA2Planner:
         align_funnel: ``(d_funnel, tilt_near, tilt_far, cone_near)`` (m, rad) of the approach funnel, or
             None.
         prefer_progress: in collision avoidance, choose among the candidates that decrease d (addition).
+        avoid_progress: ... and among those that make at least this fraction of the largest feasible
+            decrease of f1 (0 keeps every candidate that decreases it).
         limit_rows, tool_clearance, safety_keepout: constraint rows of ours
             (:class:`~planners.problem.StepEvaluator`).
         smoothing_fallback: blend towards the selection where the smoothed command breaks a row
@@ -346,6 +352,7 @@ class NSGA2Planner:
             np.radians(30.0),
         ),
         prefer_progress: bool = True,
+        avoid_progress: float = 0.5,
         limit_rows: bool = True,
         tool_clearance: bool = True,
         safety_keepout: bool = True,
@@ -397,6 +404,9 @@ class NSGA2Planner:
         self.avoid_obstacles = bool(avoid_obstacles)
         self.align_funnel = align_funnel
         self.prefer_progress = bool(prefer_progress)
+        if not 0.0 <= float(avoid_progress) <= 1.0:
+            raise ValueError(f"avoid_progress must lie in [0, 1], got {avoid_progress}")
+        self.avoid_progress = float(avoid_progress)
         self.limit_rows = bool(limit_rows)
         self.tool_clearance = bool(tool_clearance)
         self.safety_keepout = bool(safety_keepout)
@@ -699,6 +709,9 @@ class NSGA2Planner:
         if not closer.any():
             return X, F
         Xc, Fc = Xp[closer], Fp[closer]
+        gain = ctx.progress_reference - Fc[:, 0]
+        keep = gain >= self.avoid_progress * gain.max()  # a progress floor: the best candidate always stays
+        Xc, Fc = Xc[keep], Fc[keep]
         front = NonDominatedSorting().do(Fc, only_non_dominated_front=True)
         return Xc[front], Fc[front]
 

@@ -518,3 +518,29 @@ def test_f1_is_the_detour_length_with_obstacles_and_the_straight_d_in_the_paper_
     np.testing.assert_allclose(
         paper.evaluator.evaluate(ctx, x).F[:, 0], paper.evaluator.evaluate(ctx, x).d_next
     )
+
+
+def test_avoidance_choice_keeps_a_progress_floor():
+    """In collision avoidance the choice is among feasible candidates that decrease f1 by at least
+    ``avoid_progress`` of the best feasible decrease; infeasible and backwards candidates never count."""
+    from types import SimpleNamespace
+
+    from pymoo.core.population import Population
+
+    env = gym.make("CFSR/ReachObstacle-v0")
+    planner = NSGA2Planner(env, avoid_progress=0.5)
+    ref = 1.0
+    # f1 (length to go), f6-like second objective; the 0.80 candidate is infeasible
+    F = np.array([[0.99, 0.0], [0.97, 0.1], [0.95, 0.5], [0.90, 0.9], [0.80, 1.0], [1.02, 0.0]])
+    CV = np.array([0, 0, 0, 0, 1.0, 0])[:, None]
+    X = np.arange(len(F), dtype=float)[:, None]
+    pop = Population.new("X", X, "F", F, "CV", CV)
+    ctx = SimpleNamespace(progress_reference=ref)
+    Xk, Fk = planner._prefer_progress(pop, ctx, X, F)
+    # best feasible gain 0.10 -> floor 0.05: candidates 2 (0.05) and 3 (0.10) stay, both non-dominated
+    assert sorted(Xk[:, 0].astype(int)) == [2, 3]
+    planner0 = NSGA2Planner(env, avoid_progress=0.0)
+    Xk, _ = planner0._prefer_progress(pop, ctx, X, F)
+    assert sorted(Xk[:, 0].astype(int)) == [0, 1, 2, 3]  # every one that decreases f1 (non-dominated)
+    with pytest.raises(ValueError, match="avoid_progress"):
+        NSGA2Planner(env, avoid_progress=1.5)
