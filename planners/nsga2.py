@@ -18,11 +18,12 @@ Choice (paper §3 "weighted objectives")
     collision-avoidance segment, where Table 1 drops the d-decrease constraint, the choice is made among
     the feasible candidates of the final population that do decrease d, when there are any
     (``prefer_progress``, default on; our choice: without it the f1/f6 compromise drifts away from a grasp
-    point that lies in the warning zone), and among those only the ones that make at least
-    ``avoid_progress`` (default 0.5) of the largest feasible decrease of f1 (our choice: in clutter, where
-    some obstacle is always within d_sphere and the episode never leaves this segment, the weighted choice
-    kept picking the candidates of most f6 and least progress, and 3 of 20 test tasks crawled to their time
-    limit; every candidate kept is feasible, so the keep-out rows still hold).
+    point that lies in the warning zone), and, where two or more obstacles are within d_sphere of the robot,
+    among those only the ones that make at least ``avoid_progress`` (default 0.5) of the largest feasible
+    decrease of f1 (our choice: in clutter the weighted choice kept picking the candidates of most f6 and
+    least progress, and 3 of 20 test tasks crawled to their time limit; with one obstacle the detour's f1 is
+    exact and the choice needs no floor, so the paper scenarios plan as before; every candidate kept is
+    feasible, so the keep-out rows still hold).
 
 Fuel-aware choice (our addition, ``fuel_weight``, default 0.1)
     A seventh objective ``f7 = (m_b ||dv_cmd||_1 + I_b ||dw_cmd||_1 / l) / (I_sp g0)``: the fuel (kg) the
@@ -307,8 +308,8 @@ class NSGA2Planner:
         align_funnel: ``(d_funnel, tilt_near, tilt_far, cone_near)`` (m, rad) of the approach funnel, or
             None.
         prefer_progress: in collision avoidance, choose among the candidates that decrease d (addition).
-        avoid_progress: ... and among those that make at least this fraction of the largest feasible
-            decrease of f1 (0 keeps every candidate that decreases it).
+        avoid_progress: ... and, with two or more obstacles within d_sphere, among those that make at least
+            this fraction of the largest feasible decrease of f1 (0 keeps every one that decreases it).
         limit_rows, tool_clearance, safety_keepout: constraint rows of ours
             (:class:`~planners.problem.StepEvaluator`).
         smoothing_fallback: blend towards the selection where the smoothed command breaks a row
@@ -695,6 +696,13 @@ class NSGA2Planner:
             return int(ASF().do(nf, 1.0 / w).argmin())
         return int(np.argmin(nf @ w))
 
+    def _zones_in_play(self, ctx: StepContext) -> int:
+        """How many obstacles some body is within d_sphere of at t."""
+        if ctx.obstacle_distances is None or ctx.n_obstacles == 0:
+            return 0
+        per_obstacle = np.asarray(ctx.obstacle_distances).reshape(-1, ctx.n_obstacles).min(axis=0)
+        return int(np.sum(per_obstacle < self.scenario.d_sphere))
+
     def _prefer_progress(self, pop, ctx: StepContext, X: np.ndarray, F: np.ndarray):
         """Collision-avoidance segment: choose among the feasible candidates that decrease d (f1's length:
         the detour path length with ``detour``), if any.
@@ -709,9 +717,10 @@ class NSGA2Planner:
         if not closer.any():
             return X, F
         Xc, Fc = Xp[closer], Fp[closer]
-        gain = ctx.progress_reference - Fc[:, 0]
-        keep = gain >= self.avoid_progress * gain.max()  # a progress floor: the best candidate always stays
-        Xc, Fc = Xc[keep], Fc[keep]
+        if self._zones_in_play(ctx) >= 2:  # a progress floor; the best candidate always stays
+            gain = ctx.progress_reference - Fc[:, 0]
+            keep = gain >= self.avoid_progress * gain.max()
+            Xc, Fc = Xc[keep], Fc[keep]
         front = NonDominatedSorting().do(Fc, only_non_dominated_front=True)
         return Xc[front], Fc[front]
 

@@ -535,12 +535,23 @@ def test_avoidance_choice_keeps_a_progress_floor():
     CV = np.array([0, 0, 0, 0, 1.0, 0])[:, None]
     X = np.arange(len(F), dtype=float)[:, None]
     pop = Population.new("X", X, "F", F, "CV", CV)
-    ctx = SimpleNamespace(progress_reference=ref)
-    Xk, Fk = planner._prefer_progress(pop, ctx, X, F)
+    planner.reset()
+    near = planner.scenario.d_sphere - 0.01
+    # (body, obstacle) distances of 2 bodies x 2 obstacles: both obstacles within d_sphere of some body
+    two = SimpleNamespace(
+        progress_reference=ref, n_obstacles=2, obstacle_distances=np.array([near, 1, 1, near])
+    )
+    Xk, Fk = planner._prefer_progress(pop, two, X, F)
     # best feasible gain 0.10 -> floor 0.05: candidates 2 (0.05) and 3 (0.10) stay, both non-dominated
     assert sorted(Xk[:, 0].astype(int)) == [2, 3]
+    # one zone in play (the paper scenarios): every feasible candidate that decreases f1 (non-dominated)
+    one = SimpleNamespace(
+        progress_reference=ref, n_obstacles=2, obstacle_distances=np.array([near, 1, near, 1])
+    )
+    assert sorted(planner._prefer_progress(pop, one, X, F)[0][:, 0].astype(int)) == [0, 1, 2, 3]
     planner0 = NSGA2Planner(env, avoid_progress=0.0)
-    Xk, _ = planner0._prefer_progress(pop, ctx, X, F)
-    assert sorted(Xk[:, 0].astype(int)) == [0, 1, 2, 3]  # every one that decreases f1 (non-dominated)
+    planner0.reset()
+    Xk, _ = planner0._prefer_progress(pop, two, X, F)
+    assert sorted(Xk[:, 0].astype(int)) == [0, 1, 2, 3]
     with pytest.raises(ValueError, match="avoid_progress"):
         NSGA2Planner(env, avoid_progress=1.5)
