@@ -306,3 +306,21 @@ def test_curve_lands_in_zoo_run_folder_with_evaluation_and_checkpoints_off(tmp_p
     curve = read_csv(folder / "reach_curve.csv")
     assert [int(r["timesteps"]) for r in curve] == [1, 65]
     assert not (tmp_path / "reach_curves").exists() and "no run folder from zoo" not in res.stderr
+
+
+def test_monitor_returns_merge_envs_in_time_order(tmp_path):
+    """Training returns from zoo's per-env monitor files: episodes of all envs in time order, steps summed."""
+    from training.plots import monitor_returns, plot_safety_curves
+
+    head = '#{"t_start": 0, "env_id": "CFSR/RandomReach-v0"}\nr,l,t\n'
+    (tmp_path / "0.monitor.csv").write_text(head + "-10,100,1.0\n-6,50,3.0\n")
+    (tmp_path / "1.monitor.csv").write_text(head + "-8,200,2.0\n-2,10,4.0\n")
+    steps, wall, ret = monitor_returns(tmp_path, bins=2)
+    assert steps.tolist() == [300, 360] and wall.tolist() == [2.0, 4.0] and ret.tolist() == [-9.0, -4.0]
+    assert monitor_returns(tmp_path / "nothing") is None
+    curve = tmp_path / "reach_curve.csv"
+    curve.write_text(
+        "timesteps,wall_s,n,safe_success,keepout_breach,cost_mean\n4,0.1,10,0.2,0.5,30\n25004,60,10,0.6,0.2,4\n"
+    )
+    png = plot_safety_curves({"ppo_lag": [curve]}, tmp_path / "safety.png", cost_limit=1.0)
+    assert_png_drawn(png)

@@ -86,6 +86,85 @@ def plot_reach_curves(runs: dict[str, list[str | Path]], png_path: str | Path, t
     return png_path
 
 
+def monitor_returns(run_dir: str | Path, bins: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Training-episode returns of a zoo run (its ``*.monitor.csv``, one per env): (env steps at each bin's
+    end, wall-clock s, mean return in the bin), the episodes of all envs merged in time order; None
+    without monitor files."""
+    files = sorted(Path(run_dir).glob("*.monitor.csv"))
+    if not files:
+        return None
+    r, n, t = [], [], []
+    for f in files:
+        data = np.genfromtxt(f, delimiter=",", skip_header=2, ndmin=2)
+        if data.size:
+            r.append(data[:, 0]), n.append(data[:, 1]), t.append(data[:, 2])
+    if not r:
+        return None
+    order = np.argsort(np.concatenate(t))
+    ret, length, wall = (np.concatenate(x)[order] for x in (r, n, t))
+    steps = np.cumsum(length)
+    edges = np.linspace(0, len(ret), min(bins, len(ret)) + 1).astype(int)
+    means = np.array([ret[a:b].mean() for a, b in zip(edges[:-1], edges[1:], strict=True)])
+    ends = edges[1:] - 1
+    return steps[ends], wall[ends], means
+
+
+#: Panels of :func:`plot_safety_curves`: (curve column or "return", title, y label).
+SAFETY_PANELS = (
+    ("safe_success", "safe success (validation)", "rate"),
+    ("cost_mean", "episode cost (validation)", "cost steps per episode"),
+    ("return", "training return (zoo monitor)", "mean return"),
+)
+
+
+def plot_safety_curves(
+    runs: dict[str, list[str | Path]], png_path: str | Path, title: str = "", cost_limit: float | None = None
+) -> Path:
+    """Safe success and mean episode cost on the validation tasks (``reach_curve.csv``) and the training
+    return (zoo's monitor files beside it) against env steps (top row) and wall-clock hours (bottom row);
+    one line per run, named ``label seed<S>`` (S from the run's ``args.yml``), ``runs``: label -> CSVs."""
+    from training.bundle import _run_label
+
+    fig, axes = plt.subplots(2, 3, figsize=(15, 7))
+    for label, paths in runs.items():
+        for k, path in enumerate(paths):
+            c = read_curve(path)
+            name = f"{label} {_run_label(Path(path), k).split('_')[0]}"
+            mon = monitor_returns(Path(path).parent)
+            color = None
+            for col, (key, head, ylab) in enumerate(SAFETY_PANELS):
+                if key == "return":
+                    if mon is None:
+                        continue
+                    xs, y = (mon[0], mon[1]), mon[2]
+                elif key in c:
+                    xs, y = (c["timesteps"], c["wall_s"]), c[key]
+                else:
+                    continue
+                for row, x in enumerate(xs):
+                    ax = axes[row, col]
+                    x = x if row == 0 else x / 3600.0 if key != "return" else (x - x[0]) / 3600.0
+                    (line,) = ax.plot(x, y, "o-" if key != "return" else "-", ms=3, color=color, label=name)
+                    color = line.get_color()
+                    ax.set_title(head if row == 0 else "")
+                    ax.set_xlabel("env steps" if row == 0 else "wall-clock (h, 2-core CPU)")
+                    ax.set_ylabel(ylab)
+                    ax.grid(alpha=0.3)
+    for row in range(2):
+        axes[row, 0].set_ylim(-0.05, 1.05)
+        if cost_limit is not None:
+            axes[row, 1].axhline(cost_limit, color="k", ls="--", lw=1, label="cost limit")
+    axes[0, 0].legend(loc="upper left", fontsize=8)
+    axes[0, 1].legend(loc="upper right", fontsize=8)
+    fig.suptitle(title or "safety learning curves")
+    fig.tight_layout()
+    png_path = Path(png_path)
+    png_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+    return png_path
+
+
 def _task_key(log) -> tuple:
     return (log.env_id, log.tracking, log.seed)
 
@@ -256,6 +335,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("png", help="output PNG")
     p.add_argument("curves", nargs="+", metavar="LABEL=CSV", help="a reach_curve.csv and its label")
     p.add_argument("--title", default="")
+    p.add_argument(
+        "--safety",
+        action="store_true",
+        help="safe success, episode cost and training return per run instead of the success rates",
+    )
+    p.add_argument("--cost-limit", type=float, default=None, help="--safety: draw this cost limit")
     args = p.parse_args(argv)
     runs: dict[str, list[str]] = {}
     for item in args.curves:
@@ -266,7 +351,10 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"no such file {path}")
         runs.setdefault(label, []).append(path)
     try:
-        print(plot_reach_curves(runs, args.png, args.title))
+        if args.safety:
+            print(plot_safety_curves(runs, args.png, args.title, args.cost_limit))
+        else:
+            print(plot_reach_curves(runs, args.png, args.title))
     except ValueError as exc:
         p.error(str(exc))
     return 0
