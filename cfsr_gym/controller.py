@@ -1,4 +1,4 @@
-r"""Adaptive nonlinear H-infinity tracking controller (Chen, Lee & Feng 1994 form), SPEC §6.
+r"""Adaptive nonlinear H-infinity tracking controller (Chen, Lee & Feng 1994 form), design §6.
 
 Conventions (q, qdot, tau, the Euler-rate torque ``tau_phi``) are those of :mod:`cfsr_gym.conventions`.
 
@@ -107,7 +107,7 @@ error state ``x = [e_dot, e, int e]`` per coordinate.
    motions), so it is not a one-parameter extension of the law above; docs/choices.md says why we left it
    to the robust term.
 
-4. **Saturation (SPEC §2.2).** The base force ``F_sc`` is clipped per axis at ``max_base_force`` (10 N);
+4. **Saturation (design §2.2).** The base force ``F_sc`` is clipped per axis at ``max_base_force`` (10 N);
    the *physical* base torque ``n_sc = E(phi)^{-T} tau_phi`` is clipped per axis at ``max_base_torque``
    (2 N m) and mapped back, ``tau_phi = E^T n_sc``; joint torques at ``max_joint_torque`` (20 N m).
    Anti-windup (our choice): a coordinate whose command saturated does not integrate its error. The

@@ -11,7 +11,7 @@ Frames
     * **Base frame B**: origin at the base cube's centre (= its centre of mass), axes aligned with the cube
       faces. At ``phi = 0`` it is aligned with W.
     * **Link frames**: each link frame sits on its joint axis; at ``theta = 0`` every link frame is
-      parallel to B. Joint axes of the paper robot (SPEC §2.2): J1 about -X, J2 Y, J3 Y, J4 -X, J5 Y, J6 -X.
+      parallel to B. Joint axes of the paper robot (design §2.2): J1 about -X, J2 Y, J3 Y, J4 -X, J5 Y, J6 -X.
     * Jacobians are expressed ``LOCAL_WORLD_ALIGNED``: rows ``[v (3), omega (3)]`` of the point/frame
       origin, both in W.
 

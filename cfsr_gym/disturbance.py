@@ -1,4 +1,4 @@
-r"""External disturbances and plant-vs-controller model mismatch (SPEC §6).
+r"""External disturbances and plant-vs-controller model mismatch (design §6).
 
 Disturbances
     A :class:`Disturbance` maps time ``t`` (s) and configuration ``q`` to a vector of q's size (6 + n,

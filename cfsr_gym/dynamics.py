@@ -10,7 +10,7 @@ Pinocchio algorithms (``crba``, ``computeCoriolisMatrix``, ``nonLinearEffects``,
 frame Jacobians, ``computeCentroidalMomentum``). The only mutation of the model is the base inertia,
 which follows the remaining fuel (:meth:`RobotModel.set_fuel`).
 
-Coupling (paper §2.2.1, SPEC §4): with ``X = [r_T, phi]`` and the block split
+Coupling (paper §2.2.1, design §4): with ``X = [r_T, phi]`` and the block split
 ``D = [[D_sc, D_scm], [D_scm^T, D_m]]`` of the mass matrix,
 
 * ``f_coup`` is the generalized base wrench the arm's motion exerts on the base:

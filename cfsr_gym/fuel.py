@@ -1,4 +1,4 @@
-r"""Thruster fuel model (SPEC §2.2): mass flow from the applied base wrench, and the tank.
+r"""Thruster fuel model (design §2.2): mass flow from the applied base wrench, and the tank.
 
 ``m_dot = (||F_sc||_1 + ||n_sc||_1 / l) / (I_sp g0)`` with the base force ``F_sc`` (N) and the *physical*
 base torque ``n_sc`` (N m) (see :mod:`cfsr_gym.conventions`), lever arm ``l`` = 0.25 m, ``I_sp`` = 220 s,

@@ -1,4 +1,4 @@
-"""Frozen parameter sets: the robot (paper §3 + SPEC §2.2) and the paper scenario.
+"""Frozen parameter sets: the robot (paper §3 + design §2.2) and the paper scenario.
 
 Every attribute states its unit and source. Conventions (frames, angle order) are in
 :mod:`cfsr_gym.conventions`. Instances validate themselves on construction and raise ``ValueError`` with a
@@ -42,7 +42,7 @@ def _check_len(obj: object, name: str, n: int) -> None:
             raise ValueError(f"{type(obj).__name__}.{name} has a non-finite entry: {value!r}.")
 
 
-#: Joint axes in the (zero-pose) link frame, SPEC §2.2: J1 roll about the face normal (-X), J2 shoulder
+#: Joint axes in the (zero-pose) link frame, design §2.2: J1 roll about the face normal (-X), J2 shoulder
 #: pitch (Y), J3 elbow pitch (Y), J4 wrist roll (-X), J5 wrist pitch (Y), J6 tool roll (-X).
 DEFAULT_JOINT_AXES: tuple[tuple[float, float, float], ...] = (
     (-1.0, 0.0, 0.0),
@@ -52,7 +52,7 @@ DEFAULT_JOINT_AXES: tuple[tuple[float, float, float], ...] = (
     (0.0, 1.0, 0.0),
     (-1.0, 0.0, 0.0),
 )
-#: Direction of each of the five links at theta = 0 (SPEC §2.2: -X, +Z, -X, -X, -X).
+#: Direction of each of the five links at theta = 0 (design §2.2: -X, +Z, -X, -X, -X).
 DEFAULT_LINK_DIRECTIONS: tuple[tuple[float, float, float], ...] = (
     (-1.0, 0.0, 0.0),
     (0.0, 0.0, 1.0),
@@ -66,7 +66,7 @@ DEFAULT_LINK_DIRECTIONS: tuple[tuple[float, float, float], ...] = (
 class RobotParams:
     """The controlled-floating space robot: a cube base carrying a 6-joint, 5-link arm.
 
-    Joint-to-link map (our choice, SPEC §2.2): J1..J4 each carry links 1..4; J5 (wrist pitch) and J6
+    Joint-to-link map (our choice, design §2.2): J1..J4 each carry links 1..4; J5 (wrist pitch) and J6
     (tool roll) sit together at the tip of link 4 (a massless wrist body between them), and J6 carries
     link 5 whose tip is the end-effector point.
 
@@ -82,39 +82,39 @@ class RobotParams:
     base_dry_mass: float = 120.0
     """Base mass without fuel (kg): 200 kg of which 40 % is fuel. Paper §3."""
     fuel_mass: float = 80.0
-    """Full-tank fuel mass (kg), modelled as a uniform cube at the base CoM (SPEC §2.2)."""
+    """Full-tank fuel mass (kg), modelled as a uniform cube at the base CoM (design §2.2)."""
     link_lengths: tuple[float, ...] = (0.16, 0.25, 0.10, 0.16, 0.072)
     """Lengths of links 1..5 (m). Paper §3."""
     link_masses: tuple[float, ...] = (7.0, 5.0, 4.0, 2.0, 1.0)
     """Masses of links 1..5 (kg). Paper §3."""
     link_radius: float = 0.04
-    """Radius of the solid-cylinder links, for inertia and collision (m). Our choice, SPEC §2.2."""
+    """Radius of the solid-cylinder links, for inertia and collision (m). Our choice, design §2.2."""
     mount: tuple[float, float, float] = (-0.25, 0.0, 0.0)
-    """Arm base joint in the base frame (m): centre of the -X face (SPEC §2.2)."""
+    """Arm base joint in the base frame (m): centre of the -X face (design §2.2)."""
     joint_axes: tuple[tuple[float, float, float], ...] = DEFAULT_JOINT_AXES
-    """Unit joint axes in the zero-pose frame. SPEC §2.2."""
+    """Unit joint axes in the zero-pose frame. design §2.2."""
     link_directions: tuple[tuple[float, float, float], ...] = DEFAULT_LINK_DIRECTIONS
-    """Unit direction of each link at theta = 0. SPEC §2.2."""
+    """Unit direction of each link at theta = 0. design §2.2."""
     joint_limit: float = math.radians(170.0)
-    """Symmetric joint position limit (rad), ±170°. SPEC §2.2."""
+    """Symmetric joint position limit (rad), ±170°. design §2.2."""
     base_attitude_limit: float = math.radians(30.0)
-    """Symmetric limit on each base Euler angle (rad), ±30°. SPEC §2.2."""
+    """Symmetric limit on each base Euler angle (rad), ±30°. design §2.2."""
     base_lin_vel_limit: float = 0.05
-    """|r_T_dot| per axis (m/s). SPEC §2.2."""
+    """|r_T_dot| per axis (m/s). design §2.2."""
     base_ang_vel_limit: float = 0.05
-    """|phi_dot| per axis (rad/s). SPEC §2.2."""
+    """|phi_dot| per axis (rad/s). design §2.2."""
     joint_vel_limit: float = 0.15
-    """|theta_dot| per joint (rad/s). SPEC §2.2."""
+    """|theta_dot| per joint (rad/s). design §2.2."""
     max_base_force: float = 10.0
-    """Thrust limit per axis (N). SPEC §2.2."""
+    """Thrust limit per axis (N). design §2.2."""
     max_base_torque: float = 2.0
-    """Base torque limit per axis (N m). SPEC §2.2."""
+    """Base torque limit per axis (N m). design §2.2."""
     max_joint_torque: float = 20.0
-    """Joint torque limit (N m). SPEC §2.2."""
+    """Joint torque limit (N m). design §2.2."""
     isp: float = 220.0
-    """Thruster specific impulse (s). SPEC §2.2."""
+    """Thruster specific impulse (s). design §2.2."""
     thruster_lever_arm: float = 0.25
-    """Lever arm converting base torque to thrust for the fuel model (m). SPEC §2.2."""
+    """Lever arm converting base torque to thrust for the fuel model (m). design §2.2."""
 
     def __post_init__(self) -> None:
         check_positive(
@@ -231,7 +231,7 @@ class RobotParams:
 
 @dataclass(frozen=True)
 class ScenarioParams:
-    """The paper's task (§3) and its thresholds; the target geometry is our choice (SPEC §2.2)."""
+    """The paper's task (§3) and its thresholds; the target geometry is our choice (design §2.2)."""
 
     base_position: tuple[float, float, float] = (1.4, 0.0, 0.5)
     """Initial r_T (m). Paper §3."""
@@ -243,13 +243,13 @@ class ScenarioParams:
     grasp_point: tuple[float, float, float] = (0.5, 0.0, 0.5)
     """r_ef (m): the centre of the target's +X face. Paper §3."""
     target_center: tuple[float, float, float] = (0.2, 0.0, 0.5)
-    """Centre of the client spacecraft (m). SPEC §2.2."""
+    """Centre of the client spacecraft (m). design §2.2."""
     target_size: float = 0.6
-    """Edge of the cubic client spacecraft (m). SPEC §2.2."""
+    """Edge of the cubic client spacecraft (m). design §2.2."""
     approach_direction: tuple[float, float, float] = (-1.0, 0.0, 0.0)
-    """Unit approach direction e_p. SPEC §2.2."""
+    """Unit approach direction e_p. design §2.2."""
     d_impact: float = 0.9
-    """Minimum target-CoM to base-CoM distance (m). SPEC §2.2."""
+    """Minimum target-CoM to base-CoM distance (m). design §2.2."""
     d_safe: float = 0.2
     """Safety-segment radius (m). Paper §3."""
     d_sphere: float = 0.2
@@ -263,7 +263,7 @@ class ScenarioParams:
     eps2: float = 0.006
     """Equality-constraint tolerance epsilon_2, eq. (14); also d_step (our choice). Paper §3."""
     approach_angle: float = math.radians(60.0)
-    """sigma in eq. (9) (rad). Our choice, SPEC §8."""
+    """sigma in eq. (9) (rad). Our choice, design §8."""
     weights: tuple[float, ...] = (0.3, 0.2, 0.1, 0.1, 0.1, 0.2)
     """Objective weights f1..f6. Paper §3."""
 

@@ -20,7 +20,7 @@ linear     tau                           1                      jumps
 
 At the end of a step ``q_d`` has moved by exactly ``T (v_0 + v_1) / 2``.
 
-DCT (SPEC §6): the caller may add a base-velocity term per inner step (``advance(base_velocity_offset)``);
+DCT (design §6): the caller may add a base-velocity term per inner step (``advance(base_velocity_offset)``);
 it is added to ``qdot_d[:6]`` by the caller and integrated here (held over the inner step) into ``q_d[:6]``.
 """
 

@@ -1,4 +1,4 @@
-r"""Closed loop of reference generator, H-infinity controller, saturation, fuel and plant (SPEC §4, §6).
+r"""Closed loop of reference generator, H-infinity controller, saturation, fuel and plant (design §4, §6).
 
 :class:`ClosedLoop` is what the env and the planner step. One agent step (``agent_dt``, default 0.1 s)
 runs ``n = agent_dt / inner_dt`` inner steps (default 10 at 100 Hz) of

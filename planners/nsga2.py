@@ -1,6 +1,6 @@
 r"""The paper's NSGA-II trajectory generator as an SB3-style agent (:class:`NSGA2Planner`).
 
-Per agent step (paper Table 1, SPEC §8) the planner reads the observation (q, goal; layout
+Per agent step (paper Table 1, design §8) the planner reads the observation (q, goal; layout
 :class:`~cfsr_gym.envs.observation.ObservationLayout`), builds a :class:`~planners.problem.StepProblem` for
 the current segment and runs pymoo's NSGA-II on ``qdot(t+1)``. The problem, its objectives, constraints,
 segment rules and every interpretation of the paper are documented in :mod:`planners.problem`. This
@@ -130,7 +130,7 @@ The target's own geometry (our addition, ``target_rows``, ``target_route``, ``ta
 
 Presets
     ``preset="paper"`` (:data:`PAPER_PRESET`) is the paper's formulation alone: f1-f6 with its weights,
-    Table 1's rows with SPEC §8's readings (rates (8), impact, d-decrease, approach angle (9), keep-out
+    Table 1's rows with design §8's readings (rates (8), impact, d-decrease, approach angle (9), keep-out
     (10) in collision avoidance, ceiling (12) and progress (13)-(14) in safety) and plain exponential
     smoothing; every addition above (f7, the funnel, the safety-rate rows, prefer-progress, the
     smoothing fallback, the detour, the braking room, the target rows and route)
@@ -174,7 +174,7 @@ from planners.problem import (
 
 SELECTIONS = ("weighted_sum", "asf")
 #: What ``preset="paper"`` switches off: every addition of ours to the paper's formulation (module
-#: docstring), leaving f1-f6 with the paper's weights, Table 1's constraint rows (SPEC §8's readings)
+#: docstring), leaving f1-f6 with the paper's weights, Table 1's constraint rows (design §8's readings)
 #: and plain exponential smoothing. Solver details (warm start, early stop) stay: they change how
 #: well each step's problem is solved, not which problem.
 PAPER_PRESET: dict[str, Any] = {
@@ -290,7 +290,7 @@ class NSGA2Planner:
         warm_start: seed each step from the previous Pareto set.
         min_gen, patience, f1_tol: early stop (see module docstring); ``patience=0`` disables it.
         random_fraction: share of uniform samples in a warm-started population.
-        ceiling_floor: safety-ceiling floor as a fraction of the velocity limits (0 = SPEC §8's ceiling).
+        ceiling_floor: safety-ceiling floor as a fraction of the velocity limits (0 = design §8's ceiling).
         dct_base_cap: DCT only: the thrust-driven base command stays within this fraction of the base
             velocity limits (the base moves by the coupling, module docstring); None = no cap.
         dct_ceiling_floor: DCT only: the arm's safety ceiling never falls below this fraction of the joint

@@ -42,17 +42,17 @@ violation that pymoo sums and that picks the least-infeasible solution compares 
 
 * **obstacle-free** (segment 0): rate (8a)/(8b), 6 rows ``(|X_dot_tot(t+1) - X_dot_tot(t)| - eps1)/eps1``
   with ``X_dot_tot = X_dot`` (DT) or ``X_dot + X_dot_coup`` (DCT); (8c), n rows for theta_dot;
-  ``||r_T(t+1) - target_center|| > d_impact`` (SPEC §2.2: the paper's frame is at the target CoM);
-  ``d(t+1) - d(t) < 0`` (SPEC §8: Table 1's sign contradicts its own text; f1's path length with a
+  ``||r_T(t+1) - target_center|| > d_impact`` (design §2.2: the paper's frame is at the target CoM);
+  ``d(t+1) - d(t) < 0`` (design §8: Table 1's sign contradicts its own text; f1's path length with a
   detour); the approach angle (9) as
   ``cos(sigma) ||r_d|| - r_d . e_p <= tol`` (angle between r_d = r_ef - r_e(t+1) and e_p at most sigma,
-  SPEC §8; smooth and free of the cross-product's sign ambiguity; ``tol = angle_tolerance`` = 1 mm because
+  design §8; smooth and free of the cross-product's sign ambiguity; ``tol = angle_tolerance`` = 1 mm because
   the angle is undefined as r_d -> 0); joint and attitude limits ``|q_i(t+1)| <= q_max_i``, 3 + n rows
   (**our addition**: the paper relies on f3 alone).
 * **collision avoidance** (segment 1, any body within ``d_sphere`` of an obstacle at t): as segment 0
   without the d-decrease row, plus (10) ``d_ob - d_critical > 0`` for every (body, obstacle) pair.
 * **safety** (segment 2, ``d(t) < d_safe``; it takes precedence over collision avoidance, as in
-  :func:`cfsr_gym.envs.task.segment_of`, which env and planner share): SPEC §8's reading of (12) relaxed by
+  :func:`cfsr_gym.envs.task.segment_of`, which env and planner share): design §8's reading of (12) relaxed by
   (14): a velocity ceiling ``|qdot_i(t+1)| <= |qdot_i,entry| f(s) + eps2`` (6 + n rows, base part total in
   DCT) with ``f(s) = 1/(1 + nu s^2)``, ``s = (d_safe - d(t+1))/d_safe`` and ``qdot_entry`` the command on
   entering the segment; (13) relaxed by (14) with ``d_step = eps2``: ``|(d(t) - d(t+1)) - eps2| <= eps2``,
@@ -232,7 +232,7 @@ class StepEvaluator:
         tool_tolerance: slack (m) of the safety segment's tool-clearance row.
         grasp_radius: radius (m) around r_ef in which the env accepts EE-target contact (the scene's).
         ceiling_floor: the safety ceiling is ``max(|qdot_entry| f(s), ceiling_floor * v_max) + eps2`` (0 =
-            SPEC §8).
+            design §8).
         safety_rate: per-step rate bound (m/s or rad/s) kept in the safety segment (None = none, Table 1).
         velocity_limits: per-coordinate |qdot| limits (nq,); default from ``robot_params`` for the
             robot's n joints.

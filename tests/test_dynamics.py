@@ -1,4 +1,4 @@
-"""Physics invariants and cross-checks of the Pinocchio model (SPEC §4)."""
+"""Physics invariants and cross-checks of the Pinocchio model (design §4)."""
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ from planners.rollout import kinematic_rollout, make_view
 SC = ScenarioParams()
 RP = RobotParams()
 GOAL = np.asarray(SC.grasp_point)
-D0 = math.hypot(0.658 - 0.5, 0.75 - 0.5)  # SPEC §2.2: r_e(0) = [0.658, 0, 0.75]
+D0 = math.hypot(0.658 - 0.5, 0.75 - 0.5)  # design §2.2: r_e(0) = [0.658, 0, 0.75]
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""``cfsr-evaluate``: run the planner and RL agents on identical seeded tasks and compare them (SPEC §10).
+"""``cfsr-evaluate``: run the planner and RL agents on identical seeded tasks and compare them (design §10).
 
 Usage::
 

@@ -1,6 +1,6 @@
 """Collision and clearance queries between the robot, the target and obstacles (trimesh + python-fcl).
 
-Semantics (SPEC §5). Every robot body (every URDF link with ``<collision>``: the paper robot's base cube and
+Semantics (design §5). Every robot body (every URDF link with ``<collision>``: the paper robot's base cube and
 links 1..5) and every object (the target, obstacles) is an
 ``fcl.CollisionObject`` built once (see *Geometry* below). The robot's objects are moved *in place* by
 :meth:`CollisionScene.update` (world placements of the body geometry frames, e.g. from

@@ -201,7 +201,7 @@ AGENT_DT = 0.1
 
 @dataclass
 class PlanningView:
-    """What a planner may know (SPEC §8): the nominal model and the scene, never the hidden truth.
+    """What a planner may know (design §8): the nominal model and the scene, never the hidden truth.
 
     :meth:`CFSREnv.planning_view` fills every field; the defaults serve views built without an env
     (:func:`planners.rollout.make_view`): no scene, no obstacles, the paper layout, the agent step, DT and
@@ -824,7 +824,7 @@ class CFSREnv(gym.Env):
 
     # ------------------------------------------------------------------------------------ planning / render
     def planning_view(self) -> PlanningView:
-        """A copy of what a planner may use: nominal model, scene, scenario (SPEC §8)."""
+        """A copy of what a planner may use: nominal model, scene, scenario (design §8)."""
         return PlanningView(
             robot_params=self.robot_params,
             scenario=self.scenario,

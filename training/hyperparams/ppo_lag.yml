@@ -40,6 +40,11 @@ CFSR/RandomReachObstacle-v0: &avoid
   env_wrapper:
     - training.residual.GreedyResidual:
         scale: 0.5
+  # smaller steps than the from-scratch blocks: at lin_3e-4 and no KL stop the first residual run moved the
+  # policy by KL 0.06 per update (46 % of samples clipped) and drifted off the prior's reaching
+  learning_rate: lin_1e-4
+  target_kl: 0.02
+  policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[256, 256], vf=[256, 256]))"
   callback:
     - training.callbacks.ReachCurveCallback:
         eval_freq: 25000
