@@ -45,10 +45,17 @@ def adjacent_body_pairs(robot) -> set[tuple[str, str]]:
     """Pairs of bodies that are neighbours in the kinematic chain of a ``RobotModel``.
 
     Two bodies are adjacent when one's joint is the first geometry-carrying ancestor of the other's
-    (joints without geometry, e.g. the massless wrist between link4 and link5, are skipped).
+    (joints without geometry, e.g. the massless wrist between link4 and link5, are skipped), and any two
+    bodies on the same joint are (rigidly attached through fixed joints: a mounted arm's root link on the
+    base, a hand and its locked fingers on the last link), since their contact is the structure itself.
     """
     joint_body = {j: name for name, j in robot.body_joint.items()}
     pairs = set()
+    names = list(robot.body_joint)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            if robot.body_joint[a] == robot.body_joint[b]:
+                pairs.add((a, b))
     for name, j in robot.body_joint.items():
         p = robot.model.parents[j]
         while p > 0 and p not in joint_body:

@@ -104,7 +104,8 @@ Truncated by ``TimeLimit`` (600 steps = 60 s).
 ``gym.make(id, tracking="DT", goal_conditioned=False, randomize=False, paper_obstacle=False,
 random_obstacles=0, obstacles=None, target_mesh=None, disturbance=None, mismatch=None, robustness="nominal",
 success_threshold=0.005, success_speed=0.01, reward_weights=None, scenario=None, robot_params=None,
-urdf_path=None, collision_geometry="urdf", inner_dt=0.01, inner_clearance=True, controller_kwargs=None,
+urdf_path=None, arm_urdf=None, ee_frame=None, package_dirs=(), mount=None, arm_q0=None, joint_limits="params",
+collision_geometry="urdf", inner_dt=0.01, inner_clearance=True, controller_kwargs=None,
 render_mode=None, render_size=(480, 480), **task_options)``; the ids set ``randomize``, ``paper_obstacle``,
 ``random_obstacles`` and task options (``cfsr_gym.envs.ENV_IDS``). ``task_options`` are the fields of
 :class:`~cfsr_gym.envs.task.TaskConfig`, the knobs of the task generator: ``grasp_face_halfwidth``,
@@ -127,8 +128,11 @@ sum, relative mass errors and payloads add). ``urdf_path`` a robot of
 your own (:class:`~cfsr_gym.dynamics.RobotModel`: a root link ``base``, n >= 1 revolute joints in one chain,
 an ``ee`` frame; ``<mesh>`` collision elements become fcl BVHs, primitives stay exact): every size above
 follows its n, the scalar joint limits of ``robot_params`` apply to each joint, and the compiled inner loop is
-used for n = 6 only (other arms run the Python path, ~5x slower); ``collision_geometry="mesh"`` tessellates
-every primitive too (robot bodies, target, obstacles), for meshes everywhere. ``inner_clearance=True``
+used for n = 6 only (other arms run the Python path, ~5x slower); ``arm_urdf`` (with ``ee_frame``) mounts a
+standard arm from its own URDF on the base instead (:mod:`cfsr_gym.arms`: ``package_dirs`` for
+``package://`` meshes, ``mount`` = ``(xyz, rpy)``, ``arm_q0`` the start angles, ``joint_limits="urdf"`` for
+the URDF's velocity limits; not with ``urdf_path``); ``collision_geometry="mesh"`` tessellates every
+primitive too (robot bodies, target, obstacles), for meshes everywhere. ``inner_clearance=True``
 (the default) makes ``info["min_obstacle_clearance"]`` the minimum over the step's inner (controller-rate)
 states as well as its end, so a keep-out zone entered between agent steps counts (the compiled loop
 returns the inner configurations; a motion bound per body skips the states that cannot come closer, and
@@ -265,6 +269,12 @@ class CFSREnv(gym.Env):
         scenario: dict | ScenarioParams | None = None,
         robot_params: dict | RobotParams | None = None,
         urdf_path: str | None = None,
+        arm_urdf: str | None = None,
+        ee_frame: str | None = None,
+        package_dirs: list[str] | tuple[str, ...] = (),
+        mount: tuple | None = None,
+        arm_q0: list[float] | tuple[float, ...] | None = None,
+        joint_limits: str = "params",
         collision_geometry: str = "urdf",
         inner_dt: float = 0.01,
         inner_clearance: bool = True,
@@ -281,6 +291,15 @@ class CFSREnv(gym.Env):
         self.render_size = tuple(int(x) for x in render_size)
         self.robot_params = parse_params(RobotParams, robot_params)
         self.scenario0 = self.scenario = parse_params(ScenarioParams, scenario)
+        self.arm = None
+        if arm_urdf is not None:
+            urdf_path = self._mount_arm(
+                urdf_path, arm_urdf, ee_frame, package_dirs, mount, arm_q0, joint_limits
+            )
+        elif ee_frame is not None or arm_q0 is not None:
+            raise ValueError(
+                "ee_frame and arm_q0 go with arm_urdf (a standard arm's own URDF); none was given"
+            )
         self.reward_weights = parse_params(task_mod.RewardWeights, reward_weights)
         self.task_config = task_mod.parse_task_config(
             randomize=randomize,
@@ -334,10 +353,35 @@ class CFSREnv(gym.Env):
             list(self.user_obstacles),
         )
         if self.collision.is_collision and not randomize:
+            hint = " or give the arm another start, arm_q0=[...] (rad)" if self.arm is not None else ""
             raise ValueError(
                 f"the start configuration is in collision ({self.collision.pairs}); move the obstacles or "
-                "the target away from the robot"
+                f"the target away from the robot{hint}"
             )
+
+    def _mount_arm(self, urdf_path, arm_urdf, ee_frame, package_dirs, mount, arm_q0, joint_limits) -> str:
+        """A standard arm's own URDF on the spacecraft base (:mod:`cfsr_gym.arms`): the combined URDF's path;
+        sets the limits it brings and its start angles."""
+        from cfsr_gym.arms import arm_robot_params, mount_arm
+
+        if urdf_path is not None:
+            raise ValueError(
+                "give urdf_path (a whole robot: base and arm) or arm_urdf (an arm to mount on the base), "
+                "not both"
+            )
+        if not ee_frame:
+            raise ValueError("arm_urdf needs ee_frame, the link whose origin is the end-effector point")
+        self.arm = mount_arm(arm_urdf, ee_frame, package_dirs, mount, self.robot_params)
+        self.robot_params = arm_robot_params(self.robot_params, self.arm, joint_limits)
+        if arm_q0 is not None:
+            q0 = np.asarray(arm_q0, dtype=float).reshape(-1)
+            if len(q0) != self.arm.n_joints or not np.all(np.isfinite(q0)):
+                raise ValueError(
+                    f"arm_q0 must hold {self.arm.n_joints} finite angles (rad), one per joint of "
+                    f"{', '.join(self.arm.joints)}; got {arm_q0!r}"
+                )
+            self.scenario0 = self.scenario = replace_checked(self.scenario0, joint_angles=tuple(q0))
+        return str(self.arm.path)
 
     def _check_arguments(self, tracking, render_mode, success_threshold, success_speed) -> None:
         if tracking not in TRACKING_MODES:

@@ -1,0 +1,129 @@
+"""Standard arms as they come (cfsr_gym/arms.py): the UR5 and the Panda of example-robot-data mounted on the
+spacecraft base from their own URDFs, with the errors a user meets on the way."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import cfsr_gym  # noqa: F401
+from cfsr_gym.arms import mount_arm
+from cfsr_gym.dynamics import RobotModel
+from cfsr_gym.params import RobotParams
+
+
+def _share() -> Path:
+    import site
+
+    for root in [*site.getsitepackages(), site.getusersitepackages()]:
+        share = Path(root) / "cmeel.prefix" / "share"
+        if (share / "example-robot-data" / "robots").is_dir():
+            return share
+    pytest.skip("example-robot-data is not installed (pip install example-robot-data; in the test extra)")
+
+
+SHARE = None
+
+
+@pytest.fixture(scope="module")
+def erd():
+    share = _share()
+    robots = share / "example-robot-data" / "robots"
+    return {
+        "share": str(share),
+        "ur5": str(robots / "ur_description" / "urdf" / "ur5_robot.urdf"),
+        "panda": str(robots / "panda_description" / "urdf" / "panda.urdf"),
+    }
+
+
+PANDA_Q0 = [0.0, 0.5, 0.0, -2.0, 0.0, 2.5, 0.8]
+
+
+def test_ur5_and_panda_mount_from_their_own_urdfs(erd):
+    ur5 = gym.make("CFSR/Reach-v0", arm_urdf=erd["ur5"], ee_frame="ee_link", package_dirs=[erd["share"]])
+    panda = gym.make(
+        "CFSR/Reach-v0",
+        arm_urdf=erd["panda"],
+        ee_frame="panda_hand_tcp",
+        package_dirs=[erd["share"]],
+        arm_q0=PANDA_Q0,
+        joint_limits="urdf",
+    )
+    assert ur5.action_space.shape == (12,) and panda.action_space.shape == (13,)
+    u, p = ur5.unwrapped, panda.unwrapped
+    assert u.arm.joints[0] == "shoulder_pan_joint" and u.arm.locked == ()
+    assert p.arm.locked == ("panda_finger_joint1", "panda_finger_joint2")
+    # efforts: the smaller of the URDF's (UR5 wrists 28, Panda wrists 12 N m) and the env's 20 N m
+    assert u.robot_params.max_joint_torque == 20.0 and p.robot_params.max_joint_torque == 12.0
+    # velocities: the env's 0.15 rad/s unless joint_limits="urdf" (the Panda's smallest, 2.175 rad/s)
+    assert u.robot_params.joint_vel_limit == 0.15 and p.robot_params.joint_vel_limit == 2.175
+    np.testing.assert_allclose(p.sim.q[6:], PANDA_Q0)
+    # the arm's root sits at the centre of the base's -X face, its z axis along -X
+    plant = u.plant
+    plant.forward(u.sim.q)
+    root = plant.model.frames[plant.model.getFrameId("base_link")]
+    placement = plant.data.oMf[plant.model.getFrameId("base_link")]
+    assert root.parentJoint == 1
+    base = plant.data.oMi[1]
+    rel = base.inverse() * placement
+    np.testing.assert_allclose(rel.translation, [-0.25, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(rel.rotation[:, 2], [-1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_locked_fingers_are_pinocchios_reduced_model(erd):
+    """The mounted Panda's arm block of the mass matrix equals that of Pinocchio's reduced model of the
+    Panda's own URDF with the fingers locked at the neutral configuration, at random arm angles."""
+    own = pin.buildModelFromUrdf(erd["panda"])
+    lock = [own.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]
+    reduced = pin.buildReducedModel(own, lock, pin.neutral(own))
+    arm = mount_arm(erd["panda"], "panda_hand_tcp", [erd["share"]])
+    ours = RobotModel(RobotParams(), arm.path)
+    rng = np.random.default_rng(0)
+    rd = reduced.createData()
+    for _ in range(5):
+        theta = rng.uniform(-1.5, 1.5, 7)
+        q = np.r_[rng.normal(size=3), rng.uniform(-0.3, 0.3, 3), theta]
+        m_ours = ours.mass_matrix(q)[6:, 6:]
+        m_ref = pin.crba(reduced, rd, theta)
+        m_ref = np.triu(m_ref) + np.triu(m_ref, 1).T
+        np.testing.assert_allclose(m_ours, m_ref, rtol=1e-9, atol=1e-12)
+
+
+def test_a_random_task_with_a_mounted_arm_resets_and_passes_the_checker(erd):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(
+        "CFSR/RandomReach-v0", arm_urdf=erd["ur5"], ee_frame="ee_link", package_dirs=[erd["share"]]
+    )
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape and np.isfinite(obs).all()
+    obs, *_ = env.step(np.zeros(12, dtype=np.float32))
+    assert np.isfinite(obs).all()
+
+
+def test_mounting_errors_say_what_is_wrong(erd, tmp_path):
+    kw = {"arm_urdf": erd["panda"], "package_dirs": [erd["share"]]}
+    with pytest.raises(
+        ValueError, match=r"ee_frame 'tcp' is not a link of .*panda.urdf; its links: panda_link0"
+    ):
+        gym.make("CFSR/Reach-v0", ee_frame="tcp", **kw)
+    with pytest.raises(ValueError, match="no revolute chain from 'panda_link0' to 'panda_link0'"):
+        gym.make("CFSR/Reach-v0", ee_frame="panda_link0", **kw)
+    with pytest.raises(ValueError, match="prismatic.*revolute joints only"):
+        gym.make("CFSR/Reach-v0", ee_frame="panda_leftfinger", **kw)
+    with pytest.raises(FileNotFoundError, match=r"mesh 'package://example-robot-data/.*looked in"):
+        mount_arm(erd["panda"], "panda_hand_tcp", package_dirs=[str(tmp_path)], out_dir=tmp_path)
+    with pytest.raises(ValueError, match="urdf_path .* or arm_urdf .*, not both"):
+        gym.make("CFSR/Reach-v0", urdf_path=erd["ur5"], ee_frame="ee_link", **kw)
+    with pytest.raises(ValueError, match="arm_urdf needs ee_frame"):
+        gym.make("CFSR/Reach-v0", **kw)
+    with pytest.raises(ValueError, match="arm_q0 must hold 7 finite angles"):
+        gym.make("CFSR/Reach-v0", ee_frame="panda_hand_tcp", arm_q0=[0.0] * 6, **kw)
+    # the Panda's neutral pose reaches into the client: the error says how to start it elsewhere
+    with pytest.raises(ValueError, match=r"start configuration is in collision .*arm_q0=\[\.\.\.\]"):
+        gym.make("CFSR/Reach-v0", ee_frame="panda_hand_tcp", **kw)
