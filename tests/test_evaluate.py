@@ -225,6 +225,27 @@ def test_bundled_family_is_chosen_per_task():
     assert resolve_bundled("ppo", "CFSR/ReachObstacle-v0") == "ppo-RandomReachObstacle-v0"
     assert resolve_bundled("ppo", "CFSR/Reach-v0") == "ppo-RandomReach-v0"
     assert resolve_bundled("ppo-RandomReach-v0", "CFSR/ReachObstacle-v0") == "ppo-RandomReach-v0"
+    assert resolve_bundled("ppo_lag", "CFSR/RandomReachObstacle-v0") == "ppo_lag-RandomReachObstacle-v0"
+    with pytest.raises(ValueError, match="no bundled 'ppo_lag' model for CFSR/RandomReach-v0"):
+        resolve_bundled("ppo_lag", "CFSR/RandomReach-v0")
+
+
+def test_residual_bundle_acts_with_its_greedy_prior():
+    """The obstacle bundles were trained as residuals on the greedy reach: ``bundled:`` loads them with the
+    prior, and their action is the prior's plus the scaled residual."""
+    from training.agents import make_agent
+    from training.residual import ResidualAgent, residual_action
+
+    env = gym.make("CFSR/RandomReachObstacle-v0")
+    agent = make_agent("bundled:ppo_lag", env)
+    assert isinstance(agent, ResidualAgent) and agent.scale == 0.5
+    obs, _ = env.reset(seed=20_000)
+    start = np.array([True])
+    a, _ = agent.predict(obs, episode_start=start)
+    r, _ = agent.policy.predict(obs, episode_start=start)
+    g, _ = GreedyReachAgent(env).predict(obs, episode_start=start)
+    np.testing.assert_allclose(a, residual_action(g, r, 0.5))
+    assert not np.allclose(a, g)  # the learnt residual is not zero
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
