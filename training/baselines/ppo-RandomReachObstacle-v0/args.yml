@@ -1,90 +1,44 @@
-!!python/object/apply:collections.OrderedDict
-- - - algo
-    - ppo
-  - - conf_file
-    - training/hyperparams/ppo.yml
-  - - device
-    - auto
-  - - env
-    - CFSR/RandomReachObstacle-v0
-  - - env_kwargs
-    - null
-  - - eval_env_kwargs
-    - null
-  - - eval_episodes
-    - 5
-  - - eval_freq
-    - 100000
-  - - gym_packages
-    - - cfsr_gym
-  - - hyperparams
-    - callback:
-      - training.callbacks.ReachCurveCallback:
-          eval_freq: 25000
-          n_episodes: 10
-  - - log_folder
-    - /work/runs/obs2/logs
-  - - log_interval
-    - -1
-  - - max_total_trials
-    - null
-  - - n_eval_envs
-    - 1
-  - - n_evaluations
-    - null
-  - - n_jobs
-    - 1
-  - - n_startup_trials
-    - 10
-  - - n_timesteps
-    - 250000
-  - - n_trials
-    - 500
-  - - no_optim_plots
-    - false
-  - - num_threads
-    - 1
-  - - optimization_log_path
-    - null
-  - - optimize_hyperparameters
-    - false
-  - - progress
-    - false
-  - - pruner
-    - median
-  - - sampler
-    - tpe
-  - - save_freq
-    - 50000
-  - - save_replay_buffer
-    - false
-  - - seed
-    - 0
-  - - storage
-    - null
-  - - study_name
-    - null
-  - - tensorboard_log
-    - ''
-  - - track
-    - false
-  - - trained_agent
-    - /work/runs/init_obs2/model.zip
-  - - trial_id
-    - null
-  - - truncate_last_trajectory
-    - true
-  - - uuid
-    - false
-  - - vec_env
-    - subproc
-  - - verbose
-    - 1
-  - - wandb_entity
-    - null
-  - - wandb_group
-    - null
-  - - wandb_project_name
-    - sb3
-  - - wandb_tags
-    - []
+algo: ppo
+conf_file: training/hyperparams/ppo.yml
+device: cpu
+env: CFSR/RandomReachObstacle-v0
+env_kwargs: null
+eval_env_kwargs: null
+eval_episodes: 5
+eval_freq: -1
+gym_packages:
+- cfsr_gym
+hyperparams: null
+log_folder: logs
+log_interval: -1
+max_total_trials: null
+n_eval_envs: 1
+n_evaluations: null
+n_jobs: 1
+n_startup_trials: 10
+n_timesteps: -1
+n_trials: 500
+no_optim_plots: false
+num_threads: 1
+optimization_log_path: null
+optimize_hyperparameters: false
+progress: false
+pruner: median
+sampler: tpe
+save_freq: 25000
+save_replay_buffer: false
+seed: 0
+storage: null
+study_name: null
+tensorboard_log: ''
+track: false
+trained_agent: ''
+trial_id: null
+truncate_last_trajectory: true
+uuid: false
+vec_env: subproc
+verbose: 1
+wandb_entity: null
+wandb_group: null
+wandb_project_name: sb3
+wandb_tags: []
