@@ -19,9 +19,10 @@ Choice (paper §3 "weighted objectives")
     the feasible candidates of the final population that do decrease d, when there are any
     (``prefer_progress``, default on; our choice: without it the f1/f6 compromise drifts away from a grasp
     point that lies in the warning zone), and, where two or more obstacles are within d_sphere of the robot,
-    among those only the ones that make at least ``avoid_progress`` (default 0.5) of the largest feasible
+    among those only the ones that make at least ``avoid_progress`` (default 0.75) of the largest feasible
     decrease of f1 (our choice: in clutter the weighted choice kept picking the candidates of most f6 and
-    least progress, and 3 of 20 test tasks crawled to their time limit; with one obstacle the detour's f1 is
+    least progress, and 3 of 20 test tasks crawled to their time limit; 0.75 over 0.5 by the validation
+    tasks 20 000-20 019 of ReachClutter-v0, 20 of 20 safe against 17; with one obstacle the detour's f1 is
     exact and the choice needs no floor, so the paper scenarios plan as before; every candidate kept is
     feasible, so the keep-out rows still hold).
 
@@ -353,7 +354,7 @@ class NSGA2Planner:
             np.radians(30.0),
         ),
         prefer_progress: bool = True,
-        avoid_progress: float = 0.5,
+        avoid_progress: float = 0.75,
         limit_rows: bool = True,
         tool_clearance: bool = True,
         safety_keepout: bool = True,
