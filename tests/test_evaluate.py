@@ -264,11 +264,13 @@ def test_bundled_random_reach_policy_reaches_5cm(seed):
     [
         (
             ["--agents", "plannr"],
-            "unknown agent 'plannr'; valid: planner, greedy, bundled:ppo, bundled:ppo_lag, bundled:ppo-RandomReach-v0",
+            "unknown agent 'plannr'; valid: planner, greedy, bundled:ppo, bundled:ppo_lag, "
+            "bundled:ppo-RandomReach-v0",
         ),
         (
             ["--agents", "bundled:ppo-X"],
-            "unknown bundled model 'ppo-X'; available: bundled:ppo, bundled:ppo_lag, bundled:ppo-RandomReach-v0",
+            "unknown bundled model 'ppo-X'; available: bundled:ppo, bundled:ppo_lag, "
+            "bundled:ppo-RandomReach-v0",
         ),
         (["--agents", "missing.zip"], "no such model file"),
         (["--envs", "CFSR/Reach-v9"], "unknown env id 'CFSR/Reach-v9'; valid: CFSR/RandomReach-v0, "),
