@@ -127,3 +127,25 @@ def test_mounting_errors_say_what_is_wrong(erd, tmp_path):
     # the Panda's neutral pose reaches into the client: the error says how to start it elsewhere
     with pytest.raises(ValueError, match=r"start configuration is in collision .*arm_q0=\[\.\.\.\]"):
         gym.make("CFSR/Reach-v0", ee_frame="panda_hand_tcp", **kw)
+
+
+def test_cfsr_evaluate_runs_a_mounted_arm(erd, tmp_path, capsys):
+    from conftest import read_csv
+
+    from training import evaluate as ev
+
+    out = tmp_path / "out"
+    args = ["--agents", "greedy", "--envs", "CFSR/RandomReach-v0", "--seeds", "0", "--max-steps", "3"]
+    args += ["--arm-urdf", erd["panda"], "--ee-frame", "panda_hand_tcp", "--package-dirs", erd["share"]]
+    args += ["--arm-q0", *map(str, PANDA_Q0), "--workers", "1", "--no-plots", "--no-progress", "-o", str(out)]
+    assert ev.main(args) == 0
+    (row,) = read_csv(out / "episodes.csv")
+    assert row["agent"] == "greedy" and int(row["n_steps"]) == 3
+    for bad, msg in (
+        (["--ee-frame", "x"], "--ee-frame, --package-dirs and --arm-q0 go with --arm-urdf"),
+        (["--arm-urdf", erd["panda"]], "--arm-urdf needs --ee-frame"),
+        (["--arm-urdf", erd["ur5"], "--ee-frame", "ee_link", "--urdf", erd["ur5"]], "give one robot"),
+    ):
+        with pytest.raises(SystemExit):
+            ev.main(["--agents", "greedy", "--seeds", "0", *bad, "-o", str(tmp_path / "bad")])
+        assert msg in capsys.readouterr().err

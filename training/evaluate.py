@@ -736,6 +736,27 @@ def episode_filename(log: EpisodeLog) -> str:
     return f"{slug(log.agent)}__{slug(log.env_id)}__{log.tracking}{rob}__seed{log.seed}.json"
 
 
+def _arm_kwargs(args, kwargs: dict) -> dict:
+    """gym.make's arm_urdf, ee_frame, package_dirs, arm_q0 from ``--arm-urdf`` and its companions."""
+    if args.arm_urdf is None:
+        if args.ee_frame is not None or args.arm_q0 is not None or args.package_dirs:
+            raise CLIError("--ee-frame, --package-dirs and --arm-q0 go with --arm-urdf")
+        return {}
+    if args.urdf is not None or "urdf_path" in kwargs or "arm_urdf" in kwargs:
+        raise CLIError("give one robot: --urdf (a whole robot) or --arm-urdf (an arm to mount), once")
+    arm = Path(args.arm_urdf).expanduser().resolve()
+    if not arm.is_file():
+        raise CLIError(f"--arm-urdf: no such file {args.arm_urdf!r}")
+    if not args.ee_frame:
+        raise CLIError("--arm-urdf needs --ee-frame, the end-effector link of that URDF")
+    out = {"arm_urdf": str(arm), "ee_frame": args.ee_frame}
+    if args.package_dirs:
+        out["package_dirs"] = tuple(str(Path(d).expanduser().resolve()) for d in args.package_dirs)
+    if args.arm_q0 is not None:
+        out["arm_q0"] = tuple(args.arm_q0)
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="cfsr-evaluate",
@@ -767,6 +788,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="PATH",
         help="a robot URDF of your own (any number of revolute arm joints): gym.make's urdf_path",
+    )
+    p.add_argument(
+        "--arm-urdf",
+        default=None,
+        metavar="PATH",
+        help="a standard arm's own URDF mounted on the spacecraft base (gym.make's arm_urdf; --ee-frame)",
+    )
+    p.add_argument("--ee-frame", default=None, metavar="LINK", help="with --arm-urdf: the end-effector link")
+    p.add_argument(
+        "--package-dirs", nargs="*", default=[], metavar="DIR", help="with --arm-urdf: folders of package://"
+    )
+    p.add_argument(
+        "--arm-q0", nargs="*", type=float, default=None, metavar="RAD", help="with --arm-urdf: start"
     )
     p.add_argument("--planner-kwargs", nargs="*", metavar="KEY:VALUE", help="NSGA2Planner kwargs")
     p.add_argument("--max-steps", type=int, default=None, help="cap episodes at N steps")
@@ -841,6 +875,7 @@ def build_jobs(args: argparse.Namespace) -> list[Job]:
         if not urdf.is_file():
             raise CLIError(f"--urdf: no such file {args.urdf!r}")
         kwargs["urdf_path"] = str(urdf)
+    kwargs.update(_arm_kwargs(args, kwargs))
     if "robustness" in kwargs and args.robustness != ["nominal"]:
         raise CLIError("give the condition by --robustness or by --env-kwargs robustness:..., not both")
     env_kwargs = tuple(sorted(kwargs.items()))
