@@ -188,12 +188,12 @@ def mount_arm(
     base = next(e for e in ours if e.tag == "link" and e.get("name") == "base")
     out = ET.Element("robot", name=f"cfsr_{root.get('name', 'arm')}")
     out.append(base)
-    fmt = " ".join
-    ET.SubElement(out, "joint", name="arm_mount", type="fixed")
-    mj = out[-1]
+    mj = ET.SubElement(out, "joint", name="arm_mount", type="fixed")
     ET.SubElement(mj, "parent", link="base")
     ET.SubElement(mj, "child", link=rename.get(roots[0], roots[0]))
-    ET.SubElement(mj, "origin", xyz=fmt(repr(float(v)) for v in xyz), rpy=fmt(repr(float(v)) for v in rpy))
+    ET.SubElement(
+        mj, "origin", xyz=" ".join(repr(float(v)) for v in xyz), rpy=" ".join(repr(float(v)) for v in rpy)
+    )
     for e in root:
         out.append(e)
     ET.SubElement(out, "link", name=EE_FRAME)

@@ -26,9 +26,6 @@ def _share() -> Path:
     pytest.skip("example-robot-data is not installed (pip install example-robot-data; in the test extra)")
 
 
-SHARE = None
-
-
 @pytest.fixture(scope="module")
 def erd():
     share = _share()

@@ -89,3 +89,17 @@ def test_recorded_command_runs(name, folder, tmp_path):
     assert res.returncode == 0, f"{shlex.join(cmd)}\n{res.stderr[-3000:]}"
     runs = list((tmp_path / "logs" / rec["algo"]).glob(rec["env"].replace("/", "-") + "_*"))
     assert len(runs) == 1 and (runs[0] / "reach_curve.csv").is_file()
+
+
+def test_re_recording_a_bundle_changes_nothing(tmp_path):
+    """write_record on a bundle it already recorded keeps zoo's logged command and every field."""
+    import shutil
+
+    from training.bundle import write_record
+
+    src = baselines_dir() / "ppo_lag-RandomReachObstacle-v0"
+    dst = tmp_path / src.name
+    shutil.copytree(src, dst)
+    before = yaml.safe_load((dst / "record.yml").read_text())
+    assert write_record(dst, before["notes"]) == before
+    assert (dst / "command.txt").read_text() == (src / "command.txt").read_text()

@@ -108,13 +108,6 @@ def _quote(token: str) -> str:
     return shlex.quote(token)
 
 
-def _flag(tokens: list[str], *names: str) -> str | None:
-    for name in names:
-        if name in tokens[:-1]:
-            return tokens[tokens.index(name) + 1]
-    return None
-
-
 def write_record(out: Path, notes: str = "") -> dict[str, Any]:
     """``record.yml`` of a bundle folder, from what it holds (zoo's ``command.txt``, ``args.yml``,
     ``config.yml``, the model and its curve), and ``command.txt`` / ``args.yml`` rewritten without machine
@@ -127,7 +120,11 @@ def write_record(out: Path, notes: str = "") -> dict[str, Any]:
     from training.residual import residual_scale
 
     out = Path(out)
-    logged = portable_command((out / "command.txt").read_text().strip())
+    previous = yaml.safe_load((out / "record.yml").read_text()) if (out / "record.yml").is_file() else None
+    # command.txt is zoo's line until the first record rewrites it; a re-record keeps the logged one
+    logged = (
+        previous["command_as_logged"] if previous else portable_command((out / "command.txt").read_text())
+    )
     args = _zoo_yaml(out / "args.yml")
     command = command_from_args(args)
     (out / "command.txt").write_text(command + "\n")
@@ -136,7 +133,6 @@ def write_record(out: Path, notes: str = "") -> dict[str, Any]:
             args[key] = portable_path(str(args[key]), {"log_folder": "-f", "trained_agent": "-i"}.get(key))
     (out / "args.yml").write_text(yaml.safe_dump(dict(args), sort_keys=True))
     config = _zoo_yaml(out / "config.yml")
-    tokens = shlex.split(command)
     data, _, _ = load_from_zip_file(out / "model.zip", device="cpu", load_data=True)
     curve_kwargs: dict = {}
     for entry in config.get("callback") or []:
@@ -157,9 +153,9 @@ def write_record(out: Path, notes: str = "") -> dict[str, Any]:
         "env": args.get("env"),
         "seed": args.get("seed"),
         "n_timesteps_yaml": config.get("n_timesteps"),
-        "n_timesteps_flag": int(_flag(tokens, "-n", "--n-timesteps") or -1),
+        "n_timesteps_flag": int(args.get("n_timesteps") or -1),
         "model_num_timesteps": int(data["num_timesteps"]),
-        "initial_model": _flag(tokens, "-i", "--trained-agent"),
+        "initial_model": args.get("trained_agent") or None,
         "curve_seeds": f"{CURVE_SEED_BASE}-{CURVE_SEED_BASE + n_curve - 1}" if curve_kwargs else None,
         "curve_eval_freq": curve_kwargs.get("eval_freq"),
         "picked_at": picked,

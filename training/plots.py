@@ -77,7 +77,12 @@ def plot_reach_curves(runs: dict[str, list[str | Path]], png_path: str | Path, t
         ax.set_ylabel("success rate (validation tasks)")
         ax.set_ylim(-0.05, 1.05)
     axes[0, 0].legend(loc="upper left", fontsize=8)
-    fig.suptitle(title or "learning curves")
+    return _save(fig, png_path, title or "learning curves")
+
+
+def _save(fig, png_path: str | Path, title: str) -> Path:
+    """Title, lay out, write (creating the folder) and close a figure; its path."""
+    fig.suptitle(title)
     fig.tight_layout()
     png_path = Path(png_path)
     png_path.parent.mkdir(parents=True, exist_ok=True)
@@ -143,7 +148,7 @@ def plot_safety_curves(
                     continue
                 for row, x in enumerate(xs):
                     ax = axes[row, col]
-                    x = x if row == 0 else x / 3600.0 if key != "return" else (x - x[0]) / 3600.0
+                    x = x if row == 0 else x / 3600.0  # both clocks start with the run
                     (line,) = ax.plot(x, y, "o-" if key != "return" else "-", ms=3, color=color, label=name)
                     color = line.get_color()
                     ax.set_title(head if row == 0 else "")
@@ -156,13 +161,7 @@ def plot_safety_curves(
             axes[row, 1].axhline(cost_limit, color="k", ls="--", lw=1, label="cost limit")
     axes[0, 0].legend(loc="upper left", fontsize=8)
     axes[0, 1].legend(loc="upper right", fontsize=8)
-    fig.suptitle(title or "safety learning curves")
-    fig.tight_layout()
-    png_path = Path(png_path)
-    png_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png_path, dpi=100)
-    plt.close(fig)
-    return png_path
+    return _save(fig, png_path, title or "safety learning curves")
 
 
 def _task_key(log) -> tuple:
