@@ -113,6 +113,40 @@ def test_cloning_fits_and_loads_as_an_sb3_bundle(tmp_path):
     env.close()
 
 
+def test_residual_targets_give_back_the_labels_and_the_student_loads_with_its_prior(planner_run, tmp_path):
+    """With scale 2 every correction fits: the greedy prior plus the residual target (the rule the
+    evaluation applies) is the planner's label again; a residual student is saved with its wrapper config
+    and loads as a ResidualAgent whose untrained output is the greedy prior itself."""
+    from training.agents import GreedyReachAgent
+    from training.residual import ResidualAgent, residual_action
+
+    actions, _ = planner_run
+    env = gym.make(ENV)
+    pilot = ds.DAggerPilot(
+        NSGA2Planner(env, seed=SEED), _replay(actions), beta=0.0, prior=GreedyReachAgent(env)
+    )
+    run_episode(env, pilot, SEED, max_steps=STEPS)
+    data = ds.Dataset.empty(env.observation_space.shape[0], env.action_space.shape[0])
+    data.add({"obs": np.array(pilot.obs), "label": np.array(pilot.labels), "prior": np.array(pilot.priors),
+              "seed": SEED, "round": 1, "from_expert": np.array(pilot.from_expert)})  # fmt: skip
+    assert np.abs(data.label - data.prior).max() > 0.05  # the planner does not fly the greedy reach
+    target = ds.bc_targets(data, 2.0)
+    np.testing.assert_allclose(residual_action(data.prior, target, 2.0), data.label, atol=1e-6)
+    np.testing.assert_array_equal(ds.bc_targets(data, None), data.label)
+    small = ds.bc_targets(data, 0.01)  # too small a scale saturates, and says so by hitting ±1
+    assert np.abs(small).max() == 1.0
+    mean, var = ds.obs_statistics(data.obs)
+    model = ds.make_student(env, seed=0)
+    path = ds.save_student(model, env, mean, var, tmp_path / "r", {"labels": len(data)}, residual_scale=2.0)
+    agent = load_model(path, env=env)
+    assert isinstance(agent, ResidualAgent) and agent.scale == 2.0
+    obs, _ = env.reset(seed=SEED)
+    prior, _ = GreedyReachAgent(env).predict(obs, episode_start=np.array([True]))
+    a, _ = agent.predict(obs, episode_start=np.array([True]))
+    np.testing.assert_allclose(a, prior, atol=0.05)  # SB3's action head starts near 0
+    env.close()
+
+
 def test_obs_statistics_floor_constant_dims():
     obs = np.zeros((10, 3))
     obs[:, 0] = np.arange(10)
@@ -122,11 +156,13 @@ def test_obs_statistics_floor_constant_dims():
 
 def test_dataset_round_trip_and_bad_file(tmp_path):
     data = ds.Dataset.empty(4, 2)
-    data.add({"obs": np.ones((3, 4), np.float32), "label": np.zeros((3, 2), np.float32), "seed": 7,
+    data.add({"obs": np.ones((3, 4), np.float32), "label": np.zeros((3, 2), np.float32),
+              "prior": np.ones((3, 2), np.float32), "seed": 7,
               "round": 1, "from_expert": np.array([True, False, True])})  # fmt: skip
     data.save(tmp_path / "d.npz")
     back = ds.Dataset.load(tmp_path / "d.npz")
     assert len(back) == 3 and back.seeds() == [7] and list(back.step) == [0, 1, 2]
+    np.testing.assert_array_equal(back.prior, 1.0)
     (tmp_path / "bad.npz").write_text("not a dataset")
     with pytest.raises(ds.CLIError, match="not a cfsr-distill dataset"):
         ds.Dataset.load(tmp_path / "bad.npz")
@@ -143,17 +179,18 @@ def test_cli_end_to_end_and_resume(tmp_path):
     out = tmp_path / "run"
     args = ["--env", ENV, "-n", "40", "--iterations", "1", "--n-val", "1", "--max-steps", "20",
             "--epochs", "2", "--workers", "1", "--no-planner-reference", "-o", str(out)]  # fmt: skip
-    res = _cli(*args)
+    res = _cli(*args, "--residual-scale", "2")
     assert res.returncode == 0, res.stderr[-3000:]
     data = ds.Dataset.load(out / "dataset.npz")
+    assert np.abs(data.prior).max() > 0  # the greedy action is stored beside every label
     assert len(data) >= 40 and set(data.round) == {0, 1}
     assert all(s >= ds.DISTILL_SEED_BASE for s in data.seeds())
     assert data.from_expert[data.round == 0].all() and not data.from_expert[data.round == 1].all()
     curve = ds._read_curve(out / "curve.csv")
     assert [r["round"] for r in curve] == ["0", "1"]
     assert (out / "best" / "model.zip").is_file() and (out / "curve.png").is_file()
-    load_model(out / "best" / "model.zip")
-    res = _cli(*args)
+    load_model(out / "best" / "model.zip", env=gym.make(ENV))
+    res = _cli(*args, "--residual-scale", "2")
     assert res.returncode == 0, res.stderr[-3000:]
     assert len(ds.Dataset.load(out / "dataset.npz")) == len(data)
 
@@ -163,3 +200,5 @@ def test_cli_bad_arguments_say_what_is_wrong(tmp_path):
     assert res.returncode == 2 and "unknown env id" in res.stderr
     res = _cli("--env", ENV, "--beta", "2", "-o", str(tmp_path))
     assert res.returncode == 2 and "--beta must lie in [0, 1]" in res.stderr
+    res = _cli("--env", ENV, "--residual-scale", "0", "-o", str(tmp_path))
+    assert res.returncode == 2 and "--residual-scale must be a finite number > 0" in res.stderr

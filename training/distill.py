@@ -96,15 +96,22 @@ class DAggerPilot:
         learner: anything with SB3's ``predict`` (None: the expert flies, round 0).
         beta: probability per step that the expert's action is sent.
         rng: the draw of the mixing (seeded per episode by the caller).
+        prior: the greedy reach (:class:`~training.agents.GreedyReachAgent`) whose action at every visited
+            state is recorded beside the label, so that a residual student can be fitted to the difference
+            (None: no prior column; zeros are stored).
     """
 
-    def __init__(self, expert: Any, learner: Any = None, beta: float = 1.0, rng=None) -> None:
+    def __init__(
+        self, expert: Any, learner: Any = None, beta: float = 1.0, rng=None, prior: Any = None
+    ) -> None:
         if not 0.0 <= beta <= 1.0:
             raise ValueError(f"beta must lie in [0, 1], got {beta}")
         self.expert, self.learner, self.beta = expert, learner, float(beta)
         self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.prior = prior
         self.obs: list[np.ndarray] = []
         self.labels: list[np.ndarray] = []
+        self.priors: list[np.ndarray] = []
         self.from_expert: list[bool] = []
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
@@ -112,6 +119,11 @@ class DAggerPilot:
         label = np.asarray(label, dtype=np.float32).reshape(-1)
         self.obs.append(np.asarray(observation, dtype=np.float32).reshape(-1).copy())
         self.labels.append(label.copy())
+        if self.prior is not None:
+            prior, _ = self.prior.predict(observation, episode_start=episode_start)
+            self.priors.append(np.asarray(prior, dtype=np.float32).reshape(-1).copy())
+        else:
+            self.priors.append(np.zeros_like(label))
         if self.learner is None or self.rng.random() < self.beta:
             self.from_expert.append(True)
             return label, None
@@ -142,15 +154,16 @@ def label_episode(job: LabelJob) -> dict[str, Any]:
 
     import cfsr_gym  # noqa: F401
     from planners.nsga2 import NSGA2Planner
-    from training.agents import load_model
+    from training.agents import GreedyReachAgent, load_model
     from training.evaluate import episode_metrics, run_episode
 
     env = gym.make(job.env_id, tracking=job.tracking, **dict(job.env_kwargs))
     try:
         expert = NSGA2Planner(env, seed=job.seed, **dict(job.planner_kwargs))
-        learner = load_model(job.learner) if job.learner else None
+        learner = load_model(job.learner, env=env) if job.learner else None
         rng = np.random.default_rng((job.seed, job.round))
-        pilot = DAggerPilot(expert, learner, job.beta if learner is not None else 1.0, rng)
+        beta = job.beta if learner is not None else 1.0
+        pilot = DAggerPilot(expert, learner, beta, rng, prior=GreedyReachAgent(env))
         log = run_episode(env, pilot, job.seed, agent_name=f"dagger-{job.round}", max_steps=job.max_steps)
     finally:
         env.close()
@@ -158,6 +171,7 @@ def label_episode(job: LabelJob) -> dict[str, Any]:
     return {
         "obs": np.asarray(pilot.obs, dtype=np.float32),
         "label": np.asarray(pilot.labels, dtype=np.float32),
+        "prior": np.asarray(pilot.priors, dtype=np.float32),
         "from_expert": np.asarray(pilot.from_expert, dtype=bool),
         "seed": job.seed,
         "round": job.round,
@@ -171,11 +185,13 @@ def label_episode(job: LabelJob) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------------
 @dataclass
 class Dataset:
-    """Aggregated samples: observations (N, D) raw, labels (N, nq) normalised actions, and per sample the
-    training seed, DAgger round, step in its episode and whether the expert's action was sent."""
+    """Aggregated samples: observations (N, D) raw, labels (N, nq) normalised actions, the greedy prior's
+    action at the same state (N, nq), and per sample the training seed, DAgger round, step in its episode
+    and whether the expert's action was sent."""
 
     obs: np.ndarray
     label: np.ndarray
+    prior: np.ndarray
     seed: np.ndarray
     round: np.ndarray
     step: np.ndarray
@@ -185,6 +201,7 @@ class Dataset:
     def empty(cls, obs_dim: int, act_dim: int) -> Dataset:
         return cls(
             np.zeros((0, obs_dim), np.float32),
+            np.zeros((0, act_dim), np.float32),
             np.zeros((0, act_dim), np.float32),
             np.zeros(0, np.int64),
             np.zeros(0, np.int64),
@@ -199,6 +216,7 @@ class Dataset:
         n = len(sample["obs"])
         self.obs = np.concatenate([self.obs, sample["obs"]])
         self.label = np.concatenate([self.label, sample["label"]])
+        self.prior = np.concatenate([self.prior, sample.get("prior", np.zeros_like(sample["label"]))])
         self.seed = np.concatenate([self.seed, np.full(n, sample["seed"], np.int64)])
         self.round = np.concatenate([self.round, np.full(n, sample["round"], np.int64)])
         self.step = np.concatenate([self.step, np.arange(n, dtype=np.int64)])
@@ -213,12 +231,16 @@ class Dataset:
     def load(cls, path: Path) -> Dataset:
         try:
             with np.load(path) as z:
-                data = cls(**{k: z[k] for k in ("obs", "label", "seed", "round", "step", "from_expert")})
+                data = cls(
+                    **{k: z[k] for k in ("obs", "label", "prior", "seed", "round", "step", "from_expert")}
+                )
         except (OSError, KeyError, ValueError) as exc:
             raise CLIError(
                 f"{path}: not a cfsr-distill dataset ({exc}); remove it or pick another -o"
             ) from None
-        if data.obs.shape[0] != data.label.shape[0] or not np.all(np.isfinite(data.obs)):
+        if not data.obs.shape[0] == data.label.shape[0] == data.prior.shape[0] or not np.all(
+            np.isfinite(data.obs)
+        ):
             raise CLIError(f"{path}: obs and labels disagree or hold non-finite values; remove it")
         return data
 
@@ -301,11 +323,23 @@ def fit_bc(
     return loss_epoch
 
 
-def save_student(model: Any, env: Any, mean: np.ndarray, var: np.ndarray, folder: Path, record: dict) -> Path:
+def save_student(
+    model: Any,
+    env: Any,
+    mean: np.ndarray,
+    var: np.ndarray,
+    folder: Path,
+    record: dict,
+    residual_scale: float | None = None,
+) -> Path:
     """``folder/model.zip`` + ``vecnormalize.pkl`` (SB3's VecNormalize, observation statistics only) +
-    ``args.yml`` (algo ppo and the record), loadable by :func:`training.agents.load_model`."""
+    ``args.yml`` (algo ppo and the record), loadable by :func:`training.agents.load_model`; a residual
+    student also gets a ``config.yml`` naming the :class:`~training.residual.GreedyResidual` wrapper and its
+    scale, as a zoo run trained through the wrapper has, so it loads with its prior."""
     from stable_baselines3.common.running_mean_std import RunningMeanStd
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from training.residual import WRAPPER_PATH
 
     folder.mkdir(parents=True, exist_ok=True)
     model.save(folder / "model.zip")
@@ -315,12 +349,27 @@ def save_student(model: Any, env: Any, mean: np.ndarray, var: np.ndarray, folder
     with open(folder / "vecnormalize.pkl", "wb") as fh:
         pickle.dump(vn, fh)
     (folder / "args.yml").write_text(yaml.safe_dump({"algo": "ppo", **record}, sort_keys=False))
+    config = folder / "config.yml"
+    if residual_scale is not None:
+        wrapper = {WRAPPER_PATH: {"scale": float(residual_scale)}}
+        config.write_text(yaml.safe_dump({"algo": "ppo", "env_wrapper": wrapper}, sort_keys=False))
+    elif config.is_file():
+        config.unlink()
     return folder / "model.zip"
 
 
 # --------------------------------------------------------------------------------------------------
 # The loop
 # --------------------------------------------------------------------------------------------------
+def bc_targets(data: Dataset, residual_scale: float | None) -> np.ndarray:
+    """What the student is fitted to: the planner's label, or with a residual student the correction
+    ``(label − prior) / scale`` clipped to [-1, 1], so that :func:`training.residual.residual_action` of the
+    prior and the target gives back the label wherever the correction fits (always for ``scale`` ≥ 2)."""
+    if residual_scale is None:
+        return data.label
+    return np.clip((data.label - data.prior) / float(residual_scale), -1.0, 1.0).astype(np.float32)
+
+
 def beta_schedule(round_: int, beta: float) -> float:
     """β_r: 1 in round 0 (the expert flies), ``beta ** r`` after."""
     return 1.0 if round_ == 0 else float(beta) ** round_
@@ -345,6 +394,7 @@ class DistillConfig:
     workers: int | None = 2
     max_steps: int | None = None
     planner_reference: bool = True
+    residual_scale: float | None = None
     command: str = ""
 
 
@@ -491,7 +541,7 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
         loss = fit_bc(
             model,
             normalize(data.obs, mean, var),
-            data.label,
+            bc_targets(data, cfg.residual_scale),
             cfg.epochs,
             cfg.batch_size,
             cfg.lr,
@@ -500,7 +550,7 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
         record = {"env": cfg.env_id, "round": rnd, "labels": len(data), "episodes": len(data.seeds()),
                   "train_seeds": f"{min(data.seeds())}-{max(data.seeds())}", "bc_loss": loss,
                   "command": cfg.command}  # fmt: skip
-        path = save_student(model, env, mean, var, out / f"round_{rnd}", record)
+        path = save_student(model, env, mean, var, out / f"round_{rnd}", record, cfg.residual_scale)
         row = {"round": rnd, "agent": "distilled", "beta": beta, "labels": len(data),
                "episodes": len(data.seeds()), **_evaluate(cfg, str(path)), "bc_loss": f"{loss:.3g}",
                "wall_s": round(time.time() - t_start, 1)}  # fmt: skip
@@ -554,6 +604,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--planner-kwargs", nargs="*", metavar="KEY:VALUE", help="NSGA2Planner kwargs")
     p.add_argument("--max-steps", type=int, default=None, help="cap labelled and validation episodes")
     p.add_argument("--no-planner-reference", action="store_true", help="skip the planner's validation row")
+    p.add_argument(
+        "--residual-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="fit a residual on the greedy reach, (label - greedy)/S (2 represents every label); "
+        "default: clone the label itself",
+    )
     p.add_argument("--backend", default="local", choices=BACKENDS)
     p.add_argument("--workers", type=int, default=2, help="episodes at a time")
     p.add_argument("-o", "--output-dir", required=True, help="run folder (resumed when it holds a dataset)")
@@ -566,6 +624,10 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
         raise CLIError("need -n >= 1, --iterations >= 0, --epochs >= 1 and --n-val >= 1")
     if not 0.0 <= args.beta <= 1.0:
         raise CLIError(f"--beta must lie in [0, 1], got {args.beta}")
+    if args.residual_scale is not None and not (
+        math.isfinite(args.residual_scale) and args.residual_scale > 0
+    ):
+        raise CLIError(f"--residual-scale must be a finite number > 0, got {args.residual_scale}")
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
     return DistillConfig(
@@ -586,6 +648,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
         workers=args.workers,
         max_steps=args.max_steps,
         planner_reference=not args.no_planner_reference,
+        residual_scale=args.residual_scale,
         command="cfsr-distill " + " ".join(argv),
     )
 
