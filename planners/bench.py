@@ -41,7 +41,9 @@ class _Contexts(Recorder):
         self.q = env.unwrapped.sim.q.copy()
 
 
-def _episode(env_id: str, n_steps: int, warm_start: bool, tracking: str = "DT") -> dict:
+def _episode(
+    env_id: str, n_steps: int, warm_start: bool, tracking: str = "DT", engine: str = "array"
+) -> dict:
     import gymnasium as gym
 
     import cfsr_gym  # noqa: F401  (registers the ids)
@@ -49,7 +51,7 @@ def _episode(env_id: str, n_steps: int, warm_start: bool, tracking: str = "DT") 
     from planners.problem import StepProblem
 
     env = gym.make(env_id, tracking=tracking)
-    planner = NSGA2Planner(env, seed=0, warm_start=warm_start)
+    planner = NSGA2Planner(env, seed=0, warm_start=warm_start, engine=engine)
     recorder = _Contexts(20)
     run_episode(env, planner, seed=0, max_steps=n_steps, recorders=[recorder])
     hist = planner.history
@@ -89,6 +91,39 @@ def _episode(env_id: str, n_steps: int, warm_start: bool, tracking: str = "DT") 
 NEW_IDS = ("CFSR/ReachBlocked-v0", "CFSR/ReachClient-v0", "CFSR/RandomReachClient-v0", "CFSR/ReachClutter-v0")
 
 
+def engine_lines(n_steps: int, rounds: int = 2) -> list[str]:
+    """The planner's NSGA-II on arrays against pymoo's own loop (the same actions, bit for bit), and both
+    against one unwrapped env step, ``CFSR/Reach-v0`` DT warm, alternated ``rounds`` times in this process
+    (best of each)."""
+    import gymnasium as gym
+
+    from cfsr_gym.bench import _run_env
+
+    env = gym.make("CFSR/Reach-v0").unwrapped
+    best = {"array": np.inf, "pymoo": np.inf, "env": np.inf}
+    for _ in range(rounds):
+        for engine in ("pymoo", "array"):
+            best[engine] = min(
+                best[engine], _episode("CFSR/Reach-v0", n_steps, True, engine=engine)["mean_ms"]
+            )
+        best["env"] = min(best["env"], 1e3 * _run_env(env, 500) / 500)
+    env.close()
+    ratio = {k: best[k] / best["env"] for k in ("pymoo", "array")}
+    return [
+        "NSGA-II engines (`CFSR/Reach-v0`, DT, warm, the same steps; best of "
+        f"{rounds} alternated rounds, the env step timed in the same rounds):",
+        "",
+        "| engine | plan time mean | × one unwrapped env step |",
+        "|---|---|---|",
+        f"| `pymoo` (pymoo's `NSGA2.next`) | {best['pymoo']:.1f} ms | {ratio['pymoo']:.1f}× |",
+        f"| `array` (default, `planners/ga.py`) | {best['array']:.1f} ms | {ratio['array']:.1f}× |",
+        f"| one env step | {1e3 * best['env']:.0f} µs | 1× |",
+        "",
+        f"The array loop plans {best['pymoo'] / best['array']:.2f}× as fast as pymoo's, the same actions.",
+        "",
+    ]
+
+
 def planner_benchmark_lines(n_steps: int) -> list[str]:
     """Markdown lines of the planner benchmark (see module docstring) over ``n_steps`` agent steps."""
     if n_steps < 1:
@@ -106,7 +141,7 @@ def planner_benchmark_lines(n_steps: int) -> list[str]:
         "",
         f"`NSGA2Planner` defaults (population {r0['pop']}, at most {r0['max_gen']} generations per step, "
         f"early stop), seed 0, the first {n_steps} agent steps of each env (fewer if it ends). "
-        "End to end = candidate evaluations / planning time (NSGA-II and pymoo overhead included); "
+        "End to end = candidate evaluations / planning time (NSGA-II's loop included); "
         "batch = one vectorised `StepEvaluator.evaluate` of a population alone.",
         "",
         "| env | tracking | start | steps | plan time mean | p95 | generations/step | evals/s end to end "
@@ -121,7 +156,7 @@ def planner_benchmark_lines(n_steps: int) -> list[str]:
             f"| {r['batch_evals_per_s']:,.0f} |"
         )
     lines.append("")
-    return lines
+    return lines + engine_lines(n_steps)
 
 
 __all__ = ["planner_benchmark_lines"]

@@ -150,6 +150,7 @@ from __future__ import annotations
 
 import inspect
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -164,6 +165,7 @@ from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_SAFETY, segment_of
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.simulation import TRACKING_MODES
 from planners.detour import witness_route
+from planners.ga import PYMOO_VERSIONS, ArrayNSGA2
 from planners.problem import (
     DISTANCE_MODES,
     StepContext,
@@ -254,6 +256,29 @@ class StepDiagnostics:
         return out
 
 
+#: NSGA-II implementations the planner runs (``engine``).
+ENGINES = ("array", "pymoo")
+
+
+def _checked_engine(engine: str) -> str:
+    """``engine``, or ``"pymoo"`` (with one warning) where the array loop was not checked on this pymoo."""
+    import pymoo
+
+    if engine == "array" and pymoo.__version__ not in PYMOO_VERSIONS:
+        if not _ENGINE_WARNED:
+            warnings.warn(
+                f"planners.ga.ArrayNSGA2 was checked against pymoo {', '.join(PYMOO_VERSIONS)}, not "
+                f"{pymoo.__version__}: the planner runs pymoo's own NSGA2 loop (slower, same algorithm)",
+                stacklevel=3,
+            )
+            _ENGINE_WARNED.append(True)
+        return "pymoo"
+    return engine
+
+
+_ENGINE_WARNED: list[bool] = []
+
+
 def _read_only(a: np.ndarray) -> np.ndarray:
     view = a.view()
     view.flags.writeable = False
@@ -320,6 +345,11 @@ class NSGA2Planner:
         preset: ``"default"`` (with our additions) or ``"paper"`` (:data:`PAPER_PRESET`: exactly f1-f6
             and Table 1). With ``"paper"`` an addition's argument must be left at its default or
             given its paper value; anything else raises ``ValueError``.
+        engine: ``"array"`` (default): pymoo's NSGA-II generation run on arrays
+            (:class:`planners.ga.ArrayNSGA2`, the same populations bit for bit, without pymoo's
+            per-individual objects); ``"pymoo"``: ``pymoo.algorithms.moo.nsga2.NSGA2`` itself, the
+            reference. With a pymoo release the array loop was not checked against, ``"array"`` warns
+            once and runs pymoo's.
     """
 
     def __init__(
@@ -365,10 +395,14 @@ class NSGA2Planner:
         target_route: bool = True,
         target_margin: float = 0.01,
         preset: str = "default",
+        engine: str = "array",
     ) -> None:
         if preset not in PRESETS:
             raise ValueError(f"preset must be one of {PRESETS}, got {preset!r}")
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         self.preset = preset
+        self.engine = _checked_engine(engine)
         if distance_mode not in DISTANCE_MODES:
             raise ValueError(f"distance_mode must be one of {DISTANCE_MODES}, got {distance_mode!r}")
         if tracking is not None and tracking not in TRACKING_MODES:
@@ -740,8 +774,11 @@ class NSGA2Planner:
         ss = np.random.SeedSequence((self.seed, state.episode, state.step))
         pymoo_seed, pop_seed = (int(s) for s in ss.generate_state(2))
         x0 = self.initial_population(problem, state, np.random.default_rng(pop_seed))
-        algo = NSGA2(pop_size=self.pop_size, sampling=x0, eliminate_duplicates=False, output=None)
-        algo.setup(problem, termination=NoTermination(), seed=pymoo_seed, verbose=False)
+        if self.engine == "array":
+            algo = ArrayNSGA2(problem.evaluate_batch, problem.xl, problem.xu, x0, pymoo_seed)
+        else:
+            algo = NSGA2(pop_size=self.pop_size, sampling=x0, eliminate_duplicates=False, output=None)
+            algo.setup(problem, termination=NoTermination(), seed=pymoo_seed, verbose=False)
         best_hist: list[float] = []
         n_gen = 0
         while n_gen < self.n_gen:

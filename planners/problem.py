@@ -643,11 +643,14 @@ class StepProblem(Problem):
         self.n_evals = 0
         super().__init__(n_var=evaluator.nq, n_obj=n_obj, n_ieq_constr=n_g, xl=xl, xu=xu, elementwise=False)
 
-    def _evaluate(self, X, out, *args, **kwargs):
+    def evaluate_batch(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(F, G) of the candidates ``X`` (n, nq), counted in :attr:`n_evals` (the array loop's call)."""
         ev = self.evaluator.evaluate(self.ctx, X)
         self.n_evals += X.shape[0]
-        out["F"] = ev.F
-        out["G"] = ev.G
+        return ev.F, ev.G
+
+    def _evaluate(self, X, out, *args, **kwargs):
+        out["F"], out["G"] = self.evaluate_batch(X)
 
 
 __all__ = [

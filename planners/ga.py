@@ -1,0 +1,208 @@
+"""pymoo's NSGA-II generation on plain arrays: the planner's loop without pymoo's per-individual objects.
+
+:class:`ArrayNSGA2` runs the generation of ``pymoo.algorithms.moo.nsga2.NSGA2`` (binary tournament on
+feasibility, dominance and crowding; SBX η 15, p 0.9; polynomial mutation η 20, p 0.9; rank-and-crowding
+survival with infeasible candidates ranked by summed violation) on ``(pop, n_var)`` arrays. It calls pymoo's
+own array-level pieces (``SBX._do``, ``PM._do``, ``NonDominatedSorting``, the crowding distance,
+``randomized_argsort``) and draws its random numbers from the same ``numpy.random.Generator`` stream, in
+the same order, as ``NSGA2.setup(seed=...)`` + ``next()``, so for the same problem and seed it produces the
+same population, bit for bit (``tests/test_planner_ga.py`` checks this against ``NSGA2`` itself, and the
+planner's actions against the planner run on ``NSGA2``). What it leaves out is most of what made a planning
+step cost 30× an env step: ``Population``/``Individual`` objects, attribute look-ups per candidate and the
+``Evaluator``/``Problem`` wrappers (the measurement is in BENCHMARKS.md).
+
+It is written for this configuration only (the defaults of pymoo 0.6's ``NSGA2`` with an array sampling,
+``eliminate_duplicates=False`` and no repair); :data:`PYMOO_VERSIONS` names the pymoo releases it was
+checked against, and the planner falls back to pymoo's own loop on any other (``engine="pymoo"``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from pymoo.operators.crossover.sbx import SBX
+from pymoo.operators.mutation.pm import PM
+from pymoo.operators.survival.rank_and_crowding.metrics import get_crowding_function
+from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+from pymoo.util.randomized_argsort import randomized_argsort
+
+#: pymoo releases whose NSGA-II generation :class:`ArrayNSGA2` reproduces (tested).
+PYMOO_VERSIONS = ("0.6.2",)
+
+
+class Candidates:
+    """A population as arrays (X, F, G, CV), with pymoo's ``get`` for the keys the planner reads."""
+
+    __slots__ = ("X", "F", "G", "CV")
+
+    def __init__(self, X: np.ndarray, F: np.ndarray, G: np.ndarray, CV: np.ndarray) -> None:
+        self.X, self.F, self.G, self.CV = X, F, G, CV
+
+    def __len__(self) -> int:
+        return len(self.X)
+
+    def take(self, idx) -> Candidates:
+        return Candidates(self.X[idx], self.F[idx], self.G[idx], self.CV[idx])
+
+    def get(self, *keys: str):
+        """``X``, ``F``, ``G`` or ``CV`` (an (n, 1) column, as pymoo's)."""
+        vals = [self.CV[:, None] if k == "CV" else getattr(self, k) for k in keys]
+        return vals[0] if len(vals) == 1 else tuple(vals)
+
+
+class _Bounds:
+    """What pymoo's SBX/PM read from a problem: ``xl``, ``xu``, ``n_var``."""
+
+    def __init__(self, xl: np.ndarray, xu: np.ndarray) -> None:
+        self.xl, self.xu, self.n_var = xl, xu, len(xl)
+
+
+class ArrayNSGA2:
+    """NSGA-II on arrays (module docstring).
+
+    Args:
+        evaluate: ``X (n, n_var) -> (F (n, n_obj), G (n, n_g))``, the batched objectives and constraints.
+        xl, xu: the box of the decision variables.
+        x0: the initial population (pop_size, n_var), inside the box.
+        seed: the seed ``NSGA2.setup`` would get.
+    """
+
+    def __init__(
+        self,
+        evaluate: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+        xl: np.ndarray,
+        xu: np.ndarray,
+        x0: np.ndarray,
+        seed: int,
+    ) -> None:
+        self.evaluate = evaluate
+        self.problem = _Bounds(np.asarray(xl, float), np.asarray(xu, float))
+        self.pop_size = len(x0)
+        self.rs = np.random.default_rng(seed)
+        self.sbx, self.pm = SBX(eta=15, prob=0.9), PM(eta=20)
+        self.nds = NonDominatedSorting()
+        self.crowding_fn = get_crowding_function("cd")
+        self.pop: Candidates | None = None
+        self.opt: Candidates | None = None
+        self._x0 = np.asarray(x0, dtype=float)
+        # survivors' rank and crowding (NaN for infeasible ones, which pymoo never ranks)
+        self._crowding = np.zeros(0)
+        self.n_gen = 0
+
+    # ------------------------------------------------------------------------------------- evaluation
+    def _candidates(self, X: np.ndarray) -> Candidates:
+        F, G = self.evaluate(X)
+        F = np.asarray(F, dtype=float)
+        G = np.asarray(G, dtype=float)
+        return Candidates(X, F, G, np.maximum(0.0, G).sum(axis=1))
+
+    # ---------------------------------------------------------------------------------------- mating
+    def _tournament(self) -> np.ndarray:
+        """``TournamentSelection(binary_tournament)`` for ``pop_size / 2`` matings of two parents."""
+        pop, rs = self.pop, self.rs
+        n = len(pop)
+        n_matings = math.ceil(self.pop_size / 2)
+        n_random = n_matings * 2 * 2
+        P = np.concatenate([rs.permutation(n) for _ in range(math.ceil(n_random / n))])[:n_random]
+        P = P.reshape(n_matings * 2, 2)
+        a, b = P[:, 0], P[:, 1]
+        cva, cvb = pop.CV[a], pop.CV[b]
+        Fa, Fb = pop.F[a], pop.F[b]
+        # pymoo's Dominator.get_relation: a dominates b where a is better somewhere and worse nowhere
+        a_better, b_better = np.any(Fa < Fb, axis=1), np.any(Fb < Fa, axis=1)
+        ca, cb = self._crowding[a], self._crowding[b]
+        S = np.empty(len(P), dtype=int)
+        # pymoo decides the tournaments in order and draws only for ties; the draws are sequential
+        for i in range(len(P)):
+            ai, bi = int(a[i]), int(b[i])
+            if cva[i] > 0.0 or cvb[i] > 0.0:
+                if cva[i] < cvb[i]:
+                    S[i] = ai
+                elif cva[i] > cvb[i]:
+                    S[i] = bi
+                else:
+                    S[i] = rs.choice([ai, bi])
+                continue
+            if a_better[i] and not b_better[i]:
+                S[i] = ai
+            elif b_better[i] and not a_better[i]:
+                S[i] = bi
+            elif ca[i] > cb[i]:
+                S[i] = ai
+            elif ca[i] < cb[i]:
+                S[i] = bi
+            else:
+                S[i] = rs.choice([ai, bi])
+        return S.reshape(n_matings, 2)
+
+    def _mate(self) -> np.ndarray:
+        """One ``Mating.do``: selection, ``Crossover.do`` (SBX) and ``Mutation.do`` (PM); the offspring X."""
+        rs, prob = self.rs, self.problem
+        parents = self._tournament()
+        X = np.swapaxes(self.pop.X[parents], 0, 1)  # (2, n_matings, n_var)
+        n_matings = X.shape[1]
+        cross = rs.random(n_matings) < 0.9
+        Xp = np.copy(X)
+        if np.any(cross):
+            Q = self.sbx._do(prob, X, random_state=rs)
+            Xp[:, cross] = Q[:, cross]
+        Xp = Xp.reshape(-1, X.shape[-1])
+        Xm = self.pm._do(prob, Xp, random_state=rs)
+        mut = rs.random(size=len(Xp)) <= 0.9
+        Xp[mut] = Xm[mut]
+        return Xp
+
+    # -------------------------------------------------------------------------------------- survival
+    def _survive(self, pop: Candidates, n_survive: int) -> None:
+        """``RankAndCrowding`` behind ``Survival.do``'s feasibility split; sets ``pop``, crowding, ``opt``."""
+        n_survive = min(n_survive, len(pop))
+        feasible = np.where(pop.CV <= 0.0)[0]
+        infeasible = np.where(~(pop.CV <= 0.0))[0]
+        infeasible = infeasible[np.argsort(pop.CV[infeasible])]
+        keep: list[int] = []
+        crowd: list[float] = []
+        rank0: list[bool] = []
+        if len(feasible):
+            F = pop.F[feasible]
+            n_feas = min(len(feasible), n_survive)
+            fronts = self.nds.do(F, n_stop_if_ranked=n_feas)
+            for k, front in enumerate(fronts):
+                idx = np.arange(len(front))
+                if len(keep) + len(idx) > n_feas:
+                    n_remove = len(keep) + len(front) - n_feas
+                    cd = self.crowding_fn.do(F[front, :], n_remove=n_remove)
+                    idx = randomized_argsort(cd, order="descending", method="numpy", random_state=self.rs)
+                    idx = idx[:-n_remove]
+                else:
+                    cd = self.crowding_fn.do(F[front, :], n_remove=0)
+                keep.extend(feasible[front[idx]])
+                crowd.extend(cd[idx])
+                rank0.extend([k == 0] * len(idx))
+        n_rest = n_survive - len(keep)
+        rest = infeasible[:n_rest] if n_rest > 0 else infeasible[:0]
+        order = np.r_[np.asarray(keep, dtype=int), rest].astype(int)
+        self.pop = pop.take(order)
+        self._crowding = np.r_[np.asarray(crowd, dtype=float), np.full(len(rest), np.nan)]
+        best = np.r_[np.asarray(rank0, dtype=bool), np.zeros(len(rest), dtype=bool)]
+        if len(keep) == 0:
+            self.opt = self.pop.take([int(np.argmin(self.pop.CV))])
+        else:
+            self.opt = self.pop.take(np.flatnonzero(best))
+
+    # ------------------------------------------------------------------------------------- the loop
+    def next(self) -> None:
+        """One generation, as ``NSGA2.next()``: the initial population first, then mating + survival."""
+        if self.pop is None:
+            self._survive(self._candidates(self._x0), len(self._x0))
+        else:
+            off = self._candidates(self._mate())
+            merged = Candidates(
+                *(np.concatenate([getattr(self.pop, k), getattr(off, k)]) for k in Candidates.__slots__)
+            )
+            self._survive(merged, self.pop_size)
+        self.n_gen += 1
+
+
+__all__ = ["PYMOO_VERSIONS", "ArrayNSGA2", "Candidates"]
