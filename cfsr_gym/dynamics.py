@@ -23,14 +23,16 @@ Coupling (paper §2.2.1, design §4): with ``X = [r_T, phi]`` and the block spli
 from __future__ import annotations
 
 import copy
-import functools
-import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from cfsr_gym.collision.shapes import (
+    COLLISION_GEOMETRIES,
+    body_shapes,
+    urdf_mesh_files,
+)
 from cfsr_gym.conventions import ARM, BASE, N_BASE
 from cfsr_gym.params import RobotParams
 from cfsr_gym.urdf import BODY_NAMES, EE_FRAME, default_urdf_path
@@ -41,122 +43,6 @@ def _root_joint() -> pin.JointModelComposite:
     root.addJoint(pin.JointModelTranslation())
     root.addJoint(pin.JointModelSphericalZYX())
     return root
-
-
-#: Collision kinds of a robot body (:class:`BodyShape`).
-BODY_KINDS = ("box", "cylinder", "sphere", "mesh")
-#: ``RobotModel(collision_geometry=...)``: as the URDF declares it, or every primitive tessellated.
-COLLISION_GEOMETRIES = ("urdf", "mesh")
-
-
-@dataclass(frozen=True)
-class BodyShape:
-    """Collision geometry of one body, in the body's geometry frame (its first URDF ``<collision>`` origin).
-
-    ``kind`` is ``"box"`` (``size`` = full edge lengths, 3), ``"cylinder"`` (``size`` = (radius,
-    length), the axis is the geometry frame's z), ``"sphere"`` (``size`` = (radius,)) or ``"mesh"``
-    (``mesh``: a closed ``trimesh.Trimesh`` in the geometry frame, scale applied; ``size`` = its
-    bounding-box extents; ``source`` the file it came from, or what was tessellated).
-    """
-
-    name: str
-    kind: str
-    size: tuple[float, ...]
-    mesh: object = field(default=None, compare=False, repr=False)
-    source: str = ""
-
-    @functools.cached_property
-    def bounding_radius(self) -> float:
-        """Radius (m) of a sphere about the geometry-frame origin that holds the body (computed once)."""
-        if self.kind == "sphere":
-            return float(self.size[0])
-        if self.kind == "cylinder":
-            return float(np.hypot(self.size[0], 0.5 * self.size[1]))
-        if self.kind == "box":
-            return float(0.5 * np.linalg.norm(self.size))
-        return float(np.max(np.linalg.norm(self.mesh.vertices, axis=1)))
-
-    def __post_init__(self) -> None:
-        if self.kind not in BODY_KINDS:
-            raise ValueError(
-                f"body '{self.name}': unknown shape kind '{self.kind}' (use one of {BODY_KINDS})"
-            )
-        if self.kind == "mesh" and self.mesh is None:
-            raise ValueError(f"body '{self.name}': a 'mesh' shape needs its mesh")
-
-
-def _urdf_mesh_files(path: Path) -> tuple[dict[str, list[Path]], str]:
-    """(link name -> the collision mesh files its URDF declares, the URDF text with those paths made
-    absolute); paths resolved (relative to the URDF's folder,
-    ``package://`` and ``file://`` prefixes stripped). Raises naming the file and the link."""
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as exc:
-        raise ValueError(f"could not read URDF {path}: {exc}") from exc
-    out: dict[str, list[Path]] = {}
-    for link in root.iter("link"):
-        for mesh in link.findall("collision/geometry/mesh"):
-            name = link.get("name", "?")
-            fn = mesh.get("filename")
-            if not fn:
-                raise ValueError(f"URDF {path}: link '{name}' has a <mesh> without a filename")
-            rel = fn.split("://", 1)[-1]
-            cands = [Path(rel)] if Path(rel).is_absolute() else [path.parent / rel]
-            if fn.startswith("package://"):  # package://<pkg>/<path>: look beside and above the URDF
-                tail = Path(*Path(rel).parts[1:]) if len(Path(rel).parts) > 1 else Path(rel)
-                cands += [d / tail for d in (path.parent, *path.parent.parents[:2])]
-            found = next((c for c in cands if c.is_file()), None)
-            if found is None:
-                raise FileNotFoundError(
-                    f"URDF {path}: collision mesh '{fn}' of link '{name}' not found (looked for "
-                    f"{', '.join(str(c) for c in cands)}); give a path relative to the URDF's folder"
-                )
-            mesh.set("filename", str(found.resolve()))
-            out.setdefault(name, []).append(found.resolve())
-    return out, ET.tostring(root, encoding="unicode")
-
-
-def _element_mesh(obj, link: str):
-    """Mesh (trimesh, in the geometry object's own frame) of one pinocchio collision object."""
-    from cfsr_gym.collision import box_mesh, check_volume, cylinder_mesh, load_mesh, sphere_mesh
-
-    g = obj.geometry
-    kind = type(g).__name__
-    if kind == "Box":
-        return box_mesh(2 * np.asarray(g.halfSide))
-    if kind == "Cylinder":
-        return cylinder_mesh(float(g.radius), float(2 * g.halfLength))
-    if kind == "Sphere":
-        return sphere_mesh(float(g.radius))
-    if obj.meshPath and obj.meshPath not in ("BOX", "CYLINDER", "SPHERE"):
-        try:
-            mesh = load_mesh(obj.meshPath)
-        except ValueError as exc:
-            raise ValueError(f"link '{link}': {exc}") from exc
-        mesh = mesh.copy()
-        mesh.apply_scale(np.asarray(obj.meshScale, dtype=float))
-        check_volume(mesh, f"{obj.meshPath} (link '{link}', scaled)")
-        return mesh
-    raise ValueError(
-        f"link '{link}': unsupported collision geometry {kind} (use box, cylinder, sphere or mesh)"
-    )
-
-
-def _primitive_shape(obj, link: str) -> BodyShape | None:
-    g = obj.geometry
-    kind = type(g).__name__
-    if kind == "Box":
-        return BodyShape(link, "box", tuple(float(x) for x in 2 * g.halfSide))
-    if kind == "Cylinder":
-        return BodyShape(link, "cylinder", (float(g.radius), float(2 * g.halfLength)))
-    if kind == "Sphere":
-        return BodyShape(link, "sphere", (float(g.radius),))
-    return None
-
-
-def _mesh_shape(link: str, mesh, source: str) -> BodyShape:
-    ext = tuple(float(x) for x in mesh.bounds[1] - mesh.bounds[0])
-    return BodyShape(link, "mesh", ext, mesh=mesh, source=source)
 
 
 def check_vector(name: str, x, n: int) -> np.ndarray:
@@ -205,7 +91,7 @@ class RobotModel:
         if not path.is_file():
             raise FileNotFoundError(f"URDF file not found: {path}")
         self.urdf_path = path
-        _, xml = _urdf_mesh_files(path)
+        _, xml = urdf_mesh_files(path)
         try:
             self.model = pin.buildModelFromXML(xml, _root_joint())
             self.geom_model = pin.buildGeomFromUrdfString(self.model, xml, pin.GeometryType.COLLISION)
@@ -217,32 +103,8 @@ class RobotModel:
         self.nq: int = int(self.model.nq)
         self.model.gravity.linear[:] = 0.0
         self.ee_frame = self.model.getFrameId(EE_FRAME)
-        # One body per link with collision geometry, named after the link (pinocchio: "<link>_<k>"); its
-        # geometry frame is that of the link's first element.
-        self.body_shapes: dict[str, BodyShape] = {}
-        self._geom_index: dict[str, int] = {}
-        elements: dict[str, list[int]] = {}
-        for gi, obj in enumerate(self.geom_model.geometryObjects):
-            elements.setdefault(obj.name.rsplit("_", 1)[0], []).append(gi)
-        for name, idx in elements.items():
-            objs = [self.geom_model.geometryObjects[i] for i in idx]
-            shape = _primitive_shape(objs[0], name) if len(objs) == 1 else None
-            if shape is None or collision_geometry == "mesh":
-                first = objs[0].placement
-                parts = []
-                for o in objs:
-                    m = _element_mesh(o, name).copy()
-                    m.apply_transform((first.inverse() * o.placement).homogeneous)
-                    parts.append(m)
-                import trimesh
-
-                mesh = parts[0] if len(parts) == 1 else trimesh.util.concatenate(parts)
-                sources = [
-                    o.meshPath if o.meshPath not in ("BOX", "CYLINDER", "SPHERE") else "" for o in objs
-                ]
-                shape = _mesh_shape(name, mesh, ", ".join(s for s in sources if s) or "tessellated primitive")
-            self.body_shapes[name] = shape
-            self._geom_index[name] = idx[0]
+        # One body per link with collision geometry, named after the link (collision/shapes.py).
+        self.body_shapes, self._geom_index = body_shapes(self.geom_model, collision_geometry)
         self.body_names: tuple[str, ...] = tuple(self.body_shapes)
         missing = [b for b in BODY_NAMES if b not in self.body_shapes] if path == default_urdf_path() else []
         if missing:

@@ -22,7 +22,8 @@ from cfsr_gym.collision import (
     load_mesh,
     sphere_mesh,
 )
-from cfsr_gym.dynamics import BodyShape, RobotModel
+from cfsr_gym.collision.shapes import BodyShape
+from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.params import ScenarioParams
 
 Q0 = np.array([1.4, 0, 0.5, 0, 0, 0, 0, 0, 0, 0, 0, 0], dtype=float)

@@ -14,3 +14,50 @@ def test_core_imports_neither_planners_nor_training():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Module -> the project modules it imports, from every import statement in its source (module level,
+    inside functions and under ``TYPE_CHECKING`` alike: a lazy import is still a dependency)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    files = {}
+    for pkg in ("cfsr_gym", "planners", "training"):
+        for f in (root / pkg).rglob("*.py"):
+            name = ".".join(f.relative_to(root).with_suffix("").parts).removesuffix(".__init__")
+            files[name] = f
+    graph: dict[str, set[str]] = {m: set() for m in files}
+    for mod, f in files.items():
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [f"{node.module}.{a.name}" for a in node.names]
+                targets = [n if n in files else node.module for n in names]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                continue
+            graph[mod].update(t for t in targets if t in files and t != mod)
+    return graph
+
+
+def test_no_import_cycles():
+    """The package's modules form a DAG: no module imports (directly or through others) one that imports
+    it back, lazily or not."""
+    from graphlib import CycleError, TopologicalSorter
+
+    graph = _import_graph()
+    assert "cfsr_gym.collision.scene" in graph and "training.evaluate" in graph  # the walk found them
+    assert "cfsr_gym.collision.shapes" in graph["cfsr_gym.dynamics"]
+    try:
+        list(TopologicalSorter(graph).static_order())
+    except CycleError as exc:
+        raise AssertionError(f"import cycle: {' -> '.join(exc.args[1])}") from None
+
+
+def test_collision_never_imports_dynamics():
+    graph = _import_graph()
+    for mod, deps in graph.items():
+        if mod.startswith("cfsr_gym.collision"):
+            assert "cfsr_gym.dynamics" not in deps, mod

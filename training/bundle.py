@@ -166,13 +166,6 @@ def write_record(out: Path, notes: str = "") -> dict[str, Any]:
     return record
 
 
-def _run_label(curve: Path, k: int) -> str:
-    """``seed<S>_<run folder>`` for a run's curve, S its zoo seed (``args.yml`` beside it), else its index."""
-    seeds = [_zoo_yaml(p).get("seed") for p in sorted(curve.parent.glob("*/args.yml"))]
-    seed = seeds[0] if seeds and seeds[0] is not None else k
-    return f"seed{seed}_{curve.parent.name}"
-
-
 def bundle(
     run_dir: Path,
     name: str,
@@ -203,12 +196,12 @@ def bundle(
     if (run_dir / "reach_curve.csv").is_file():
         shutil.copy(run_dir / "reach_curve.csv", out / "reach_curve.csv")
     if curves:
-        from training.plots import plot_reach_curves
+        from training.plots import plot_reach_curves, run_label
 
         cdir = out / "curves"
         cdir.mkdir(exist_ok=True)
         for k, c in enumerate(curves):
-            shutil.copy(c, cdir / f"{_run_label(Path(c), k)}.csv")
+            shutil.copy(c, cdir / f"{run_label(Path(c), k)}.csv")
         algo = name.split("-", 1)[0]
         plot_reach_curves({algo: sorted(cdir.glob("*.csv"))}, out / "learning_curve.png", title=name)
     if (out / "command.txt").is_file():

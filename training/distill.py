@@ -96,7 +96,7 @@ class DAggerPilot:
         learner: anything with SB3's ``predict`` (None: the expert flies, round 0).
         beta: probability per step that the expert's action is sent.
         rng: the draw of the mixing (seeded per episode by the caller).
-        prior: the greedy reach (:class:`~training.agents.GreedyReachAgent`) whose action at every visited
+        prior: the greedy reach (:class:`~training.greedy.GreedyReachAgent`) whose action at every visited
             state is recorded beside the label, so that a residual student can be fitted to the difference
             (None: no prior column; zeros are stored).
     """
@@ -154,8 +154,9 @@ def label_episode(job: LabelJob) -> dict[str, Any]:
 
     import cfsr_gym  # noqa: F401
     from planners.nsga2 import NSGA2Planner
-    from training.agents import GreedyReachAgent, load_model
+    from training.agents import load_model
     from training.evaluate import episode_metrics, run_episode
+    from training.greedy import GreedyReachAgent
 
     env = gym.make(job.env_id, tracking=job.tracking, **dict(job.env_kwargs))
     try:

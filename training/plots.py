@@ -21,7 +21,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cfsr_gym.figures import overview  # noqa: E402
+from training.agents import _zoo_yaml  # noqa: E402
 from training.cli import slug  # noqa: E402
+
+
+def run_label(curve: Path, k: int) -> str:
+    """``seed<S>_<run folder>`` for a run's curve, S its zoo seed (``args.yml`` beside it), else its index."""
+    seeds = [_zoo_yaml(p).get("seed") for p in sorted(curve.parent.glob("*/args.yml"))]
+    seed = seeds[0] if seeds and seeds[0] is not None else k
+    return f"seed{seed}_{curve.parent.name}"
 
 
 def read_curve(csv_path: str | Path) -> dict[str, np.ndarray]:
@@ -128,13 +136,12 @@ def plot_safety_curves(
     """Safe success and mean episode cost on the validation tasks (``reach_curve.csv``) and the training
     return (zoo's monitor files beside it) against env steps (top row) and wall-clock hours (bottom row);
     one line per run, named ``label seed<S>`` (S from the run's ``args.yml``), ``runs``: label -> CSVs."""
-    from training.bundle import _run_label
 
     fig, axes = plt.subplots(2, 3, figsize=(15, 7))
     for label, paths in runs.items():
         for k, path in enumerate(paths):
             c = read_curve(path)
-            name = f"{label} {_run_label(Path(path), k).split('_')[0]}"
+            name = f"{label} {run_label(Path(path), k).split('_')[0]}"
             mon = monitor_returns(Path(path).parent)
             color = None
             for col, (key, head, ylab) in enumerate(SAFETY_PANELS):

@@ -2,7 +2,7 @@
 Johannink et al. 2019, *Residual Reinforcement Learning for Robot Control*).
 
 The learner does not command the robot from scratch: it adds a correction to the obstacle-blind
-damped-least-squares reach of :class:`~training.agents.GreedyReachAgent`::
+damped-least-squares reach of :class:`~training.greedy.GreedyReachAgent`::
 
     a = clip(a_greedy(obs) + scale · a_residual, -1, 1)
 
@@ -25,6 +25,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from training.greedy import GreedyReachAgent
 
 __all__ = ["GreedyResidual", "ResidualAgent", "residual_action", "residual_scale"]
 
@@ -59,8 +61,6 @@ class GreedyResidual(gym.Wrapper):
 
     def __init__(self, env: gym.Env, scale: float = DEFAULT_SCALE) -> None:
         super().__init__(env)
-        from training.agents import GreedyReachAgent
-
         self.scale = _check_scale(scale)
         self.prior = GreedyReachAgent(env)
         self._obs: Any = None
@@ -94,8 +94,6 @@ class ResidualAgent:
     """
 
     def __init__(self, policy: Any, env: Any, scale: float) -> None:
-        from training.agents import GreedyReachAgent
-
         self.policy = policy
         self.model = getattr(policy, "model", None)  # spaces, for the agent checks
         self.prior = GreedyReachAgent(env)

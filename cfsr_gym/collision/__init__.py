@@ -36,14 +36,14 @@ homogeneous placements ``[[R, t], [0, 1]]`` mapping geometry-frame coordinates t
 
 Modules: :mod:`~cfsr_gym.collision.meshes` (mesh files, primitive tessellations, the winding-number test),
 :mod:`~cfsr_gym.collision.obstacles` (the obstacle objects and their specs),
-:mod:`~cfsr_gym.collision.report` (what the queries return) and :mod:`~cfsr_gym.collision.scene` (the
-fcl scene and its queries). Every public name is importable from ``cfsr_gym.collision``.
+:mod:`~cfsr_gym.collision.report` (what the queries return), :mod:`~cfsr_gym.collision.shapes` (a robot
+body's collision geometry, read from the URDF's ``<collision>`` elements) and
+:mod:`~cfsr_gym.collision.scene` (the fcl scene and its queries). Every public name is importable from ``cfsr_gym.collision``.
 """
 
 from cfsr_gym.collision.meshes import (
     DEFAULT_CYLINDER_SECTIONS,
     DEFAULT_SPHERE_SUBDIVISIONS,
-    body_mesh,
     box_mesh,
     check_volume,
     cylinder_mesh,
@@ -68,8 +68,10 @@ from cfsr_gym.collision.scene import (
     CollisionScene,
     adjacent_body_pairs,
 )
+from cfsr_gym.collision.shapes import BodyShape, body_mesh, body_shapes
 
 __all__ = [
+    "BodyShape",
     "DEFAULT_CYLINDER_SECTIONS",
     "DEFAULT_EE_BODY",
     "DEFAULT_GRASP_RADIUS",
@@ -83,6 +85,7 @@ __all__ = [
     "SphereObstacle",
     "adjacent_body_pairs",
     "body_mesh",
+    "body_shapes",
     "box_mesh",
     "check_volume",
     "cylinder_mesh",

@@ -7,13 +7,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
-
-if TYPE_CHECKING:
-    from cfsr_gym.dynamics import BodyShape
 
 #: Facets around a cylinder; sag of the circumscribed polygon r (1/cos(pi/32) - 1) = 0.5 % of r.
 DEFAULT_CYLINDER_SECTIONS = 32
@@ -74,21 +70,6 @@ def sphere_mesh(radius: float, subdivisions: int = DEFAULT_SPHERE_SUBDIVISIONS) 
     unit = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
     inscribed = float(np.min(np.einsum("ij,ij->i", unit.face_normals, unit.triangles[:, 0])))
     return trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius / inscribed)
-
-
-def body_mesh(shape: BodyShape, cylinder_sections: int = DEFAULT_CYLINDER_SECTIONS) -> trimesh.Trimesh:
-    """Mesh of one robot body in its geometry frame (circumscribed for cylinders and spheres)."""
-    if shape.kind == "box":
-        return box_mesh(shape.size)
-    if shape.kind == "cylinder":
-        return cylinder_mesh(shape.size[0], shape.size[1], cylinder_sections)
-    if shape.kind == "sphere":
-        return sphere_mesh(shape.size[0])
-    if shape.kind == "mesh":
-        return shape.mesh
-    raise ValueError(
-        f"body '{shape.name}': unknown shape kind '{shape.kind}' (use box, cylinder, sphere, mesh)"
-    )
 
 
 def tessellation_bound(

@@ -11,7 +11,7 @@ import fcl
 import numpy as np
 import trimesh
 
-from cfsr_gym.collision.meshes import DEFAULT_CYLINDER_SECTIONS, body_mesh, winding_inside
+from cfsr_gym.collision.meshes import DEFAULT_CYLINDER_SECTIONS, winding_inside
 from cfsr_gym.collision.obstacles import (
     BoxObstacle,
     MeshObstacle,
@@ -21,7 +21,7 @@ from cfsr_gym.collision.obstacles import (
     default_target,
 )
 from cfsr_gym.collision.report import CollisionReport, DistanceReport
-from cfsr_gym.dynamics import BodyShape
+from cfsr_gym.collision.shapes import BodyShape, body_mesh
 from cfsr_gym.params import ScenarioParams
 
 try:  # the compiled broad phase (cfsr_gym/_ext/fastloop.cpp); the numpy code below is the reference
@@ -116,7 +116,7 @@ class CollisionScene:
     """Robot bodies, the target and obstacles as fcl objects, with collision and distance queries.
 
     Args:
-        robot_shapes: body name -> :class:`~cfsr_gym.dynamics.BodyShape` (``RobotModel.body_shapes``).
+        robot_shapes: body name -> :class:`~cfsr_gym.collision.shapes.BodyShape` (``RobotModel.body_shapes``).
         target: the target object (its contact with ``ee_body`` near ``grasp_point`` is the goal), or None.
         obstacles: further objects; every contact with them is a collision.
         excluded_pairs: robot-body pairs never tested for self-collision (the adjacent links).

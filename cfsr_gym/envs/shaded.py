@@ -10,7 +10,7 @@ a reset changes the scene. No MuJoCo dynamics runs.
 Backend: ``MUJOCO_GL`` as the user set it, else ``egl`` where no display is (Mesa's software EGL serves on
 a CPU-only machine), tried once per process. Where no GL context can be made at all (no libEGL/OSMesa),
 :func:`make_renderer` warns once and falls back to the matplotlib wireframe of
-:class:`cfsr_gym.envs.render.SceneRenderer`; it never raises for that. A 480×480 frame takes ~50-250 ms on
+:class:`cfsr_gym.envs.wireframe.SceneRenderer`; it never raises for that. A 480×480 frame takes ~50-250 ms on
 the 2-core CPU machine (software rasterisation).
 """
 
@@ -165,7 +165,7 @@ class ShadedRenderer:
                 warnings.warn(
                     f"shaded rendering cannot draw this scene ({exc}); wireframe instead", stacklevel=2
                 )
-                from cfsr_gym.envs.render import SceneRenderer
+                from cfsr_gym.envs.wireframe import SceneRenderer
 
                 self._wire = SceneRenderer((self.width, self.height), human=self.human)
         if self._wire is not None:
@@ -254,7 +254,8 @@ def _caption(frame: np.ndarray, text: str) -> np.ndarray:
 
 def make_renderer(size: tuple[int, int] = (480, 480), human: bool = False):
     """A :class:`ShadedRenderer`, or, where MuJoCo or GL is missing, the matplotlib wireframe
-    (:class:`cfsr_gym.envs.render.SceneRenderer`) with one warning saying why and how to get shaded frames."""
+    (:class:`cfsr_gym.envs.wireframe.SceneRenderer`) with one warning saying why and how to get shaded
+    frames."""
     if _STATE["error"] is None:
         try:
             return ShadedRenderer(size, human=human)
@@ -269,6 +270,6 @@ def make_renderer(size: tuple[int, int] = (480, 480), human: bool = False):
             RuntimeWarning,
             stacklevel=2,
         )
-    from cfsr_gym.envs.render import SceneRenderer
+    from cfsr_gym.envs.wireframe import SceneRenderer
 
     return SceneRenderer(size, human=human)
