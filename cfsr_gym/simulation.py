@@ -32,14 +32,17 @@ outputs) on copies of the plant and nominal Pinocchio models, calling the same P
 Python loop is the reference implementation: ``ClosedLoop(..., fast=False)``, the environment variable
 ``CFSR_FAST=0`` and ``step(..., log=True)`` run it, and so does a step whose disturbance is not one of the
 shipped time-only ones (constant, sinusoidal, random and their sums; another subclass may read ``q``).
-Both paths read and write the same Python state, so they may alternate. The compiled loop is written for
-the paper robot's nq = 12 (six arm joints); a robot with another number of joints runs the Python path
+Both paths read and write the same Python state, so they may alternate. The compiled loop takes the
+floating base and any n >= 1 revolute arm joints (the paper robot's nq = 12 with fixed-size blocks, other
+arms, e.g. a mounted 7-joint Panda, with dynamic ones); a joint it does not know runs the Python path
 (:func:`_build_fast` declines it, and ``fast=True`` raises). ``tests/test_fastpath.py`` proves them
-equal: 1e-15 in DT, ~1e-11 in DCT (the floor the Python path has itself, docs/choices.md "Speed").
+equal: 1e-15 in DT, ~1e-11 in DCT (the floor the Python path has itself, docs/choices.md "Speed"), and
+``tests/test_arms.py`` on the mounted UR5 and Panda.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 
@@ -47,7 +50,7 @@ import numpy as np
 import pinocchio as pin
 
 from cfsr_gym.controller import HInfController
-from cfsr_gym.conventions import ARM, G0, NQ, trig_et_mul, zyx_trig
+from cfsr_gym.conventions import ARM, G0, trig_et_mul, zyx_trig
 from cfsr_gym.disturbance import (
     CompositeDisturbance,
     ConstantDisturbance,
@@ -63,15 +66,19 @@ from cfsr_gym.params import RobotParams, ScenarioParams
 from cfsr_gym.reference import ReferenceGenerator
 
 TRACKING_MODES = ("DT", "DCT")
-# the compiled path's "no disturbance" table (it runs the paper robot's nq = 12 only)
-_NO_DIST = np.zeros((0, NQ))
-# (start, stop) of each output in the compiled step's flat array (fastloop.cpp FastLoop::step): q, v,
-# reference offset, integral, scalars, tau, effort, effort_max, e, s, tau_unsat, q_d, qdot_d (12 each,
-# the offset 6), coupling wrench and velocity (6 each), the reference's folded start point and velocity
-# step (12 each), the controller's deficit rows (e_dot, e, int e) and s~ (12 each); then the reference's
-# (3, n + 1, 12) tables
-_FLAT_SIZES = (12, 12, 6, 12, 12, 12, 12, 12, 12, 12, 12, 12, 12, 6, 6, 12, 12, 12, 12, 12, 12)
-_FLAT = tuple((sum(_FLAT_SIZES[:i]), sum(_FLAT_SIZES[: i + 1])) for i in range(len(_FLAT_SIZES)))
+
+
+@functools.cache
+def _flat_slices(nq: int) -> tuple[tuple[int, int], ...]:
+    """(start, stop) of each output in the compiled step's flat array (fastloop.cpp FastLoop::step) for
+    nq = 6 + n coordinates: q, v, reference offset (6), integral, scalars (12), tau, effort, effort_max,
+    e, s, tau_unsat, q_d, qdot_d, coupling wrench and velocity (6 each), the reference's folded start
+    point and velocity step, the controller's deficit rows (e_dot, e, int e) and s~ (nq each unless
+    said); then the reference's (3, n_inner + 1, nq) tables and the (n_inner, nq) inner configurations."""
+    sizes = (nq, nq, 6, nq, 12, nq, nq, nq, nq, nq, nq, nq, nq, 6, 6, nq, nq, nq, nq, nq, nq)
+    return tuple((sum(sizes[:i]), sum(sizes[: i + 1])) for i in range(len(sizes)))
+
+
 #: Disturbances the compiled path takes (their values depend on t only, so they are sampled up front).
 _FAST_DISTURBANCES = (Disturbance, ConstantDisturbance, SinusoidalDisturbance, RandomDisturbance)
 #: Environment variable: ``CFSR_FAST=0`` makes every ClosedLoop use the Python reference path.
@@ -246,11 +253,7 @@ class ClosedLoop:
         else:
             fast = _build_fast(mod, self.nominal, self.plant)
             if fast is None:
-                why = (
-                    "the robot model has joints the compiled loop does not know"
-                    if self.nq == NQ
-                    else f"the compiled loop is written for 6 arm joints (nq = 12), not nq = {self.nq}"
-                )
+                why = "the robot model has joints the compiled loop does not know"
             else:
                 return fast
         if self.fast:
@@ -475,7 +478,7 @@ class ClosedLoop:
             dist, q0, k0 = self.disturbance, self.q, self._n_step
             w = np.array([dist(self.t if k == 0 else (k0 + k) * dt, q0) for k in range(n)], dtype=float)
         else:
-            w = _NO_DIST
+            w = np.zeros((0, self.nq))  # the compiled step's "no disturbance" table
         lo, hi = ctrl.base_mass_bounds
         com = plant._base_com
         prm = np.array(
@@ -515,15 +518,16 @@ class ClosedLoop:
         status, saturated, sat, flat = self._fast.step(
             self.q, self.v, ref_in, ref._blend_rows, ctrl.integral, deficit, ctrl._W, prm, w, mode
         )
-        out = [flat[a:b] for a, b in _FLAT[:17]]
+        nq, flat_at = self.nq, _flat_slices(self.nq)
+        out = [flat[a:b] for a, b in flat_at[:17]]
         q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat = out[:11]
         q_d, qd_d, cw, cv, q0, dv = out[11:]
-        ctrl.deficit = np.vstack([flat[a:b] for a, b in _FLAT[17:20]])
-        ctrl.s_tilde = flat[_FLAT[20][0] : _FLAT[20][1]]
+        ctrl.deficit = np.vstack([flat[a:b] for a, b in flat_at[17:20]])
+        ctrl.s_tilde = flat[flat_at[20][0] : flat_at[20][1]]
         # the reference state set_command leaves (its inner-step tables come from the compiled step)
-        t0 = _FLAT[-1][1]
-        tab = flat[t0 : t0 + 3 * (n + 1) * NQ].reshape(3, n + 1, NQ)
-        inner_q = flat[t0 + 3 * (n + 1) * NQ :].reshape(n, NQ)
+        t0 = flat_at[-1][1]
+        tab = flat[t0 : t0 + 3 * (n + 1) * nq].reshape(3, n + 1, nq)
+        inner_q = flat[t0 + 3 * (n + 1) * nq :].reshape(n, nq)
         ref._q0, ref._v0, ref._v1, ref._dv = q0, ref._v1, cmd.copy(), dv
         ref._Q, ref._V, ref._A = tab[0], tab[1], tab[2]
         (m_hat, remaining, used, plant_fuel, _, k_done, f0, f1, f2, n0, n1, n2) = scal.tolist()
@@ -586,8 +590,8 @@ def _build_fast(mod, nominal: RobotModel, plant: RobotModel):
     """
     mdl = nominal.model
     pm = plant.model
-    if mdl.nq != NQ or mdl.nv != NQ:
-        return None  # fastloop.cpp is written for the paper robot's nq = 12 (six arm joints)
+    if mdl.nq != mdl.nv or mdl.nq < 7:
+        return None  # fastloop.cpp takes the floating base and n >= 1 one-dof arm joints
     if pm.njoints != mdl.njoints or list(pm.parents) != list(mdl.parents):
         return None
     kinds, parents, placements, axes = [], [], [], []
@@ -614,7 +618,7 @@ def _build_fast(mod, nominal: RobotModel, plant: RobotModel):
     except (ValueError, RuntimeError):
         return None
     rng = np.random.default_rng(0)
-    q, v, tau = rng.uniform(-0.5, 0.5, (3, NQ))
+    q, v, tau = rng.uniform(-0.5, 0.5, (3, mdl.nq))
     for flag, m in ((True, plant), (False, nominal)):
         ys = list(m.model.inertias)
         fast.set_inertias(

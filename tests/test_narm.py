@@ -15,7 +15,7 @@ from narm import ARM7, write_arm_urdf
 
 import cfsr_gym  # noqa: F401  (registers the env ids)
 from cfsr_gym.collision import CollisionScene
-from cfsr_gym.disturbance import ConstantDisturbance, ModelMismatch, RandomDisturbance
+from cfsr_gym.disturbance import ConstantDisturbance, ModelMismatch, RandomDisturbance, make_plant
 from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs.observation import FIELDS, ObservationLayout
 from cfsr_gym.kinematics import BatchKinematics
@@ -81,11 +81,11 @@ def test_batch_kinematics_match_pinocchio(robot):
             np.testing.assert_allclose(fk.body_placements[name][i], t, atol=1e-12)
 
 
-def test_closed_loop_runs_the_python_path(robot):
+def test_closed_loop_tracks_on_the_compiled_path(robot):
     cmd = np.r_[0.01, 0.0, 0.0, 0.0, 0.0, 0.01, np.full(N, 0.05)]
     for dist in (None, RandomDisturbance(0.05)):
         cl = ClosedLoop("DCT", nominal=robot.copy(), disturbance=dist, seed=0)
-        assert cl.nq == NQ and not cl.uses_fast_path
+        assert cl.nq == NQ and cl.uses_fast_path  # 7 joints: the compiled loop's dynamic-size instance
         for _ in range(3):
             res = cl.step(cmd)
         assert res.q.shape == res.tau.shape == res.effort_max.shape == (NQ,)
@@ -93,8 +93,34 @@ def test_closed_loop_runs_the_python_path(robot):
         if dist is None:  # tracks the joint ramp as the paper robot does (3 mm / 3 mrad transient)
             assert np.abs(res.tracking_error).max() < 5e-3
             np.testing.assert_allclose(res.q[6:], 0.0125, atol=4e-3)
-    with pytest.raises(RuntimeError, match=r"6 arm joints \(nq = 12\), not nq = 13"):
-        ClosedLoop(nominal=robot.copy(), fast=True)
+
+
+@pytest.mark.parametrize("tracking", ["DT", "DCT"])
+def test_compiled_and_python_paths_agree_on_seven_joints(robot, tracking):
+    """Random commands large enough to saturate, a disturbance and a heavier plant: the compiled step of a
+    7-joint arm equals the Python reference (the paper robot's tolerance, tests/test_fastpath.py)."""
+
+    def pair(fast):
+        nominal = robot.copy()
+        plant = make_plant(nominal, ModelMismatch(base_mass=0.1, link_masses=0.05))
+        return ClosedLoop(tracking, nominal=nominal, plant=plant, disturbance=RandomDisturbance(0.05), seed=4,
+                          fast=fast)  # fmt: skip
+
+    py, fast = pair(False), pair(True)
+    assert fast.uses_fast_path and py._fast is None
+    limits = RobotParams().velocity_limits_for(N)
+    cmds = np.random.default_rng(1).uniform(-1, 1, (25, NQ)) * limits
+    saturated = 0
+    for c in cmds:
+        a, b = py.step(c), fast.step(c)
+        for f in ("q", "v", "q_d", "qdot_d", "fuel_used", "coupling_velocity"):
+            np.testing.assert_allclose(getattr(b, f), getattr(a, f), rtol=0, atol=1e-9, err_msg=f)
+        for f in ("tau", "effort", "effort_max", "coupling_wrench"):
+            np.testing.assert_allclose(getattr(b, f), getattr(a, f), rtol=0, atol=1e-7, err_msg=f)
+        assert a.saturated == b.saturated
+        saturated += a.saturated
+        assert b.base_mass_estimate == pytest.approx(a.base_mass_estimate, abs=1e-6)
+    assert saturated > 0 and np.abs(py.q[6:]).max() > 0.05  # the arm moved and the limits were hit
 
 
 def test_paper_layout_is_unchanged():

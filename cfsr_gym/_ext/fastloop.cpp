@@ -43,7 +43,58 @@ using Data = pin::Data;
 
 namespace {
 
-constexpr int NQ = 12;
+// The paper robot's size (six arm joints): its step is instantiated with fixed-size blocks (the numbers
+// the Python reference was checked against); any other arm of n >= 1 revolute joints runs the same code
+// with dynamic sizes.
+constexpr int PAPER_NQ = 12;
+
+// Blocks of a compile-time size N (the paper robot's fixed-size instance) or, with N = Eigen::Dynamic, of
+// the run-time size n (this Eigen asserts on tail<Dynamic>(n) and friends, so the two are spelled apart).
+template <int N, typename V>
+inline auto tail_n(V & v, Eigen::Index n)
+{
+  if constexpr (N == Eigen::Dynamic)
+    return v.tail(n);
+  else
+    return v.template tail<N>();
+}
+
+template <int N, typename V>
+inline auto head_n(V & v, Eigen::Index n)
+{
+  if constexpr (N == Eigen::Dynamic)
+    return v.head(n);
+  else
+    return v.template head<N>();
+}
+
+template <int N, typename V>
+inline auto segment_n(V & v, Eigen::Index start, Eigen::Index n)
+{
+  if constexpr (N == Eigen::Dynamic)
+    return v.segment(start, n);
+  else
+    return v.template segment<N>(start);
+}
+
+// The 6 x n top-right block (base rows, arm columns) and the n right columns of a 6-row matrix.
+template <int N, typename M>
+inline auto top_right_n(M & m, Eigen::Index n)
+{
+  if constexpr (N == Eigen::Dynamic)
+    return m.topRightCorner(6, n);
+  else
+    return m.template topRightCorner<6, N>();
+}
+
+template <int N, typename M>
+inline auto right_cols_n(M & m, Eigen::Index n)
+{
+  if constexpr (N == Eigen::Dynamic)
+    return m.rightCols(n);
+  else
+    return m.template rightCols<N>();
+}
 
 const VectorXd & call_aba(const Model & m, Data & d, const RefV & q, const RefV & v, const RefV & tau)
 {
@@ -195,8 +246,8 @@ public:
   , pd(plant)
   , nd(nom)
   {
-    if (plant.nq != NQ || plant.nv != NQ)
-      throw std::invalid_argument("the fast path needs nq = nv = 12");
+    if (plant.nq != plant.nv || plant.nq < 7)
+      throw std::invalid_argument("the fast path needs nq = nv = 6 + n, n >= 1 arm joints");
   }
 
   // Copy every body inertia (mass, lever, 3x3 rotational inertia about the CoM) of one model.
@@ -309,6 +360,26 @@ public:
     const Eigen::Ref<const RowMat> & dist,
     int dist_mode)
   {
+    if (plant.nq == PAPER_NQ)
+      return step_impl<PAPER_NQ>(q_in, v_in, ref_in, blend, integral_in, deficit_in, W, prm, dist, dist_mode);
+    return step_impl<Eigen::Dynamic>(q_in, v_in, ref_in, blend, integral_in, deficit_in, W, prm, dist, dist_mode);
+  }
+
+private:
+  // NQ_T: the compile-time size of the generalized coordinates (PAPER_NQ or Eigen::Dynamic), NA_T the arm's.
+  template <int NQ_T>
+  py::tuple step_impl(
+    const RefV & q_in,
+    const RefV & v_in,
+    const RefV & ref_in,
+    const Eigen::Ref<const RowMat> & blend,
+    const RefV & integral_in,
+    const RefV & deficit_in,
+    const Eigen::Ref<const RowMat> & W,
+    const RefV & prm,
+    const Eigen::Ref<const RowMat> & dist,
+    int dist_mode)
+  {
     // prm: 0 m_hat, 1 m0, 2 lo, 3 hi, 4 gain, 5 anti_windup, 6 c, 7 fmax, 8 nmax, 9 tmax,
     //      10 remaining, 11 used, 12 plant_fuel, 13 fuel_tol, 14 isp, 15 lever_arm, 16 g0,
     //      17 plant_dry_mass, 18 plant_unit_inertia, 19-21 plant_base_com, 22 dt, 23 n, 24 dct,
@@ -326,6 +397,8 @@ public:
     const int n = static_cast<int>(prm[23]);
     const bool dct = prm[24] != 0.0;
     const int base_joint = 1;
+    constexpr int NA_T = NQ_T == Eigen::Dynamic ? Eigen::Dynamic : NQ_T - 6;
+    const int NQ = static_cast<int>(plant.nq), NA = NQ - 6;
 
     // --- reference.ReferenceGenerator.set_command: fold the finished step into the start point, then the
     // inner-step tables (ref_in = [q0, v0, v1, offset, cmd]; blend rows = t_k, sigma, sigma'/T, Sigma T)
@@ -371,7 +444,7 @@ public:
     bool xd_any = (xd_ed.array() != 0.0).any() || (xd_ee.array() != 0.0).any() || (xd_ei.array() != 0.0).any();
     VectorXd tau = VectorXd::Zero(NQ), tau_unsat = VectorXd::Zero(NQ), e = VectorXd::Zero(NQ),
              s = VectorXd::Zero(NQ), effort = VectorXd::Zero(NQ), effort_max = VectorXd::Zero(NQ);
-    Eigen::Array<bool, NQ, 1> sat_mask = Eigen::Array<bool, NQ, 1>::Constant(false);
+    Eigen::Array<bool, NQ_T, 1> sat_mask = Eigen::Array<bool, NQ_T, 1>::Constant(NQ, false);
     bool saturated_any = false;
     int status = 0, k_done = 0;
     double ctrl_force[3] = {0.0, 0.0, 0.0}, ctrl_torque[3] = {0.0, 0.0, 0.0};
@@ -392,7 +465,8 @@ public:
       if (dct)
       {
         Eigen::Matrix<double, 6, 1> acc;
-        if (!coupling_reference(D0, q, v, tr, mhat, m0, c, qd_d.tail<6>(), qdd_d.tail<6>(), off, acc))
+        if (!coupling_reference<NQ_T>(
+              D0, q, v, tr, mhat, m0, c, tail_n<NA_T>(qd_d, NA), tail_n<NA_T>(qdd_d, NA), off, acc))
         {
           status = 1;
           break;
@@ -406,8 +480,8 @@ public:
       const VectorXd edot = v - qd_d;
       x36 << edot, e, integral;
       r.noalias() = W * x36;
-      const VectorXd a = qdd_d - r.head<NQ>();
-      const VectorXd pe = r.segment<NQ>(NQ);
+      const VectorXd a = qdd_d - head_n<NQ_T>(r, NQ);
+      const VectorXd pe = segment_n<NQ_T>(r, NQ, NQ);
       const VectorXd qd_r = qd_d - pe;
       s = edot + pe;
       VectorXd hp = call_nle(nom, nd, q, v + qd_r);
@@ -416,7 +490,7 @@ public:
       tau += cor;
       const double dm = mhat - m0;
       // K_s = k D(m_0): the mass-dependent part acts on qddot_r (the plain law keeps k D_hat, on a)
-      const VectorXd qdd_r = qdd_d - r.tail<NQ>();
+      const VectorXd qdd_r = qdd_d - tail_n<NQ_T>(r, NQ);
       if (dm != 0.0)
       {
         double bt[6];
@@ -429,7 +503,7 @@ public:
         const MatrixXd d = mass_matrix(D0, tr, dm, c);
         const Eigen::Matrix<double, 6, 6> dsc = d.topLeftCorner<6, 6>();
         const Eigen::Matrix<double, 6, 1> sol = dsc.partialPivLu().solve(tau.head<6>());
-        tau.tail<6>() -= d.topRightCorner<6, 6>().transpose() * sol;
+        tail_n<NA_T>(tau, NA) -= top_right_n<NA_T>(d, NA).transpose() * sol;
         tau.head<6>().setZero();
       }
       tau_unsat = tau;
@@ -651,7 +725,7 @@ public:
         effort[i] = force[i];
         effort[3 + i] = torque[i];
       }
-      effort.tail<6>() = tau.tail<6>();
+      tail_n<NA_T>(effort, NA) = tail_n<NA_T>(tau, NA);
       for (int i = 0; i < NQ; ++i)
       {
         const double ax = std::abs(effort[i]);
@@ -709,8 +783,8 @@ public:
           const MatrixXd D0 = call_crba(nom, nd, q);
           Trig tr{std::sin(q[3]), std::cos(q[3]), std::sin(q[4]), std::cos(q[4]), v[3], v[4], v[5]};
           Eigen::Matrix<double, 6, 1> vel, acc;
-          const VectorXd th = qd_d_end.tail<6>();
-          if (!coupling_reference(D0, q, v, tr, mhat, m0, c, th, th, vel, acc))
+          const VectorXd th = tail_n<NA_T>(qd_d_end, NA);
+          if (!coupling_reference<NQ_T>(D0, q, v, tr, mhat, m0, c, th, th, vel, acc))
             status = 1;
           else
             qd_d_end.head<6>() += vel;
@@ -719,11 +793,12 @@ public:
         {
           const VectorXd acc = call_aba(plant, pd, q, v, tau);
           VectorXd a = VectorXd::Zero(NQ);
-          a.tail<6>() = acc.tail<6>();
+          tail_n<NA_T>(a, NA) = tail_n<NA_T>(acc, NA);
           cw = -call_rnea(plant, pd, q, v, a).head<6>();
           const MatrixXd d = call_crba(plant, pd, q);
           const Eigen::Matrix<double, 6, 6> dsc = d.topLeftCorner<6, 6>();
-          const Eigen::Matrix<double, 6, 1> rhs = d.topRightCorner<6, 6>() * v.tail<6>();
+          const Eigen::Matrix<double, 6, 1> rhs =
+            top_right_n<NA_T>(d, NA) * tail_n<NA_T>(v, NA);
           cv = -dsc.partialPivLu().solve(rhs);
         }
       }
@@ -735,15 +810,15 @@ public:
     for (int i = 0; i < NQ; ++i)
       sat_out.mutable_at(i) = sat_mask[i];
     // one flat array (the Python side slices it): q, v, offset, integral, scal, tau, effort, effort_max, e,
-    // s, tau_unsat, q_d_end, qd_d_end (12 each but offset 6), coupling wrench and velocity (6 each)
-    VectorXd flat(12 * 18 + 3 * 6 + 3 * NQ * (n + 1) + NQ * n);
+    // s, tau_unsat, q_d_end, qd_d_end (nq each but offset 6), coupling wrench and velocity (6 each), the
+    // reference's q0 and dv, the deficit rows and s~ (nq each), then the tables (simulation._flat_slices)
+    VectorXd flat(17 * NQ + 12 + 3 * 6 + 3 * NQ * (n + 1) + NQ * n);
     flat << q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat, q_d_end, qd_d_end, cw, cv, q0,
       dv, xd_ed, xd_ee, xd_ei, s_tilde, Qr.reshaped<Eigen::RowMajor>(), Vr.reshaped<Eigen::RowMajor>(),
       Ar.reshaped<Eigen::RowMajor>(), inner_q.reshaped<Eigen::RowMajor>();
     return py::make_tuple(status, saturated_any, sat_out, flat);
   }
 
-private:
   // controller.HInfController._base_term: D_u x + C_u y (6 base entries, unit base mass).
   static void base_term(const Trig & t, double c, const VectorXd & x, const VectorXd & y, double out[6])
   {
@@ -784,17 +859,20 @@ private:
 
   // controller.HInfController.coupling_reference: (K theta_dot, d/dt(K theta_dot)); false if D_sc is not
   // positive definite.
+  template <int NQ_T>
   bool coupling_reference(
     const MatrixXd & D0, const VectorXd & q, const VectorXd & v, const Trig & t, double mhat, double m0,
     double c, const VectorXd & theta_dot, const VectorXd & theta_ddot, Eigen::Matrix<double, 6, 1> & vel,
     Eigen::Matrix<double, 6, 1> & acc)
   {
+    constexpr int NA_T = NQ_T == Eigen::Dynamic ? Eigen::Dynamic : NQ_T - 6;
+    const int NA = static_cast<int>(D0.cols()) - 6;
     const double h = 1e-7;
     Eigen::Matrix<double, 6, 6> d_sc = D0.topLeftCorner<6, 6>();
-    const Eigen::Matrix<double, 6, 6> d_scm = D0.topRightCorner<6, 6>();
+    const Eigen::Matrix<double, 6, NA_T> d_scm = top_right_n<NA_T>(D0, NA);
     const VectorXd qh = q + h * v;
     const MatrixXd Dh = call_crba(nom, nd, qh);
-    Eigen::Matrix<double, 6, NQ> ddot = (Dh.topRows<6>() - D0.topRows<6>()) * (1.0 / h);
+    Eigen::Matrix<double, 6, NQ_T> ddot = (Dh.topRows<6>() - D0.topRows<6>()) * (1.0 / h);
     const double dm = mhat - m0;
     if (dm != 0.0)
     {
@@ -811,7 +889,7 @@ private:
       const Matrix3d eted = e.transpose() * edot;
       const Matrix3d ete = (dm * c) * eted;
       const Matrix3d sym = ete + ete.transpose();
-      ddot.block<3, 3>(3, 3) += sym;
+      ddot.template block<3, 3>(3, 3) += sym;
     }
     Eigen::Matrix<double, 6, 6> l;
     if (!cholesky(d_sc, l))
@@ -819,7 +897,7 @@ private:
     const Eigen::Matrix<double, 6, 1> b1 = d_scm * theta_dot;
     vel = -chol_solve(l, b1);
     const Eigen::Matrix<double, 6, 1> b2 =
-      d_scm * theta_ddot + ddot.leftCols<6>() * vel + ddot.rightCols<6>() * theta_dot;
+      d_scm * theta_ddot + ddot.template leftCols<6>() * vel + right_cols_n<NA_T>(ddot, NA) * theta_dot;
     acc = -chol_solve(l, b2);
     return true;
   }

@@ -38,7 +38,8 @@ Modules: :mod:`~cfsr_gym.collision.meshes` (mesh files, primitive tessellations,
 :mod:`~cfsr_gym.collision.obstacles` (the obstacle objects and their specs),
 :mod:`~cfsr_gym.collision.report` (what the queries return), :mod:`~cfsr_gym.collision.shapes` (a robot
 body's collision geometry, read from the URDF's ``<collision>`` elements) and
-:mod:`~cfsr_gym.collision.scene` (the fcl scene and its queries). Every public name is importable from ``cfsr_gym.collision``.
+:mod:`~cfsr_gym.collision.scene` (the fcl scene and its queries). Every public name is importable from
+``cfsr_gym.collision``.
 """
 
 from cfsr_gym.collision.meshes import (
