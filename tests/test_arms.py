@@ -90,6 +90,32 @@ def test_locked_fingers_are_pinocchios_reduced_model(erd):
         np.testing.assert_allclose(m_ours, m_ref, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("arm", ["ur5", "panda"])
+def test_compiled_and_python_paths_agree_on_mounted_arms(erd, arm, monkeypatch):
+    """The mounted UR5 (6 joints, the fixed-size instance) and Panda (7, the dynamic one) step compiled by
+    default, and equal the Python reference path (CFSR_FAST=0) to 1e-9 over random commands."""
+    from cfsr_gym.simulation import fast_path_available
+
+    if not fast_path_available():
+        pytest.skip("cfsr_gym._fastloop is not built")
+    kw = {"arm_urdf": erd[arm], "package_dirs": [erd["share"]], "tracking": "DCT"}
+    kw.update({"ee_frame": "ee_link"} if arm == "ur5" else {"ee_frame": "panda_hand_tcp", "arm_q0": PANDA_Q0})
+    fast = gym.make("CFSR/Reach-v0", **kw).unwrapped
+    monkeypatch.setenv("CFSR_FAST", "0")
+    py = gym.make("CFSR/Reach-v0", **kw).unwrapped
+    assert fast.sim.uses_fast_path and py.sim._fast is None
+    fast.reset(seed=1)
+    py.reset(seed=1)
+    rng = np.random.default_rng(2)
+    for _ in range(15):
+        a = rng.uniform(-1, 1, fast.action_space.shape).astype(np.float32)
+        fast.step(a)
+        py.step(a)
+        np.testing.assert_allclose(fast.sim.q, py.sim.q, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(fast.sim.v, py.sim.v, rtol=0, atol=1e-9)
+    assert np.abs(fast.sim.q[6:] - PANDA_Q0 if arm == "panda" else fast.sim.q[6:]).max() > 0.01
+
+
 def test_a_random_task_with_a_mounted_arm_resets_and_passes_the_checker(erd):
     from gymnasium.utils.env_checker import check_env
 
