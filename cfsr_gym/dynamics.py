@@ -45,6 +45,14 @@ def _root_joint() -> pin.JointModelComposite:
     return root
 
 
+def tool_axis(placements: np.ndarray, ee_axis: tuple[int, float] | np.ndarray) -> np.ndarray:
+    """World tool axes (..., 3) of EE-body placements (..., 4, 4) (:attr:`RobotModel.ee_axis`)."""
+    if isinstance(ee_axis, tuple):
+        k, sign = ee_axis
+        return sign * placements[..., :3, k]
+    return placements[..., :3, :3] @ np.asarray(ee_axis, dtype=float)
+
+
 def check_vector(name: str, x, n: int) -> np.ndarray:
     """Return ``x`` as a float array of shape ``(n,)``; raise a clear ``ValueError`` otherwise."""
     a = np.asarray(x, dtype=float)
@@ -116,6 +124,9 @@ class RobotModel:
         self.ee_body: str | None = self._find_ee_body()
         self.data = self.model.createData()
         self.geom_data = self.geom_model.createData()
+        #: The tool axis in the EE body's geometry frame (:func:`tool_axis`): ``(k, sign)`` where it is that
+        #: frame's ``sign * e_k`` (the shipped arm's link z, the Panda's), else the unit vector.
+        self.ee_axis: tuple[int, float] | np.ndarray = self._find_ee_axis()
         self._base_joint = 1
         self._base_com = self.model.inertias[self._base_joint].lever.copy()
         self._unit_cube_inertia = np.eye(3) * self.params.base_unit_inertia
@@ -170,6 +181,29 @@ class RobotModel:
                 return by_joint[j]
             j = self.model.parents[j]
         return self.body_names[-1] if self.body_names else None
+
+    def _find_ee_axis(self) -> tuple[int, float] | np.ndarray:
+        """The direction the tool points, in the EE body's geometry frame: from the EE frame's parent joint
+        to the EE point (the last link's direction: the shipped arm's link 5, a UR5's flange axis, a
+        Panda's hand axis), or that joint's rotation axis where the EE point lies on it. Snapped to a
+        coordinate axis of the geometry frame within 1e-9, so the shipped arm's is exactly its link z."""
+        if self.ee_body is None:
+            return (2, 1.0)
+        q = pin.neutral(self.model)
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        pin.updateGeometryPlacements(self.model, self.data, self.geom_model, self.geom_data)
+        j = self.model.frames[self.ee_frame].parentJoint
+        u = self.data.oMf[self.ee_frame].translation - self.data.oMi[j].translation
+        if np.linalg.norm(u) < 1e-6:
+            jac = pin.getJointJacobian(self.model, self.data, j, pin.LOCAL_WORLD_ALIGNED)
+            u = jac[3:, self.model.joints[j].idx_v]
+        u = u / np.linalg.norm(u)
+        local = self.geom_data.oMg[self._geom_index[self.ee_body]].rotation.T @ u
+        k = int(np.argmax(np.abs(local)))
+        if abs(abs(local[k]) - 1.0) < 1e-9:
+            return (k, float(np.sign(local[k])))
+        return local
 
     @property
     def velocity_limits(self) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from cfsr_gym.conventions import euler_zyx_rate_matrix, rot_zyx
-from cfsr_gym.dynamics import RobotModel
+from cfsr_gym.dynamics import RobotModel, tool_axis
 
 
 def _axis_angle_batch(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -180,9 +180,10 @@ class BatchKinematics:
         weights: np.ndarray | None = None,
         tilt: float = np.radians(1.0),
     ) -> np.ndarray | None:
-        """The configuration nearest ``q0`` that puts the end effector at ``point`` with its link along
+        """The configuration nearest ``q0`` that puts the end effector at ``point`` with its tool along
         ``axis`` (within ``tilt`` rad): ``min sum w (q - q0)^2`` s.t. ``r_e(q) = point``,
-        ``z_ee(q) . axis >= cos(tilt)`` (scipy SLSQP from q0; the position rows use the analytic
+        ``z_ee(q) . axis >= cos(tilt)``, z_ee the tool axis (:func:`cfsr_gym.dynamics.tool_axis`)
+        (scipy SLSQP from q0; the position rows use the analytic
         Jacobian). ``weights`` default: 1 on the base's 6 coordinates, 0.3 on the joints.
 
         Returns:
@@ -203,12 +204,13 @@ class BatchKinematics:
             return self.ee_jacobian(q[None])[0, :3]
 
         def alignment(q):
-            return np.array([self.forward(q[None]).body_placements[ee_body][0, :3, 2] @ axis - np.cos(tilt)])
+            z = tool_axis(self.forward(q[None]).body_placements[ee_body][0], self.robot.ee_axis)
+            return np.array([z @ axis - np.cos(tilt)])
 
         def alignment_jac(q):
             # d(z . a)/dq_i = (w_i x z) . a = w_i . (z x a), w_i the angular columns of the EE Jacobian
             fk = self.forward(q[None])
-            z = fk.body_placements[ee_body][0, :3, 2]
+            z = tool_axis(fk.body_placements[ee_body][0], self.robot.ee_axis)
             return (self.ee_jacobian(q[None], fk)[0, 3:].T @ np.cross(z, axis))[None]
 
         res = minimize(

@@ -105,6 +105,7 @@ import numpy as np
 from pymoo.core.problem import Problem
 
 from cfsr_gym.conventions import G0
+from cfsr_gym.dynamics import tool_axis
 from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
 from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch, primitive_distances
 from cfsr_gym.params import RobotParams, ScenarioParams
@@ -311,11 +312,12 @@ class StepEvaluator:
         self.target_center = np.asarray(scenario.target_center, dtype=float)
         self.e_p = np.asarray(scenario.approach_direction, dtype=float)
         self.ee_body = kin.robot.ee_body
+        self.ee_axis = kin.robot.ee_axis  # the tool axis in the EE body's frame (cfsr_gym.dynamics.tool_axis)
         shape = kin.robot.body_shapes[self.ee_body]
         self.ee_radius = (
             float(shape.size[0])
             if shape.kind in ("cylinder", "sphere")
-            else float(np.max(np.linalg.norm(shape.mesh.vertices[:, :2], axis=1)))
+            else _radius_about(shape.mesh.vertices, self.ee_axis)
             if shape.kind == "mesh"
             else 0.5 * float(max(shape.size))
         )
@@ -445,7 +447,7 @@ class StepEvaluator:
         paper's sigma.
         """
         d_funnel, beta_near, beta_far, gamma_near = self.align_funnel
-        axis = fk.body_placements[self.ee_body][:, :3, 2]
+        axis = tool_axis(fk.body_placements[self.ee_body], self.ee_axis)
         beta = np.arccos(np.clip(axis @ self.e_p, -1.0, 1.0))
         r_d = goal[None, :] - fk.ee_pos
         d = np.linalg.norm(r_d, axis=1)
@@ -467,7 +469,7 @@ class StepEvaluator:
         link) tilted by beta from that normal reaches ``r sin(beta)`` lower than its centre, the EE point.
         """
         normal = -self.e_p
-        axis = fk.body_placements[self.ee_body][:, :3, 2]
+        axis = tool_axis(fk.body_placements[self.ee_body], self.ee_axis)
         sin_beta = np.linalg.norm(np.cross(axis, normal), axis=1)
         return (fk.ee_pos - goal[None, :]) @ normal - self.ee_radius * sin_beta
 
@@ -594,7 +596,7 @@ class StepEvaluator:
         if ctx.segment == SEGMENT_SAFETY and self.tool_clearance_row:
             tc = self.tool_clearance(fk, ctx.goal)
             normal = -self.e_p
-            axis = fk.body_placements[self.ee_body][:, :3, 2]
+            axis = tool_axis(fk.body_placements[self.ee_body], self.ee_axis)
             cos_b = np.clip(np.abs(axis @ normal), 1e-3, 1.0)
             sin_b = np.sqrt(1.0 - cos_b**2)
             d_n = (fk.ee_pos - ctx.goal[None, :]) @ normal
@@ -624,6 +626,16 @@ class StepEvaluator:
             obstacle_distances=dist,
             g_names=self.constraint_names(ctx),
         )
+
+
+def _radius_about(vertices: np.ndarray, ee_axis: tuple[int, float] | np.ndarray) -> float:
+    """Largest distance (m) of a mesh's vertices from the tool axis through its frame's origin (the EE
+    link's radius for the tool rows)."""
+    v = np.asarray(vertices, dtype=float)
+    if isinstance(ee_axis, tuple):
+        return float(np.max(np.linalg.norm(np.delete(v, ee_axis[0], axis=1), axis=1)))
+    a = np.asarray(ee_axis, dtype=float)
+    return float(np.max(np.linalg.norm(v - np.outer(v @ a, a), axis=1)))
 
 
 class StepProblem(Problem):

@@ -38,6 +38,8 @@ def erd():
 
 
 PANDA_Q0 = [0.0, 0.5, 0.0, -2.0, 0.0, 2.5, 0.8]
+#: A UR5 start with its flange towards the target (tool axis within 4° of e_p), elbow clear of it (README).
+UR5_Q0 = [-2.161, -0.213, -2.887, -1.672, -1.541, 0.0]
 
 
 def test_ur5_and_panda_mount_from_their_own_urdfs(erd):
@@ -114,6 +116,42 @@ def test_compiled_and_python_paths_agree_on_mounted_arms(erd, arm, monkeypatch):
         np.testing.assert_allclose(fast.sim.q, py.sim.q, rtol=0, atol=1e-9)
         np.testing.assert_allclose(fast.sim.v, py.sim.v, rtol=0, atol=1e-9)
     assert np.abs(fast.sim.q[6:] - PANDA_Q0 if arm == "panda" else fast.sim.q[6:]).max() > 0.01
+
+
+def test_tool_axis_is_the_last_links_direction(erd):
+    """The tool axis (the planner's funnel and tool rows, the goal-posture check) is the direction from the
+    EE frame's joint to the EE point: the shipped arm's link z exactly, the UR5's flange axis (its
+    wrist_3 geometry frame's y, not z), the Panda's hand axis (link 7's z)."""
+    import pinocchio as pin
+
+    from cfsr_gym.dynamics import tool_axis
+
+    shipped = gym.make("CFSR/Reach-v0").unwrapped.plant
+    ur5 = gym.make("CFSR/Reach-v0", arm_urdf=erd["ur5"], ee_frame="ee_link", package_dirs=[erd["share"]])
+    panda = gym.make("CFSR/Reach-v0", arm_urdf=erd["panda"], ee_frame="panda_hand_tcp",
+                     package_dirs=[erd["share"]], arm_q0=PANDA_Q0)  # fmt: skip
+    assert shipped.ee_axis == (2, 1.0)
+    assert ur5.unwrapped.plant.ee_axis == (1, 1.0) and panda.unwrapped.plant.ee_axis == (2, 1.0)
+    for m in (shipped, ur5.unwrapped.plant, panda.unwrapped.plant):
+        q = pin.randomConfiguration(m.model, -np.ones(m.nq), np.ones(m.nq))
+        m.forward(q)
+        j = m.model.frames[m.ee_frame].parentJoint
+        u = m.ee_position(q) - m.data.oMi[j].translation
+        axis = tool_axis(m.body_placements(q)[m.ee_body], m.ee_axis)
+        np.testing.assert_allclose(axis, u / np.linalg.norm(u), atol=1e-9)
+
+
+def test_greedy_reaches_with_a_mounted_ur5(erd):
+    """From a start with the flange towards the target, the greedy agent reaches a random task within 5 mm
+    without touching anything (seed 0 of the acceptance's 0-9: all ten in the closing measurement)."""
+    from cfsr_gym.episode import run_episode
+    from training.greedy import GreedyReachAgent
+
+    kw = {"arm_urdf": erd["ur5"], "ee_frame": "ee_link", "package_dirs": [erd["share"]], "arm_q0": UR5_Q0}
+    env = gym.make("CFSR/RandomReach-v0", **kw)
+    ep = run_episode(env, GreedyReachAgent(env), 0, max_steps=400)
+    assert ep.terminated and ep.info["is_success"] and not ep.info["is_collision"]  # a contact ends it
+    assert ep.info["d"] < 5e-3
 
 
 def test_a_random_task_with_a_mounted_arm_resets_and_passes_the_checker(erd):
