@@ -1,7 +1,7 @@
 """Figures of the paper (Seddaoui & Saaj, Figs. 6–20) from an episode's time series: the one set of them.
 
 The planner CLI draws them one PNG a figure from its episode log (:func:`make_all`, the log of
-:func:`planners.run.run_episode`); the evaluation draws the same panels into one overview a run
+:func:`planners.run.plan_episode`); the evaluation draws the same panels into one overview a run
 (:func:`overview`, from :func:`training.plots.figure_data` of an :class:`~training.evaluate.EpisodeLog`).
 Both give a mapping of the keys below to series: rows indexed by time ``t``; a series with one row fewer
 than ``t`` is per step (the reset state has none) and is drawn against ``t[1:]``. Each figure is a stack of

@@ -99,7 +99,7 @@ class PlannerLogRecorder(Recorder):
             steps[key].append(getattr(diag, attr))
 
 
-def run_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None = None) -> dict[str, Any]:
+def plan_episode(env, planner: NSGA2Planner, seed: int = 0, max_steps: int | None = None) -> dict[str, Any]:
     """Run one episode of ``planner`` on ``env`` (reset with ``seed``) through the project's one loop
     (:func:`cfsr_gym.episode.run_episode`) and return its log (see the module doc)."""
     planner.history.clear()
@@ -212,7 +212,7 @@ def _run(args, tracking: str, weights=None, avoid: bool | None = None) -> dict[s
     )
     planner = NSGA2Planner(env, **config)
     t0 = time.perf_counter()
-    data = run_episode(env, planner, seed=args.seed, max_steps=args.max_steps)
+    data = plan_episode(env, planner, seed=args.seed, max_steps=args.max_steps)
     env.close()
     data["config"] = {"env": args.env, "tracking": tracking, "env_kwargs": env_kwargs, **config}
     data["summary"]["wall_s"] = time.perf_counter() - t0

@@ -42,8 +42,8 @@ def test_planner_cli_and_evaluation_run_the_same_episode():
     """``cfsr-plan``'s episode (planners.run) and ``cfsr-evaluate``'s (training.evaluate) are the same loop:
     the same planner on the same task gives the same actions, distances, fuel and final plant state."""
     from planners.nsga2 import NSGA2Planner
-    from planners.run import run_episode as plan_episode
-    from training.evaluate import run_episode as evaluate_episode
+    from planners.run import plan_episode
+    from training.evaluate import log_episode as evaluate_episode
 
     env_a, env_b = gym.make("CFSR/ReachObstacle-v0"), gym.make("CFSR/ReachObstacle-v0")
     a = plan_episode(env_a, NSGA2Planner(env_a, seed=3, n_gen=3), seed=3, max_steps=12)
@@ -96,8 +96,8 @@ def test_figures_serve_the_planner_log_and_the_evaluation_log(tmp_path):
     """One set of figures: the planner CLI's PNGs and the evaluation's overview draw the same panels."""
     from cfsr_gym.figures import FIGURES, make_all
     from planners.nsga2 import NSGA2Planner
-    from planners.run import run_episode as plan_episode
-    from training.evaluate import run_episode as evaluate_episode
+    from planners.run import plan_episode
+    from training.evaluate import log_episode as evaluate_episode
     from training.plots import figure_data, plot_episode
 
     env = gym.make("CFSR/Reach-v0")

@@ -200,7 +200,7 @@ def test_robustness_jobs_and_bad_combination(tmp_path, capsys):
 def test_greedy_reaches_the_paper_goal():
     """The DLS reference agent reaches 5 mm (env success) on the paper scenario without collision."""
     env = gym.make("CFSR/Reach-v0")
-    log = ev.run_episode(env, GreedyReachAgent(env), seed=0, agent_name="greedy")
+    log = ev.log_episode(env, GreedyReachAgent(env), seed=0, agent_name="greedy")
     assert log.is_success and log.terminated and not log.is_collision
     assert log.d[-1] < 0.005 and log.ee_speed[-1] < 0.01
     assert 10.0 < log.t[-1] < 30.0  # ~0.3 m at <= 3 cm/s
@@ -254,7 +254,7 @@ def test_bundled_random_reach_policy_reaches_5cm(seed):
     check of the bundled policy, which ends within 5 mm on all 30 validation tasks and on the unseen ones
     of RESULTS.md; a retrained bundle that fails here is worse than this one)."""
     env = gym.make("CFSR/RandomReach-v0")
-    log = ev.run_episode(env, load_bundled("ppo-RandomReach-v0"), seed=seed, agent_name="ppo")
+    log = ev.log_episode(env, load_bundled("ppo-RandomReach-v0"), seed=seed, agent_name="ppo")
     assert not log.is_collision and not log.diverged
     assert log.d[-1] < 0.05 < log.d[0]
 
@@ -323,14 +323,14 @@ def test_obstacle_clearance_is_its_own_column():
     """min obst clear = the smallest body-to-obstacle surface distance over the episode (the target, which
     the arm must approach, excluded); — on tasks without obstacles."""
     env = gym.make("CFSR/RandomReachObstacle-v0")
-    log = ev.run_episode(env, GreedyReachAgent(env), seed=1014, max_steps=40)
+    log = ev.log_episode(env, GreedyReachAgent(env), seed=1014, max_steps=40)
     u = env.unwrapped
     assert log.min_obstacle_clearance[-1] == pytest.approx(float(u.clearance_obstacles.min()))
     row = ev.episode_metrics(log)
     assert row["min_obstacle_clearance_m"] == pytest.approx(min(log.min_obstacle_clearance))
     assert row["min_obstacle_clearance_m"] >= row["min_clearance_m"]  # min_clearance counts the target too
     free_env = gym.make("CFSR/Reach-v0")
-    free = ev.run_episode(free_env, GreedyReachAgent(free_env), seed=0, max_steps=3)
+    free = ev.log_episode(free_env, GreedyReachAgent(free_env), seed=0, max_steps=3)
     summary = ev.summarize([log, free])
     assert {r["env"]: r["min obst clear (m)"] for r in summary}["CFSR/RandomReachObstacle-v0"] > 0
     assert "| — |" in ev.summary_markdown([r for r in summary if r["env"] == "CFSR/Reach-v0"])
@@ -352,7 +352,7 @@ def test_a_diverged_episode_is_logged_not_a_crash(monkeypatch):
         return real_step(cmd, *a, **k)
 
     monkeypatch.setattr(sim, "step", step)
-    log = ev.run_episode(env, GreedyReachAgent(env), seed=0, max_steps=10)
+    log = ev.log_episode(env, GreedyReachAgent(env), seed=0, max_steps=10)
     assert log.diverged and log.n_steps == 3
     assert np.isnan(log.effort[-1]).all() and np.isfinite(log.effort[0]).all()
     row = ev.episode_metrics(log)

@@ -61,3 +61,20 @@ def test_collision_never_imports_dynamics():
     for mod, deps in graph.items():
         if mod.startswith("cfsr_gym.collision"):
             assert "cfsr_gym.dynamics" not in deps, mod
+
+
+def test_one_episode_loop():
+    """One function named ``run_episode`` in the package (the loop every caller runs); the planner's and the
+    evaluation's loggers around it have their own names."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    defs = [
+        f"{f.relative_to(root)}:{node.name}"
+        for pkg in ("cfsr_gym", "planners", "training")
+        for f in (root / pkg).rglob("*.py")
+        for node in ast.walk(ast.parse(f.read_text()))
+        if isinstance(node, ast.FunctionDef) and node.name == "run_episode"
+    ]
+    assert defs == ["cfsr_gym/episode.py:run_episode"], defs

@@ -229,7 +229,7 @@ def test_collision_pairs_name_the_right_bodies(robot, urdf):
 # ------------------------------------------------------------------------------------------ agents
 def test_greedy_agent_reaches_5mm(urdf):
     env = gym.make("CFSR/Reach-v0", urdf_path=str(urdf))
-    log = ev.run_episode(env, GreedyReachAgent(env), seed=0, agent_name="greedy")
+    log = ev.log_episode(env, GreedyReachAgent(env), seed=0, agent_name="greedy")
     print(f"greedy, 7 joints: d = {log.d[-1] * 1e3:.2f} mm after {log.n_steps} steps")
     assert log.is_success and log.terminated and not log.is_collision
     assert log.d[-1] < 0.005 and log.n_steps < 300

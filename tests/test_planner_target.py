@@ -10,7 +10,7 @@ import cfsr_gym  # noqa: F401
 from cfsr_gym.kinematics import BatchKinematics
 from planners.detour import witness_route
 from planners.nsga2 import TARGET_EXEMPT, NSGA2Planner
-from training.evaluate import episode_metrics, run_episode
+from training.evaluate import episode_metrics, log_episode
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +78,7 @@ def test_the_route_goes_round_the_wing_and_is_straight_on_the_cube(client_start)
 def test_the_planner_solves_reach_client():
     """The acceptance of the avoidance issue: ReachClient-v0 at the paper's nu = 1 mm, no collision."""
     env = gym.make("CFSR/ReachClient-v0")
-    m = episode_metrics(run_episode(env, NSGA2Planner(env, seed=0), 0, agent_name="planner"))
+    m = episode_metrics(log_episode(env, NSGA2Planner(env, seed=0), 0, agent_name="planner"))
     assert m["safe_success"] and not m["collision"] and m["final_d_m"] < 1e-3
 
 
@@ -126,7 +126,7 @@ def test_ee_path_plot_draws_the_client(tmp_path):
     grey = {}
     for env_id in ("CFSR/ReachClient-v0", "CFSR/Reach-v0"):
         env = gym.make(env_id)
-        log = run_episode(env, GreedyReachAgent(env), 0, agent_name="greedy", max_steps=5)
+        log = log_episode(env, GreedyReachAgent(env), 0, agent_name="greedy", max_steps=5)
         png = tmp_path / f"{env_id.split('/')[1]}.png"
         plot_ee_paths([log], png, env_id)
         rgb = np.asarray(matplotlib.image.imread(png))[..., :3]

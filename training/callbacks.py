@@ -2,7 +2,7 @@
 
 :class:`ReachCurveCallback` is the learning curve of the RL results: every ``eval_freq`` training steps it
 runs the current policy (deterministic, the training run's current VecNormalize statistics) through the
-evaluation's own episode loop (:func:`training.evaluate.run_episode`) on ``n_episodes`` fixed validation
+evaluation's own episode loop (:func:`training.evaluate.log_episode`) on ``n_episodes`` fixed validation
 tasks of the training env id, and appends success at 5 mm / 1 cm / 5 cm, collisions, final d and fuel,
 against env steps *and* wall-clock seconds since training started, to ``reach_curve.csv`` in the run folder.
 It also keeps the policy that is best on that curve as ``best_reach_model.zip`` (+ its
@@ -69,13 +69,13 @@ def curve_row(
 ) -> dict[str, Any]:
     """Evaluate ``model`` on ``env`` reset with each seed; one row of :data:`CURVE_FIELDS`. ``residual``: the
     scale of a model trained as a residual on the greedy prior (:mod:`training.residual`), else None."""
-    from training.evaluate import episode_metrics, run_episode
+    from training.evaluate import episode_metrics, log_episode
     from training.residual import ResidualAgent
 
     agent: Any = _NormalizedPolicy(model)
     if residual is not None:
         agent = ResidualAgent(agent, env, residual)
-    rows = [episode_metrics(run_episode(env, agent, seed)) for seed in seeds]
+    rows = [episode_metrics(log_episode(env, agent, seed)) for seed in seeds]
     d = np.array([r["final_d_m"] for r in rows])
 
     def mean(key: str) -> float:

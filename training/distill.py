@@ -155,7 +155,7 @@ def label_episode(job: LabelJob) -> dict[str, Any]:
     import cfsr_gym  # noqa: F401
     from planners.nsga2 import NSGA2Planner
     from training.agents import load_model
-    from training.evaluate import episode_metrics, run_episode
+    from training.evaluate import episode_metrics, log_episode
     from training.greedy import GreedyReachAgent
 
     env = gym.make(job.env_id, tracking=job.tracking, **dict(job.env_kwargs))
@@ -165,7 +165,7 @@ def label_episode(job: LabelJob) -> dict[str, Any]:
         rng = np.random.default_rng((job.seed, job.round))
         beta = job.beta if learner is not None else 1.0
         pilot = DAggerPilot(expert, learner, beta, rng, prior=GreedyReachAgent(env))
-        log = run_episode(env, pilot, job.seed, agent_name=f"dagger-{job.round}", max_steps=job.max_steps)
+        log = log_episode(env, pilot, job.seed, agent_name=f"dagger-{job.round}", max_steps=job.max_steps)
     finally:
         env.close()
     m = episode_metrics(log)

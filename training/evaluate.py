@@ -7,7 +7,7 @@ Usage::
         --envs CFSR/Reach-v0 CFSR/RandomReach-v0 --seeds 0 1 2 --tracking DT DCT --workers 2 -o eval_out
     cfsr-evaluate --agents greedy planner --envs CFSR/Reach-v0 --urdf my_arm.urdf   # a robot of your own
 
-Every agent runs through :func:`run_episode`, the project's one episode loop
+Every agent runs through :func:`log_episode`, over the project's one episode loop
 (:func:`cfsr_gym.episode.run_episode`: ``agent.predict(obs, state, episode_start, deterministic=True)``) with
 the recorder of an :class:`EpisodeLog`, on ``gym.make(env_id, tracking=..., **env_kwargs)`` reset with the
 same seed. Episodes run in a process pool (``--workers``) or, with ``--backend ray [--address ADDR]``, as one
@@ -84,7 +84,7 @@ from cfsr_gym.util import jsonable
 from training.cli import CLIError, check_env_id, parse_key_values, slug
 
 #: Per-step info keys of the closed loop's step result (and their sizes, ``"nq"``: the robot's 6 + n, 12 for
-#: the paper robot), logged by :func:`run_episode`.
+#: the paper robot), logged by :func:`log_episode`.
 STEP_RESULT_KEYS = (
     ("effort", "nq"),
     ("effort_max", "nq"),
@@ -231,7 +231,7 @@ class EpisodeLogRecorder(Recorder):
         self._record_state(env, info, step.k * log.dt)
 
 
-def run_episode(
+def log_episode(
     env: Any,
     agent: Any,
     seed: int,
@@ -720,7 +720,7 @@ def run_job(job: Job) -> dict:
     env = gym.make(job.env_id, tracking=job.tracking, **kwargs)
     try:
         agent = make_agent(job.agent, env, seed=job.seed, planner_kwargs=dict(job.planner_kwargs))
-        log = run_episode(env, agent, job.seed, agent_name=job.agent, max_steps=job.max_steps)
+        log = log_episode(env, agent, job.seed, agent_name=job.agent, max_steps=job.max_steps)
     finally:
         env.close()
     return log.to_dict()
