@@ -130,7 +130,8 @@ The target's own geometry (our addition, ``target_rows``, ``target_route``, ``ta
     wing at 5 cm/s on 3 of 16 development tasks.
 
 Presets
-    ``preset="paper"`` (:data:`PAPER_PRESET`) is the paper's formulation alone: f1-f6 with its weights,
+    ``preset="paper"`` (``PlannerConfig.paper()``, :data:`planners.config.PAPER_PRESET`) is the paper's
+    formulation alone: f1-f6 with its weights,
     Table 1's rows with design §8's readings (rates (8), impact, d-decrease, approach angle (9), keep-out
     (10) in collision avoidance, ceiling (12) and progress (13)-(14) in safety) and plain exponential
     smoothing; every addition above (f7, the funnel, the safety-rate rows, prefer-progress, the
@@ -148,9 +149,8 @@ parameters), never the plant truth.
 
 from __future__ import annotations
 
-import inspect
+import dataclasses
 import time
-import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -163,11 +163,10 @@ from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 from cfsr_gym.envs.observation import ObservationLayout
 from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_SAFETY, segment_of
 from cfsr_gym.kinematics import BatchKinematics
-from cfsr_gym.simulation import TRACKING_MODES
+from planners.config import PlannerConfig, _checked_engine
 from planners.detour import witness_route
-from planners.ga import PYMOO_VERSIONS, ArrayNSGA2
+from planners.ga import ArrayNSGA2
 from planners.problem import (
-    DISTANCE_MODES,
     StepContext,
     StepEvaluator,
     StepProblem,
@@ -175,29 +174,6 @@ from planners.problem import (
     primitive_distances,
 )
 
-SELECTIONS = ("weighted_sum", "asf")
-#: What ``preset="paper"`` switches off: every addition of ours to the paper's formulation (module
-#: docstring), leaving f1-f6 with the paper's weights, Table 1's constraint rows (design §8's readings)
-#: and plain exponential smoothing. Solver details (warm start, early stop) stay: they change how
-#: well each step's problem is solved, not which problem.
-PAPER_PRESET: dict[str, Any] = {
-    "fuel_weight": 0.0,
-    "align_funnel": None,
-    "safety_rate": None,
-    "prefer_progress": False,
-    "limit_rows": False,
-    "tool_clearance": False,
-    "safety_keepout": False,
-    "smoothing_fallback": False,
-    "dct_base_cap": None,
-    "dct_ceiling_floor": 0.0,
-    "keepout_margin": 0.0,
-    "detour": False,
-    "keepout_brake": None,
-    "target_rows": False,
-    "target_route": False,
-}
-PRESETS = ("default", "paper")
 #: Blend factors from the smoothed command (0) to the selected one (1) tried when smoothing breaks a row.
 BLEND_GRID = np.linspace(0.0, 1.0, 11)
 #: Bodies nearer the target than this (m, lower bound) at t get a linearised target row.
@@ -256,29 +232,6 @@ class StepDiagnostics:
         return out
 
 
-#: NSGA-II implementations the planner runs (``engine``).
-ENGINES = ("array", "pymoo")
-
-
-def _checked_engine(engine: str) -> str:
-    """``engine``, or ``"pymoo"`` (with one warning) where the array loop was not checked on this pymoo."""
-    import pymoo
-
-    if engine == "array" and pymoo.__version__ not in PYMOO_VERSIONS:
-        if not _ENGINE_WARNED:
-            warnings.warn(
-                f"planners.ga.ArrayNSGA2 was checked against pymoo {', '.join(PYMOO_VERSIONS)}, not "
-                f"{pymoo.__version__}: the planner runs pymoo's own NSGA2 loop (slower, same algorithm)",
-                stacklevel=3,
-            )
-            _ENGINE_WARNED.append(True)
-        return "pymoo"
-    return engine
-
-
-_ENGINE_WARNED: list[bool] = []
-
-
 def _read_only(a: np.ndarray) -> np.ndarray:
     view = a.view()
     view.flags.writeable = False
@@ -305,155 +258,64 @@ class NSGA2Planner:
     Args:
         env: the env (or wrapper, SB3 VecEnv, or a planning view) whose ``planning_view()`` it reads on
             every episode start.
-        pop_size: NSGA-II population.
-        n_gen: most generations per agent step.
-        weights: objective weights f1..f6; default the scenario's (paper: 0.3, 0.2, 0.1, 0.1, 0.1, 0.2).
-        seed: base seed (same seed + same observations -> same actions).
-        distance_mode: ``"mesh"`` (FCL scene, default), ``"com"`` (paper's CoM-to-centre) or ``"capsule"``.
-        tracking: ``"DT"`` / ``"DCT"``; default the view's.
-        smoothing: exponential-smoothing factor alpha in (0, 1].
-        selection: ``"weighted_sum"`` or ``"asf"``.
-        warm_start: seed each step from the previous Pareto set.
-        min_gen, patience, f1_tol: early stop (see module docstring); ``patience=0`` disables it.
-        random_fraction: share of uniform samples in a warm-started population.
-        ceiling_floor: safety-ceiling floor as a fraction of the velocity limits (0 = design §8's ceiling).
-        dct_base_cap: DCT only: the thrust-driven base command stays within this fraction of the base
-            velocity limits (the base moves by the coupling, module docstring); None = no cap.
-        dct_ceiling_floor: DCT only: the arm's safety ceiling never falls below this fraction of the joint
-            velocity limits (plus eps2), so the arm can finish the approach the base no longer makes.
-        keepout_brake: deceleration (m/s^2) assumed towards an obstacle: the keep-out rows also keep the
-            closing speed's stopping distance free (module docstring); None = off.
-        keepout_margin: the keep-out rows (10) hold ``d_ob >= d_critical + keepout_margin`` (m) at the
-            first-order prediction, so that the tracked motion, which lands a few mm off it, stays out.
-        safety_rate: per-step rate bound kept in the safety segment: ``"auto"`` (eps1 for r_T_dot, eps2
-            for the rest), None (none, as Table 1), a number or nq = 6 + n numbers (m/s, rad/s per step).
-        fuel_weight: weight of f7 (fuel of the base-command change) in the choice; 0 disables f7.
-        fuel_modes: tracking modes in which f7 is used.
-        avoid_obstacles: False ignores obstacles (no f6, no keep-out rows, never collision-avoidance):
-            the ablation of paper Figs. 18-19.
-        align_funnel: ``(d_funnel, tilt_near, tilt_far, cone_near)`` (m, rad) of the approach funnel, or
-            None.
-        prefer_progress: in collision avoidance, choose among the candidates that decrease d (addition).
-        avoid_progress: ... and, with two or more obstacles within d_sphere, among those that make at least
-            this fraction of the largest feasible decrease of f1 (0 keeps every one that decreases it).
-        limit_rows, tool_clearance, safety_keepout: constraint rows of ours
-            (:class:`~planners.problem.StepEvaluator`).
-        smoothing_fallback: blend towards the selection where the smoothed command breaks a row
-            (addition; False sends the smoothed command as it is).
-        detour: f1 is the path length round the inflated keep-out spheres (addition, module docstring).
-        detour_pad: extra inflation (m) of those spheres beyond d_critical + keepout_margin + EE radius.
-        preset: ``"default"`` (with our additions) or ``"paper"`` (:data:`PAPER_PRESET`: exactly f1-f6
-            and Table 1). With ``"paper"`` an addition's argument must be left at its default or
-            given its paper value; anything else raises ``ValueError``.
-        engine: ``"array"`` (default): pymoo's NSGA-II generation run on arrays
-            (:class:`planners.ga.ArrayNSGA2`, the same populations bit for bit, without pymoo's
-            per-individual objects); ``"pymoo"``: ``pymoo.algorithms.moo.nsga2.NSGA2`` itself, the
-            reference. With a pymoo release the array loop was not checked against, ``"array"`` warns
-            once and runs pymoo's.
+        config: the settings (:class:`planners.config.PlannerConfig`; :meth:`PlannerConfig.paper` for the
+            paper's formulation alone). Default ``PlannerConfig()``.
+        **settings: any :class:`~planners.config.PlannerConfig` field, as keyword arguments: they make the
+            config (``NSGA2Planner(env, seed=1, preset="paper")``) or replace those fields of ``config``.
     """
 
-    def __init__(
-        self,
-        env: Any,
-        pop_size: int = 40,
-        n_gen: int = 10,
-        weights: tuple[float, ...] | None = None,
-        seed: int = 0,
-        distance_mode: str = "mesh",
-        tracking: str | None = None,
-        smoothing: float = 0.3,
-        selection: str = "weighted_sum",
-        warm_start: bool = True,
-        min_gen: int = 2,
-        patience: int = 2,
-        f1_tol: float = 1e-6,
-        random_fraction: float = 0.25,
-        ceiling_floor: float = 0.0,
-        dct_base_cap: float | None = 0.001,
-        dct_ceiling_floor: float = 0.3,
-        keepout_margin: float = 0.003,
-        keepout_brake: float | None = 0.01,
-        safety_rate: str | float | np.ndarray | None = "auto",
-        fuel_weight: float = 0.1,
-        fuel_modes: tuple[str, ...] = ("DT", "DCT"),
-        avoid_obstacles: bool = True,
-        align_funnel: tuple[float, float, float, float] | None = (
-            0.3,
-            np.radians(15.0),
-            np.radians(15.0),
-            np.radians(30.0),
-        ),
-        prefer_progress: bool = True,
-        avoid_progress: float = 0.75,
-        limit_rows: bool = True,
-        tool_clearance: bool = True,
-        safety_keepout: bool = True,
-        smoothing_fallback: bool = True,
-        detour: bool = True,
-        detour_pad: float = 0.0,
-        target_rows: bool = True,
-        target_route: bool = True,
-        target_margin: float = 0.01,
-        preset: str = "default",
-        engine: str = "array",
-    ) -> None:
-        if preset not in PRESETS:
-            raise ValueError(f"preset must be one of {PRESETS}, got {preset!r}")
-        if engine not in ENGINES:
-            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
-        self.preset = preset
-        self.engine = _checked_engine(engine)
-        if distance_mode not in DISTANCE_MODES:
-            raise ValueError(f"distance_mode must be one of {DISTANCE_MODES}, got {distance_mode!r}")
-        if tracking is not None and tracking not in TRACKING_MODES:
-            raise ValueError(f"tracking must be one of {TRACKING_MODES}, got {tracking!r}")
-        if selection not in SELECTIONS:
-            raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
-        if not 0 < smoothing <= 1:
-            raise ValueError(f"smoothing (alpha) must lie in (0, 1], got {smoothing}")
-        if pop_size < 4 or n_gen < 1:
-            raise ValueError(f"need pop_size >= 4 and n_gen >= 1, got {pop_size}, {n_gen}")
-        if weights is not None and len(weights) != 6:
-            raise ValueError(f"weights must have 6 entries (f1..f6), got {len(weights)}")
+    def __init__(self, env: Any, config: PlannerConfig | None = None, **settings: Any) -> None:
+        unknown = sorted(set(settings) - {f.name for f in dataclasses.fields(PlannerConfig)})
+        if unknown:
+            raise TypeError(
+                f"NSGA2Planner got unknown settings {unknown}; the settings are PlannerConfig's fields: "
+                f"{', '.join(f.name for f in dataclasses.fields(PlannerConfig))}"
+            )
+        c = (
+            PlannerConfig(**settings)
+            if config is None
+            else config.replace(**settings)
+            if settings
+            else config
+        )
+        self.config = c
+        self.preset = c.preset
+        self.engine = _checked_engine(c.engine)
         self.env = env
-        self.pop_size = int(pop_size)
-        self.n_gen = int(n_gen)
-        self.weights_arg = None if weights is None else np.asarray(weights, dtype=float)
-        self.seed = int(seed)
-        self.distance_mode = distance_mode
-        self.tracking_arg = tracking
-        self.smoothing = float(smoothing)
-        self.selection = selection
-        self.warm_start = bool(warm_start)
-        self.min_gen = int(min_gen)
-        self.patience = int(patience)
-        self.f1_tol = float(f1_tol)
-        self.random_fraction = float(random_fraction)
-        self.ceiling_floor = float(ceiling_floor)
-        self.dct_base_cap = None if dct_base_cap is None else float(dct_base_cap)
-        self.dct_ceiling_floor = float(dct_ceiling_floor)
-        self.keepout_margin = float(keepout_margin)
-        self.keepout_brake = None if keepout_brake is None else float(keepout_brake)
-        self.safety_rate = safety_rate
-        self.fuel_weight = float(fuel_weight)
-        self.fuel_modes = tuple(fuel_modes)
-        self.avoid_obstacles = bool(avoid_obstacles)
-        self.align_funnel = align_funnel
-        self.prefer_progress = bool(prefer_progress)
-        if not 0.0 <= float(avoid_progress) <= 1.0:
-            raise ValueError(f"avoid_progress must lie in [0, 1], got {avoid_progress}")
-        self.avoid_progress = float(avoid_progress)
-        self.limit_rows = bool(limit_rows)
-        self.tool_clearance = bool(tool_clearance)
-        self.safety_keepout = bool(safety_keepout)
-        self.smoothing_fallback = bool(smoothing_fallback)
-        self.detour = bool(detour)
-        self.detour_pad = float(detour_pad)
-        self.target_rows = bool(target_rows)
-        self.target_route = bool(target_route)
-        self.target_margin = float(target_margin)
-        if preset == "paper":
-            self._apply_paper_preset()
+        self.pop_size = int(c.pop_size)
+        self.n_gen = int(c.n_gen)
+        self.weights_arg = None if c.weights is None else np.asarray(c.weights, dtype=float)
+        self.seed = int(c.seed)
+        self.distance_mode = c.distance_mode
+        self.tracking_arg = c.tracking
+        self.smoothing = float(c.smoothing)
+        self.selection = c.selection
+        self.warm_start = bool(c.warm_start)
+        self.min_gen = int(c.min_gen)
+        self.patience = int(c.patience)
+        self.f1_tol = float(c.f1_tol)
+        self.random_fraction = float(c.random_fraction)
+        self.ceiling_floor = float(c.ceiling_floor)
+        self.dct_base_cap = None if c.dct_base_cap is None else float(c.dct_base_cap)
+        self.dct_ceiling_floor = float(c.dct_ceiling_floor)
+        self.keepout_margin = float(c.keepout_margin)
+        self.keepout_brake = None if c.keepout_brake is None else float(c.keepout_brake)
+        self.safety_rate = c.safety_rate
+        self.fuel_weight = float(c.fuel_weight)
+        self.fuel_modes = tuple(c.fuel_modes)
+        self.avoid_obstacles = bool(c.avoid_obstacles)
+        self.align_funnel = c.align_funnel
+        self.prefer_progress = bool(c.prefer_progress)
+        self.avoid_progress = float(c.avoid_progress)
+        self.limit_rows = bool(c.limit_rows)
+        self.tool_clearance = bool(c.tool_clearance)
+        self.safety_keepout = bool(c.safety_keepout)
+        self.smoothing_fallback = bool(c.smoothing_fallback)
+        self.detour = bool(c.detour)
+        self.detour_pad = float(c.detour_pad)
+        self.target_rows = bool(c.target_rows)
+        self.target_route = bool(c.target_route)
+        self.target_margin = float(c.target_margin)
         self.history: list[StepDiagnostics] = []
         self.last_info: StepDiagnostics | None = None
         self._state: PlannerState | None = None
@@ -546,22 +408,6 @@ class NSGA2Planner:
     def obstacle_radii(self) -> np.ndarray:
         """(K,) radii of those obstacles (0 for non-spheres; read-only)."""
         return _read_only(self._radii)
-
-    def _apply_paper_preset(self) -> None:
-        """Switch every addition of :data:`PAPER_PRESET` off; one given a non-default, non-paper value
-        contradicts the preset (ValueError). The attributes carry the arguments' names."""
-        defaults = {k: v.default for k, v in inspect.signature(NSGA2Planner.__init__).parameters.items()}
-        for name, paper_value in PAPER_PRESET.items():
-            value, default = getattr(self, name), defaults[name]
-            is_default = value is default or (
-                value is not None and default is not None and np.array_equal(value, default)
-            )
-            if not (is_default or value is paper_value or value == paper_value):
-                raise ValueError(
-                    f"preset='paper' has no {name} (the paper's value is {paper_value!r}, got {value!r});"
-                    " drop the argument or use preset='default'"
-                )
-            setattr(self, name, paper_value)
 
     def _safety_rate(self) -> np.ndarray | None:
         if isinstance(self.safety_rate, str):

@@ -3,6 +3,8 @@ same planner actions, bit for bit."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -93,3 +95,39 @@ def test_planner_actions_equal_with_either_engine(env_id, tracking):
 def test_unknown_engine_says_what_is_allowed():
     with pytest.raises(ValueError, match="engine must be one of"):
         NSGA2Planner(gym.make("CFSR/Reach-v0"), engine="fast")
+
+
+def test_planner_config_is_the_planners_settings():
+    """``NSGA2Planner(env, config=PlannerConfig(...))`` plans as the same keyword arguments do, and
+    ``PlannerConfig.paper()`` is ``preset="paper"``: the paper's rows (no funnel, tool, limit, target or
+    safety-rate rows), the same actions."""
+    from planners.config import PAPER_PRESET, PlannerConfig
+
+    paper = PlannerConfig.paper(seed=2)
+    for name, value in PAPER_PRESET.items():
+        assert getattr(paper, name) == value or getattr(paper, name) is value
+    assert PlannerConfig().fuel_weight == 0.1 and PlannerConfig().align_funnel is not None
+    runs = {}
+    for label, kwargs in (
+        ("config", {"config": paper}),
+        ("keywords", {"preset": "paper", "seed": 2}),
+        ("default", {"config": PlannerConfig(seed=2)}),
+    ):
+        env = gym.make("CFSR/ReachObstacle-v0")
+        planner = NSGA2Planner(env, **kwargs)
+        run_episode(env, planner, seed=0, max_steps=12)
+        runs[label] = (np.array([h.action for h in planner.history]), planner.evaluator.constraint_names(
+            planner._last_ctx))  # fmt: skip
+        env.close()
+    np.testing.assert_array_equal(runs["config"][0], runs["keywords"][0])
+    assert runs["config"][1] == runs["keywords"][1]
+    rows = set(runs["config"][1])
+    assert not rows & {"funnel_tilt", "funnel_cone", "tool_clearance"}
+    assert {"funnel_tilt", "funnel_cone"} <= set(runs["default"][1])
+    assert not np.array_equal(runs["config"][0], runs["default"][0])
+    with pytest.raises(ValueError, match="preset='paper' has no fuel_weight"):
+        PlannerConfig.paper(fuel_weight=0.5)
+    with pytest.raises(TypeError, match="unknown settings"):
+        NSGA2Planner(gym.make("CFSR/Reach-v0"), popsize=10)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        paper.seed = 3  # type: ignore[misc]
