@@ -19,14 +19,32 @@ from cfsr_gym.conventions import euler_zyx_rate_matrix, rot_zyx
 from cfsr_gym.dynamics import RobotModel, tool_axis
 
 
-def _axis_angle_batch(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rodrigues rotation about a fixed unit ``axis`` (3,) by ``angle`` (N,), shape (N, 3, 3)."""
+def _skew(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(K, K²) of a unit ``axis`` (3,): Rodrigues' rotation by θ about it is I + sin θ K + (1 − cos θ) K²."""
     x, y, z = axis
     k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    k2 = k @ k
+    return k, k @ k
+
+
+def _axis_angle_batch(axis: np.ndarray, angle: np.ndarray, skew: tuple | None = None) -> np.ndarray:
+    """Rodrigues rotation about a fixed unit ``axis`` (3,) by ``angle`` (N,), shape (N, 3, 3); ``skew`` its
+    precomputed :func:`_skew`."""
+    k, k2 = _skew(axis) if skew is None else skew
     s = np.sin(angle)[:, None, None]
     c = (1.0 - np.cos(angle))[:, None, None]
     return np.eye(3) + s * k + c * k2
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` over the last axis (length 3) with broadcasting: the same products and differences in
+    the same order (so the same bits), without its axis bookkeeping."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 @dataclass
@@ -77,6 +95,7 @@ class BatchKinematics:
         for j in range(2, m.njoints):
             jac = pin.getJointJacobian(m, data, j, pin.LOCAL)
             self.axes[j] = jac[3:, m.joints[j].idx_v].copy()
+        self._skews = {j: _skew(a) for j, a in self.axes.items()}
         ee = m.frames[robot.ee_frame]
         self.ee_joint = ee.parentJoint
         self.ee_offset = np.array(ee.placement.translation)
@@ -109,7 +128,7 @@ class BatchKinematics:
             p = self.parents[j]
             r_parent = rots[p] @ self.placement_rot[j]
             poss[j] = poss[p] + rots[p] @ self.placement_pos[j]
-            rots[j] = r_parent @ _axis_angle_batch(self.axes[j], q[:, self.idx_q[j]])
+            rots[j] = r_parent @ _axis_angle_batch(self.axes[j], q[:, self.idx_q[j]], self._skews[j])
         return rots, poss
 
     def forward(self, q: np.ndarray) -> KinematicsBatch:
@@ -153,11 +172,11 @@ class BatchKinematics:
         jac[:, 0:3, 0:3] = np.eye(3)
         e = euler_zyx_rate_matrix(fk.q[:, 3:6])  # (N, 3, 3) columns = world axes of the Euler rates
         rel = point - fk.q[:, 0:3]
-        jac[:, 0:3, 3:6] = np.cross(np.swapaxes(e, 1, 2), rel[:, None, :]).transpose(0, 2, 1)
+        jac[:, 0:3, 3:6] = cross3(np.swapaxes(e, 1, 2), rel[:, None, :]).transpose(0, 2, 1)
         jac[:, 3:6, 3:6] = e
         z = fk.joint_axis[:, : upto + 1]
         r = point[:, None, :] - fk.joint_pos[:, : upto + 1]
-        jac[:, 0:3, 6 : 7 + upto] = np.cross(z, r).transpose(0, 2, 1)
+        jac[:, 0:3, 6 : 7 + upto] = cross3(z, r).transpose(0, 2, 1)
         jac[:, 3:6, 6 : 7 + upto] = z.transpose(0, 2, 1)
         return jac
 

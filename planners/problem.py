@@ -107,7 +107,7 @@ from pymoo.core.problem import Problem
 from cfsr_gym.conventions import G0
 from cfsr_gym.dynamics import tool_axis
 from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
-from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch, primitive_distances
+from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch, cross3, primitive_distances
 from cfsr_gym.params import RobotParams, ScenarioParams
 from planners.detour import detour_length
 
@@ -470,7 +470,7 @@ class StepEvaluator:
         """
         normal = -self.e_p
         axis = tool_axis(fk.body_placements[self.ee_body], self.ee_axis)
-        sin_beta = np.linalg.norm(np.cross(axis, normal), axis=1)
+        sin_beta = np.linalg.norm(cross3(axis, normal[None, :]), axis=1)
         return (fk.ee_pos - goal[None, :]) @ normal - self.ee_radius * sin_beta
 
     def stopping_distance(self, ctx: StepContext, dist: np.ndarray) -> np.ndarray | float:

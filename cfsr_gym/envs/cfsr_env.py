@@ -140,26 +140,7 @@ fcl is called only for the others; the value is exact wherever it lies below ``d
 ``INNER_EXACT_BAND``); ``False`` measures at agent steps only.
 
 ## Version history
-* v0 (unreleased, changed in place): self-proximity and obstacle proximity are separate reward terms
-  (``proximity`` and ``keepout``, 0.5 each; they shared one ``max``, so a close self-clearance hid a
-  keep-out breach), collision penalty 350 -> 400 so that the inequality still holds for γ <= 0.99
-  (γ_max 0.9907 -> 0.9906); the shipped PPO files no longer let VecNormalize clip the reward.
-* v0 (unreleased, changed in place): RandomReachObstacle tasks whose obstacle's keep-out zone reaches the
-  robot's grasp posture are redrawn (before, about one in three such tasks could not be finished
-  without a breach: the arm trails behind the EE); ``inner_clearance``.
-* v0 (unreleased, changed in place): the precision term is on by default (weight 1; it was 0), γ_max
-  0.9936 -> 0.9907; an optional action-rate term (weight 0 by default). PPO trained with it holds the
-  goal instead of drifting off it (docs/choices.md).
-* v0 (unreleased, changed in place): arms of any length (``urdf_path`` with n revolute joints): action
-  6 + n, observation ``3 (6 + n) + B + B_a + 35``; the paper robot's spaces are unchanged (12 and 82).
-* v0 (unreleased, changed in place): observation 79 -> 82 floats: the softened approach direction
-  (``approach_dir``), so a policy sees centimetre errors (PPO hovered ~1.2 cm off the approach axis).
-* v0 (unreleased, changed in place): observation 70 -> 79 floats (self-clearance per arm body,
-  end-effector-to-target clearance, approach vector); reward shaped on the capped approach distance
-  d_a instead of d; new precision, proximity and joint-command terms; collision penalty 50 -> 350,
-  limits weight 1 -> 0.05 and fuel weight 100 -> 10 so
-  that a collision is never an escape (the inequality of :mod:`cfsr_gym.envs.task`) and the fuel of
-  exploration noise does not drown the reaching signal.
+The changes to the spaces, reward and tasks of the ``-v0`` ids are in CHANGELOG.md.
 * v0: initial release.
 """
 
