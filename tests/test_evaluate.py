@@ -16,6 +16,7 @@ from conftest import assert_png_drawn, read_csv
 import cfsr_gym  # noqa: F401
 from training import evaluate as ev
 from training.agents import GreedyReachAgent, bundled_names, load_bundled
+from training.episode_log import SUMMARY_COLUMNS
 
 BUNDLED = "bundled:ppo"
 AGENTS = [BUNDLED, "planner"]
@@ -82,7 +83,7 @@ def test_outputs_exist_and_match_the_logs(eval_run):
     # summary.md holds the same numbers as the logs
     table = (eval_run / "summary.md").read_text().splitlines()
     header = [c.strip() for c in table[2].strip("|").split("|")]
-    assert header == [h for h, _ in ev.SUMMARY_COLUMNS]
+    assert header == [h for h, _ in SUMMARY_COLUMNS]
     body = [[c.strip() for c in line.strip("|").split("|")] for line in table[4:] if line.startswith("|")]
     assert len(body) == 4
     for cells in body:
@@ -370,7 +371,9 @@ def test_obstacle_summary_keeps_box_rotation_and_bounding_spheres(tmp_path):
     rot = [[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]]
     box = BoxObstacle(center=(0.8, 0.0, 0.6), extents=(0.1, 0.2, 0.1), rotation=rot, name="b")
     cone = MeshObstacle(mesh=trimesh.creation.cone(0.05, 0.2), name="c")
-    out = ev._obstacle_summary([SphereObstacle((0.7, 0.1, 0.6), 0.03, "s"), box, cone])
+    from training.episode_log import _obstacle_summary
+
+    out = _obstacle_summary([SphereObstacle((0.7, 0.1, 0.6), 0.03, "s"), box, cone])
     assert out[0]["radius"] == 0.03 and out[0]["bounding_radius"] == 0.03
     np.testing.assert_allclose(out[1]["rotation"], rot)
     assert out[1]["bounding_radius"] == pytest.approx(0.5 * np.sqrt(0.01 + 0.04 + 0.01))

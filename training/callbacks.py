@@ -69,7 +69,7 @@ def curve_row(
 ) -> dict[str, Any]:
     """Evaluate ``model`` on ``env`` reset with each seed; one row of :data:`CURVE_FIELDS`. ``residual``: the
     scale of a model trained as a residual on the greedy prior (:mod:`training.residual`), else None."""
-    from training.evaluate import episode_metrics, log_episode
+    from training.episode_log import episode_metrics, log_episode
     from training.residual import ResidualAgent
 
     agent: Any = _NormalizedPolicy(model)

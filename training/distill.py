@@ -155,7 +155,7 @@ def label_episode(job: LabelJob) -> dict[str, Any]:
     import cfsr_gym  # noqa: F401
     from planners.nsga2 import NSGA2Planner
     from training.agents import load_model
-    from training.evaluate import episode_metrics, log_episode
+    from training.episode_log import episode_metrics, log_episode
     from training.greedy import GreedyReachAgent
 
     env = gym.make(job.env_id, tracking=job.tracking, **dict(job.env_kwargs))
@@ -490,7 +490,8 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
     import gymnasium as gym
 
     import cfsr_gym  # noqa: F401
-    from training.evaluate import _init_worker, run_tasks
+    from training.evaluate import _init_worker
+    from training.runner import run_tasks
 
     out = cfg.out
     out.mkdir(parents=True, exist_ok=True)
@@ -582,7 +583,7 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
 # CLI
 # --------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    from training.evaluate import BACKENDS
+    from training.runner import BACKENDS
 
     p = argparse.ArgumentParser(
         prog="cfsr-distill",
@@ -657,7 +658,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
 def main(argv: list[str] | None = None) -> int:
     from contextlib import ExitStack
 
-    from training.evaluate import ray_session
+    from training.runner import ray_session
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()

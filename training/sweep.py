@@ -58,7 +58,7 @@ from pathlib import Path
 from typing import Any
 
 from training.cli import CLIError, env_name, parse_key_values, slug
-from training.evaluate import BACKENDS, RAY_MAX_RETRIES, ray_session, run_tasks
+from training.runner import BACKENDS, RAY_MAX_RETRIES, ray_session, run_tasks
 
 
 @dataclass(frozen=True)
