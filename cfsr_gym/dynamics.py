@@ -45,6 +45,14 @@ def _root_joint() -> pin.JointModelComposite:
     return root
 
 
+def manipulability_of(jac: np.ndarray) -> np.ndarray:
+    """Paper eq. (3) of EE Jacobians (..., 6, nq): ``sqrt(det(J_rot J_rot^T))``, J_rot = the 6×(3 + n)
+    columns over [phi, theta] (the one definition: the env, the batched kinematics and the model use it;
+    the compiled loop's copy is checked against it, cfsr_gym.simulation._build_fast)."""
+    j_rot = jac[..., 3:]
+    return np.sqrt(np.maximum(np.linalg.det(j_rot @ np.swapaxes(j_rot, -1, -2)), 0.0))
+
+
 def tool_axis(placements: np.ndarray, ee_axis: tuple[int, float] | np.ndarray) -> np.ndarray:
     """World tool axes (..., 3) of EE-body placements (..., 4, 4) (:attr:`RobotModel.ee_axis`)."""
     if isinstance(ee_axis, tuple):
@@ -330,8 +338,7 @@ class RobotModel:
     def manipulability(self, q: np.ndarray) -> float:
         """Paper eq. (3): ``M = sqrt(det(J_rot J_rot^T))``, J_rot = 6×(3 + n) EE Jacobian over
         [phi, theta]."""
-        j_rot = self.ee_jacobian(q)[:, 3:]
-        return float(np.sqrt(max(np.linalg.det(j_rot @ j_rot.T), 0.0)))
+        return float(manipulability_of(self.ee_jacobian(q)))
 
     # ------------------------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:

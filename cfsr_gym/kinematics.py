@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from cfsr_gym.conventions import euler_zyx_rate_matrix, rot_zyx
-from cfsr_gym.dynamics import RobotModel, tool_axis
+from cfsr_gym.dynamics import RobotModel, manipulability_of, tool_axis
 
 
 def _skew(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -187,9 +187,7 @@ class BatchKinematics:
 
     def manipulability(self, q: np.ndarray, fk: KinematicsBatch | None = None) -> np.ndarray:
         """Paper eq. (3) for each configuration: sqrt(det(J_rot J_rot^T)), J_rot = J[:, :, 3:] (6×(3 + n))."""
-        j_rot = self.ee_jacobian(q, fk)[:, :, 3:]
-        det = np.linalg.det(j_rot @ np.swapaxes(j_rot, 1, 2))
-        return np.sqrt(np.maximum(det, 0.0))
+        return manipulability_of(self.ee_jacobian(q, fk))
 
     def grasp_posture(
         self,

@@ -60,7 +60,7 @@ from cfsr_gym.disturbance import (
     SinusoidalDisturbance,
     make_plant,
 )
-from cfsr_gym.dynamics import RobotModel, check_vector
+from cfsr_gym.dynamics import RobotModel, check_vector, manipulability_of
 from cfsr_gym.fuel import FuelTank
 from cfsr_gym.params import RobotParams, ScenarioParams
 from cfsr_gym.reference import ReferenceGenerator
@@ -645,9 +645,14 @@ def _build_fast(mod, nominal: RobotModel, plant: RobotModel):
     plant.forward(q)
     jac = plant.ee_jacobian(q)
     want = np.concatenate(
-        [plant.data.oMf[plant.ee_frame].translation, jac[:3] @ v, plant.body_placement_array().ravel()]
+        [
+            plant.data.oMf[plant.ee_frame].translation,
+            jac[:3] @ v,
+            [manipulability_of(jac)],
+            plant.body_placement_array().ravel(),
+        ]
     )
-    if not np.allclose(np.delete(k, 6), want, rtol=1e-12, atol=1e-12):
+    if not np.allclose(k, want, rtol=1e-12, atol=1e-12):
         return None
     return fast
 

@@ -165,7 +165,7 @@ from cfsr_gym.collision import (
     parse_obstacles,
 )
 from cfsr_gym.disturbance import apply_robustness, parse_disturbance, parse_mismatch
-from cfsr_gym.dynamics import RobotModel
+from cfsr_gym.dynamics import RobotModel, manipulability_of
 from cfsr_gym.envs import task as task_mod
 from cfsr_gym.envs.observation import ObservationLayout
 from cfsr_gym.kinematics import BatchKinematics, primitive_distances
@@ -630,8 +630,7 @@ class CFSREnv(gym.Env):
             self.ee = plant.data.oMf[plant.ee_frame].translation.copy()
             jac = plant.ee_jacobian(q)
             self.ee_vel = jac[:3] @ v
-            j_rot = jac[:, 3:]
-            self.manipulability = float(np.sqrt(max(np.linalg.det(j_rot @ j_rot.T), 0.0)))
+            self.manipulability = float(manipulability_of(jac))
             self.scene.update(plant.body_placements())
         self.collision = self.scene.check()
         dist = self.scene.distances()
