@@ -25,12 +25,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from cfsr_gym.episode import Recorder, Step
 from cfsr_gym.episode import run_episode as run_loop
 from cfsr_gym.util import jsonable
 from planners.nsga2 import NSGA2Planner
+from training.cli import CLIError, env_name, parse_key_values
 
 log = logging.getLogger("cfsr-plan")
 
@@ -146,7 +146,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="env reset seed and planner seed")
     p.add_argument("-o", "--output-dir", default="out", help="output folder (default: %(default)s)")
     p.add_argument(
-        "--env-kwargs", default=None, help='extra gym.make kwargs as YAML, e.g. "{inner_dt: 0.005}"'
+        "--env-kwargs",
+        nargs="*",
+        metavar="KEY:VALUE",
+        help="extra gym.make kwargs, as cfsr-evaluate and cfsr-train take them (inner_dt:0.005)",
     )
     p.add_argument(
         "--success-threshold",
@@ -191,9 +194,10 @@ def _run(args, tracking: str, weights=None, avoid: bool | None = None) -> dict[s
 
     import cfsr_gym  # noqa: F401  (registers the ids)
 
-    env_kwargs = yaml.safe_load(args.env_kwargs) if args.env_kwargs else {}
-    if not isinstance(env_kwargs, dict):
-        raise SystemExit(f"--env-kwargs must be a YAML mapping, got {args.env_kwargs!r}")
+    try:
+        env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+    except CLIError as exc:
+        raise SystemExit(f"cfsr-plan: {exc}") from None
     if not (math.isfinite(args.success_threshold) and args.success_threshold > 0):
         raise SystemExit(f"--success-threshold must be a positive length (m), got {args.success_threshold}")
     env_kwargs.setdefault("success_threshold", args.success_threshold)
@@ -239,9 +243,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
     out = Path(args.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    slug = args.env.replace("/", "_")
+    name = env_name(args.env)  # the file-name rule of every CLI (training.cli.slug)
     data = _run(args, args.tracking)
-    path = _write_log(out / f"{slug}_{args.tracking}_seed{args.seed}.json", data)
+    path = _write_log(out / f"{name}_{args.tracking}_seed{args.seed}.json", data)
     print(
         f"{args.env}, preset {args.preset}, asked for nu = {1e3 * args.success_threshold:.3g} mm "
         f"(the paper asks 1 mm and reports {1e3 * PAPER_REACHED_D:.3g} mm reached):"
@@ -251,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.compare_tracking:
         other_mode = "DCT" if args.tracking == "DT" else "DT"
         other = _run(args, other_mode)
-        other_path = _write_log(out / f"{slug}_{other_mode}_seed{args.seed}.json", other)
+        other_path = _write_log(out / f"{name}_{other_mode}_seed{args.seed}.json", other)
         print(_summary_line(other_mode, args.seed, other["summary"], other_path))
         by_mode = {args.tracking: data["summary"], other_mode: other["summary"]}
         ratio = by_mode["DCT"]["fuel_used"] / by_mode["DT"]["fuel_used"]
@@ -262,10 +266,10 @@ def main(argv: list[str] | None = None) -> int:
         w = list(ScenarioParams().weights)
         w[1] = 0.0
         no_f2 = _run(args, args.tracking, weights=tuple(w))
-        _write_log(out / f"{slug}_{args.tracking}_seed{args.seed}_no_f2.json", no_f2)
+        _write_log(out / f"{name}_{args.tracking}_seed{args.seed}_no_f2.json", no_f2)
     if args.compare_avoidance:
         no_avoid = _run(args, args.tracking, avoid=False)
-        _write_log(out / f"{slug}_{args.tracking}_seed{args.seed}_no_avoidance.json", no_avoid)
+        _write_log(out / f"{name}_{args.tracking}_seed{args.seed}_no_avoidance.json", no_avoid)
         s = no_avoid["summary"]
         print(
             f"  without the obstacle constraint: success={s['success']} collision={s['collision']} "

@@ -349,7 +349,7 @@ def test_cli_writes_log_and_figures(tmp_path):
     cmd += ["-o", str(tmp_path), "--max-steps", "15", "--n-gen", "3"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
-    data = json.loads((tmp_path / "CFSR_Reach-v0_DT_seed0.json").read_text())
+    data = json.loads((tmp_path / "CFSR-Reach-v0_DT_seed0.json").read_text())
     assert len(data["t"]) == len(data["d"]) == len(data["tau"]) == 15
     assert data["t"][0] == pytest.approx(0.1) and np.array(data["q"]).shape == (15, 12)
     assert data["d"][-1] < data["d"][0] < D0
@@ -461,7 +461,7 @@ def test_cli_asks_for_nu_and_compares_tracking(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "preset paper, asked for nu = 1 mm" in res.stdout and "DCT / DT fuel" in res.stdout
     for mode in ("DT", "DCT"):
-        data = json.loads((tmp_path / f"CFSR_Reach-v0_{mode}_seed0.json").read_text())
+        data = json.loads((tmp_path / f"CFSR-Reach-v0_{mode}_seed0.json").read_text())
         assert data["config"]["env_kwargs"]["success_threshold"] == 0.001
         assert data["config"]["preset"] == "paper"
 

@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 
+from training.cli import env_name
+
 #: Validation reset seeds of the curve: disjoint from zoo's training seeds (0..n_envs-1 + the run seed)
 #: in practice and from the evaluation's default and reported seeds (0, 1000-1019).
 CURVE_SEED_BASE = 20_000
@@ -191,7 +193,7 @@ class ReachCurveCallback(BaseCallback):
         self._residual = None  # a residual learner is evaluated with its prior, as it trains
         if self.training_env.env_is_wrapped(GreedyResidual)[0]:
             self._residual = float(self.training_env.get_attr("scale", [0])[0])
-        self._env_name = env_id.replace("/", "-")
+        self._env_name = env_name(env_id)  # zoo's run-folder name of the id
         self._next = self.num_timesteps  # evaluate the starting policy too (a resumed run continues)
 
     def _resolve_path(self) -> Path:

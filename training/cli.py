@@ -39,8 +39,8 @@ def parse_key_values(items: list[str] | None, what: str) -> dict[str, Any]:
 
 
 def env_name(env_id: str) -> str:
-    """File-system name of an env id (``CFSR/RandomReach-v0`` → ``CFSR-RandomReach-v0``)."""
-    return env_id.replace("/", "-")
+    """File-system name of an env id (``CFSR/RandomReach-v0`` → ``CFSR-RandomReach-v0``): its :func:`slug`."""
+    return slug(env_id)
 
 
 def slug(text: str) -> str:
