@@ -47,6 +47,14 @@ def bundled_names() -> list[str]:
     return sorted(p.name for p in root.iterdir() if (p / "model.zip").is_file())
 
 
+def vecnormalize_obs(
+    obs: np.ndarray, mean: np.ndarray, var: np.ndarray, clip: float = 10.0, epsilon: float = 1e-8
+) -> np.ndarray:
+    """SB3 ``VecNormalize``'s observation transform, ``clip((obs - mean) / sqrt(var + epsilon), ±clip)`` as
+    float32 (the one copy: the evaluation's SB3 agents and the distillation's student use it)."""
+    return np.clip((obs - mean) / np.sqrt(var + epsilon), -clip, clip).astype(np.float32)
+
+
 class SB3Agent:
     """A saved SB3 model (+ optional VecNormalize statistics) behind ``predict``."""
 
@@ -60,11 +68,7 @@ class SB3Agent:
     def _normalize(self, obs):
         if self.obs_rms is None or isinstance(obs, dict):
             return obs
-        return np.clip(
-            (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
-            -self.clip_obs,
-            self.clip_obs,
-        ).astype(np.float32)
+        return vecnormalize_obs(obs, self.obs_rms.mean, self.obs_rms.var, self.clip_obs, self.epsilon)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         return self.model.predict(

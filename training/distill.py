@@ -276,8 +276,10 @@ def student_actions(model: Any, obs_norm: Any) -> Any:
 
 
 def normalize(obs: np.ndarray, mean: np.ndarray, var: np.ndarray, clip: float = 10.0) -> np.ndarray:
-    """VecNormalize's observation transform (epsilon 1e-8)."""
-    return np.clip((obs - mean) / np.sqrt(var + 1e-8), -clip, clip).astype(np.float32)
+    """VecNormalize's observation transform (epsilon 1e-8; :func:`training.agents.vecnormalize_obs`)."""
+    from training.agents import vecnormalize_obs
+
+    return vecnormalize_obs(obs, mean, var, clip)
 
 
 def fit_bc(
