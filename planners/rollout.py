@@ -17,7 +17,7 @@ import numpy as np
 from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs.cfsr_env import PlanningView
 from cfsr_gym.envs.observation import ObservationLayout
-from cfsr_gym.envs.task import approach_direction, approach_vector, shape_code
+from cfsr_gym.envs.task import approach_direction, approach_vector, encode_obstacle_slots
 from cfsr_gym.episode import Recorder, Step, run_episode
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.params import RobotParams, ScenarioParams
@@ -53,14 +53,7 @@ def observation(
     fk = kin.forward(q[None])
     ee = fk.ee_pos[0]
     jac = kin.ee_jacobian(q[None], fk)[0]
-    w = layout.slot_width
-    obs_slots = np.zeros(w * layout.max_obstacles)  # centre, bounding radius (and shape code)
-    for i, o in enumerate(view.obstacles[: layout.max_obstacles]):
-        c, r = o.bounding_sphere()
-        obs_slots[w * i : w * i + 3] = c
-        obs_slots[w * i + 3] = r
-        if layout.shape_codes:
-            obs_slots[w * i + 4] = shape_code(o)
+    obs_slots = encode_obstacle_slots(view.obstacles, layout.max_obstacles, layout.slot_width).ravel()
     values = dict(
         q=q,
         qdot=qdot,

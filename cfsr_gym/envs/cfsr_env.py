@@ -42,8 +42,7 @@ stands in front of the grasp face until the EE is lined up with e_p, capped at 1
 (p_keep in [0, 1]: obstacle clearance under d_critical; a separate term, so neither hides the other),
 ``joints = -0.2 mean(a_joints²)``, ``success = +50``; each term in ``info["reward_<term>"]``.
 Ending by a collision is never worth more than staying alive without progress for every discount
-γ <= 0.9905
-(:func:`~cfsr_gym.envs.task.max_safe_discount`). With ``goal_conditioned`` the progress term is 0 and the
+γ <= γ_max = 0.99058 (0.9906 to four digits; :func:`~cfsr_gym.envs.task.max_safe_discount`). With ``goal_conditioned`` the progress term is 0 and the
 success term depends on d only, so that ``compute_reward(achieved_goal, desired_goal, info)`` reproduces
 the reward for relabelled goals.
 
@@ -652,12 +651,8 @@ class CFSREnv(gym.Env):
         self.segment = task_mod.segment_of(self.d, obstacle_clear, self.scenario)
 
     def _obstacle_slots(self) -> np.ndarray:
-        slots = np.zeros((self.layout.max_obstacles, self.layout.slot_width))
-        for k, ob in enumerate(self.obstacles[: self.layout.max_obstacles]):
-            slots[k, :3], slots[k, 3] = ob.bounding_sphere()
-            if self.layout.shape_codes:
-                slots[k, 4] = task_mod.shape_code(ob)
-        return slots
+        lay = self.layout
+        return task_mod.encode_obstacle_slots(self.obstacles, lay.max_obstacles, lay.slot_width)
 
     def _get_obs(self):
         flat = self.layout.encode(

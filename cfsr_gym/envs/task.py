@@ -233,6 +233,18 @@ def shape_code(obstacle: Obstacle) -> float:
     return SHAPE_CODES[type(obstacle).__name__]
 
 
+def encode_obstacle_slots(obstacles, max_obstacles: int, slot_width: int) -> np.ndarray:
+    """The observation's obstacle slots (max_obstacles, slot_width): each obstacle's bounding-sphere centre
+    and radius (and, with 5 columns, its :func:`shape_code`), zeros for empty slots (the one encoding: the
+    env's observation and the planner's rollout use it)."""
+    slots = np.zeros((max_obstacles, slot_width))
+    for k, ob in enumerate(list(obstacles)[:max_obstacles]):
+        slots[k, :3], slots[k, 3] = ob.bounding_sphere()
+        if slot_width > 4:
+            slots[k, 4] = shape_code(ob)
+    return slots
+
+
 @dataclass(frozen=True)
 class TaskConfig:
     """How episodes are drawn. ``randomize`` samples the grasp point on the target's +X face and the
