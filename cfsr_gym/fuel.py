@@ -24,6 +24,15 @@ def fuel_rate(force: np.ndarray, torque: np.ndarray, isp: float = 220.0, lever_a
     return (f + n / lever_arm) / (isp * G0)
 
 
+def fuel_per_velocity_change(
+    mass: float, inertia: float, isp: float = 220.0, lever_arm: float = 0.25
+) -> np.ndarray:
+    """Fuel (kg) per unit change of each base velocity coordinate, (6,): the impulse of :func:`fuel_rate`'s
+    model, ``m |dv|`` and ``I |dw| / lever_arm``, over ``isp g0`` (the planner's f7; ``inertia`` the
+    base's about each axis, kg m²)."""
+    return np.r_[np.full(3, mass), np.full(3, inertia / lever_arm)] / (isp * G0)
+
+
 @dataclass
 class FuelTank:
     """Mutable fuel state.

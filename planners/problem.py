@@ -104,9 +104,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymoo.core.problem import Problem
 
-from cfsr_gym.conventions import G0
 from cfsr_gym.dynamics import tool_axis
 from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
+from cfsr_gym.fuel import fuel_per_velocity_change
 from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch, cross3, primitive_distances
 from cfsr_gym.params import RobotParams, ScenarioParams
 from planners.detour import detour_length
@@ -289,11 +289,11 @@ class StepEvaluator:
         self.thrust_objective = bool(thrust_objective)
         self.align_funnel = align_funnel
         m_b = robot_params.base_dry_mass + robot_params.fuel_mass
-        g_isp = robot_params.isp * G0
-        # Fuel (kg) per unit change of the commanded base velocity: force impulse m_b |dv| and torque
-        # impulse I_b |dw| / lever arm (cfsr_gym.fuel), uniform-cube inertia I_b = m_b a^2 / 6.
+        # Fuel (kg) per unit change of the commanded base velocity (cfsr_gym.fuel's model), full tank,
+        # uniform-cube inertia I_b = m_b a^2 / 6.
         i_b = m_b * robot_params.base_unit_inertia
-        self.thrust_per_dv = np.r_[np.full(3, m_b), np.full(3, i_b / robot_params.thruster_lever_arm)] / g_isp
+        lever = robot_params.thruster_lever_arm
+        self.thrust_per_dv = fuel_per_velocity_change(m_b, i_b, robot_params.isp, lever)
         self.robot_params = robot_params
         self.scenario = scenario
         self.dt = float(dt)

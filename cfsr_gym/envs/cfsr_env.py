@@ -42,7 +42,8 @@ stands in front of the grasp face until the EE is lined up with e_p, capped at 1
 (p_keep in [0, 1]: obstacle clearance under d_critical; a separate term, so neither hides the other),
 ``joints = -0.2 mean(a_joints²)``, ``success = +50``; each term in ``info["reward_<term>"]``.
 Ending by a collision is never worth more than staying alive without progress for every discount
-γ <= γ_max = 0.99058 (0.9906 to four digits; :func:`~cfsr_gym.envs.task.max_safe_discount`). With ``goal_conditioned`` the progress term is 0 and the
+γ <= γ_max = 0.99058 (0.9906 to four digits; :func:`~cfsr_gym.envs.task.max_safe_discount`). With
+``goal_conditioned`` the progress term is 0 and the
 success term depends on d only, so that ``compute_reward(achieved_goal, desired_goal, info)`` reproduces
 the reward for relabelled goals.
 
