@@ -147,6 +147,24 @@ def test_env_passes_the_checkers(urdf):
     assert f["clearance"].shape == (8,) and f["self_clearance"].shape == (7,)
     assert info["d"] == pytest.approx(np.hypot(0.158, 0.25), abs=1e-9)  # the paper robot's start
     assert u.scene.ee_body == "link7"
+    # the fields hold the values they name (float32): the state, the EE from Pinocchio's FK of the 7-joint
+    # model, the goal vector and its norm, eq. (3)'s manipulability, the scene's capped clearances
+    a = np.full(NQ, 0.3, dtype=np.float32)
+    obs, _, _, _, info = env.step(a)
+    f = u.layout.decode(obs)
+    q, plant = u.sim.q, u.plant
+    ee = plant.ee_position(q)
+    np.testing.assert_allclose(f["q"], q, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(f["ee_pos"], ee, atol=1e-6)
+    np.testing.assert_allclose(f["goal_vec"], u.goal - ee, atol=1e-6)
+    assert (
+        f["distance"][0] == pytest.approx(np.linalg.norm(u.goal - ee), abs=1e-6) == pytest.approx(info["d"])
+    )
+    assert f["manipulability"][0] == pytest.approx(plant.manipulability(q), rel=1e-6)
+    dist = u.scene.distances()
+    assert f["clearance"].min() == pytest.approx(min(info["min_clearance"], 1.0), abs=1e-6)
+    assert len(dist.body_names) == 8
+    np.testing.assert_array_equal(f["last_action"], a)
 
 
 @pytest.mark.parametrize("env_id", ["CFSR/RandomReachObstacle-v0", "CFSR/ReachClient-v0"])

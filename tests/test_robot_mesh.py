@@ -171,12 +171,26 @@ def test_malformed_urdf_names_the_file(tmp_path):
 
 def test_env_on_a_mesh_robot_passes_the_checkers(tmp_path):
     path, _ = mesh_urdf(tmp_path)
-    for kwargs in ({"urdf_path": str(path)}, {"collision_geometry": "mesh"}):
+    obs_of = {}
+    cases = {
+        "mesh urdf": {"urdf_path": str(path)},
+        "tessellated": {"collision_geometry": "mesh"},
+        "primitives": {},
+    }
+    for name, kwargs in cases.items():
         env = gym.make("CFSR/Reach-v0", **kwargs)
-        check_env(env.unwrapped, skip_render_check=True)
+        if name != "primitives":
+            check_env(env.unwrapped, skip_render_check=True)
         obs, _ = env.reset(seed=0)
-        for _ in range(3):
-            obs, *_ = env.step(env.action_space.sample())
+        for a in np.random.default_rng(0).uniform(-1, 1, (3, 12)).astype(np.float32):
+            obs, *_ = env.step(a)
         assert np.all(np.isfinite(obs))
+        obs_of[name] = (env.unwrapped.layout.decode(obs), env.unwrapped.sim.q.copy())
+    # collision geometry changes no physics, and the tessellated scene's clearances stay within the
+    # tessellation bound of the exact primitives' (32-gon cylinders, 3-subdivision spheres: < 1 mm here)
+    tess, prim = obs_of["tessellated"], obs_of["primitives"]
+    np.testing.assert_array_equal(tess[1], prim[1])
+    np.testing.assert_allclose(tess[0]["clearance"], prim[0]["clearance"], atol=1e-3)
+    assert np.all(tess[0]["clearance"] <= prim[0]["clearance"] + 1e-6)  # circumscribed: never farther
     with pytest.raises(ValueError, match="collision_geometry"):
         gym.make("CFSR/Reach-v0", collision_geometry="meshes")
