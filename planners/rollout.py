@@ -1,6 +1,6 @@
 """A planning view and an ideal-tracking rollout without the env (for tests, benchmarks and quick studies).
 
-:func:`make_view` builds the env's :class:`~cfsr_gym.envs.cfsr_env.PlanningView` (robot parameters, scenario,
+:func:`make_view` builds the env's :class:`~cfsr_gym.envs.view.PlanningView` (robot parameters, scenario,
 nominal model, collision scene, obstacles, layout, agent dt, tracking, velocity limits).
 :func:`kinematic_rollout` runs a planner on *perfect* tracking (:class:`IdealTrackingPlant`): the
 configuration advances by the total commanded velocity times dt (plus the coupling velocity in DCT), so
@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 
 from cfsr_gym.dynamics import RobotModel
-from cfsr_gym.envs.cfsr_env import PlanningView
 from cfsr_gym.envs.observation import ObservationLayout
 from cfsr_gym.envs.task import approach_direction, approach_vector, encode_obstacle_slots
+from cfsr_gym.envs.view import PlanningView
 from cfsr_gym.episode import Recorder, Step, run_episode
 from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.params import RobotParams, ScenarioParams

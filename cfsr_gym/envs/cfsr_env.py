@@ -148,7 +148,6 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -168,6 +167,7 @@ from cfsr_gym.disturbance import apply_robustness, parse_disturbance, parse_mism
 from cfsr_gym.dynamics import RobotModel, manipulability_of
 from cfsr_gym.envs import task as task_mod
 from cfsr_gym.envs.observation import ObservationLayout
+from cfsr_gym.envs.view import AGENT_DT, PlanningView
 from cfsr_gym.kinematics import BatchKinematics, primitive_distances
 from cfsr_gym.params import RobotParams, ScenarioParams, parse_params, replace_checked
 from cfsr_gym.simulation import TRACKING_MODES, ClosedLoop
@@ -181,30 +181,6 @@ SHIPPED_CLIENT = "cfsr_gym:client"
 START_MARGIN = 0.03
 #: Obstacle draws per sampled start before a new start is drawn (:meth:`CFSREnv._draw_obstacles`).
 OBSTACLE_REDRAWS = 20
-AGENT_DT = 0.1
-
-
-@dataclass
-class PlanningView:
-    """What a planner may know (design §8): the nominal model and the scene, never the hidden truth.
-
-    :meth:`CFSREnv.planning_view` fills every field; the defaults serve views built without an env
-    (:func:`planners.rollout.make_view`): no scene, no obstacles, the paper layout, the agent step, DT and
-    the robot's joint velocity limits."""
-
-    robot_params: RobotParams
-    scenario: ScenarioParams
-    nominal: RobotModel
-    scene: CollisionScene | None = None
-    obstacles: list = field(default_factory=list)
-    layout: ObservationLayout = field(default_factory=ObservationLayout)
-    agent_dt: float = AGENT_DT
-    tracking: str = "DT"
-    velocity_limits: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        if self.velocity_limits is None:
-            self.velocity_limits = self.robot_params.velocity_limits_for(self.nominal.n_joints)
 
 
 def _load_target_mesh(target_mesh: str | None):
