@@ -148,7 +148,7 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -201,6 +201,17 @@ INNER_EXACT_BAND = 0.05
 
 #: Tasks drawn per reset before it gives up with a ValueError (each with its obstacle redraws).
 TASK_DRAWS = 200
+
+
+class _StepStatus(NamedTuple):
+    """How one step ended (:meth:`CFSREnv._status`)."""
+
+    finite: bool
+    singular: bool
+    failed: bool
+    collided: bool
+    success: bool
+    d_a: float
 
 
 class CFSREnv(gym.Env):
@@ -734,67 +745,17 @@ class CFSREnv(gym.Env):
 
     def step(self, action):
         a = self._check_action(action)
-        try:
-            result = self.sim.step(a * self.velocity_limits)
-        except FloatingPointError:  # the closed loop diverged: a non-finite state ends the episode
-            result = None
-        a_change = a - self.last_action
-        self.last_action = a
-        self.steps += 1
-        finite = result is not None and bool(np.isfinite(self.sim.q).all() and np.isfinite(self.sim.v).all())
-        # Z-Y-X Euler angles are singular at a pitch of ±90°: stop well before (the limit is ±30°).
-        singular = finite and abs(self.sim.q[4]) > SINGULAR_PITCH
-        if finite:
-            self._update_geometry()
-        self._inner_min = self._inner_clearance(result) if finite else math.inf
-        failed = not finite or singular
-        collided = finite and self.collision.is_collision
-        speed = float(np.linalg.norm(self.ee_vel)) if finite else np.inf
-        success = (
-            finite
-            and not collided
-            and bool(task_mod.success_mask(self.d, speed, self.success_threshold, self.success_speed))
-        )
-        # counted once per step, for the reward and for info (a non-finite q violates no limit either)
-        n_lim = self._n_lim = task_mod.limit_violations(self.sim.q, self.robot_params) if finite else 0
-        fuel_step = result.fuel_used_step if result is not None else 0.0
-        # A diverged or singular state is penalised like a collision (so it is no escape route).
-        d_a = self.d_approach if finite else self.reward_weights.d_cap
-        w = self.reward_weights
-        prox = task_mod.self_proximity(self.self_clearance, w.self_margin) if finite else 1.0
-        keep = (
-            task_mod.keepout_proximity(self.clearance_obstacles, self.scenario.d_critical) if finite else 1.0
-        )
-        terms = task_mod.reward_terms(
-            w,
-            self.d_prev,
-            d_a,
-            fuel_step,
-            collided or failed,
-            n_lim,
-            success,
-            prox,
-            a[6:],
-            d_goal=self.d if finite else w.d_cap,
-            action_change=a_change,
-            keepout=keep,
-        )
+        result, a_change = self._advance(a)
+        st = self._status(result)
+        terms = self._reward_terms(a, a_change, result, st)
         obs = self._get_obs()
         if self.goal_conditioned:
-            # The goal terms exactly as compute_reward sees them (float32 goals), so that
-            # reward == compute_reward(achieved_goal, desired_goal, info) bit for bit.
-            goal_vec = obs["desired_goal"].astype(float) - obs["achieved_goal"]
-            goal = task_mod.goal_terms(self.reward_weights, goal_vec, self._e_p, self.success_threshold)
-            terms.update({k: float(v) for k, v in goal.items()}, progress=0.0)
-        self.d_prev = d_a
-        terminated = bool(success or collided or failed)
+            terms.update(self._goal_terms(obs), progress=0.0)
+        self.d_prev = st.d_a
+        terminated = bool(st.success or st.collided or st.failed)
         limit = self.episode_limit
         truncated = bool(limit is not None and self.steps >= limit and not terminated)
-        info = self._get_info(collided, success, result, terms)
-        info["is_nonfinite"] = not finite
-        info["is_singular"] = bool(singular)
-        info["keepout_breach"] = bool(info["min_obstacle_clearance"] < self.scenario.d_critical)
-        info["cost"] = 1.0 if (collided or failed or info["keepout_breach"]) else 0.0
+        info = self._step_info(st, result, terms)
         if self.goal_conditioned:
             reward = float(self.goal_reward(obs["achieved_goal"], obs["desired_goal"], info))
         else:
@@ -802,6 +763,78 @@ class CFSREnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
+
+    def _advance(self, a: np.ndarray):
+        """The closed loop's agent step for the normalised action ``a`` (None where it diverged) and the
+        action's change from the previous one."""
+        try:
+            result = self.sim.step(a * self.velocity_limits)
+        except FloatingPointError:  # the closed loop diverged: a non-finite state ends the episode
+            result = None
+        a_change = a - self.last_action
+        self.last_action = a
+        self.steps += 1
+        return result, a_change
+
+    def _status(self, result) -> _StepStatus:
+        """How the step ended: the geometry updated at the new state, then divergence, the Euler
+        singularity, collision and success."""
+        finite = result is not None and bool(np.isfinite(self.sim.q).all() and np.isfinite(self.sim.v).all())
+        # Z-Y-X Euler angles are singular at a pitch of ±90°: stop well before (the limit is ±30°).
+        singular = finite and abs(self.sim.q[4]) > SINGULAR_PITCH
+        if finite:
+            self._update_geometry()
+        self._inner_min = self._inner_clearance(result) if finite else math.inf
+        collided = finite and self.collision.is_collision
+        speed = float(np.linalg.norm(self.ee_vel)) if finite else np.inf
+        success = (
+            finite
+            and not collided
+            and bool(task_mod.success_mask(self.d, speed, self.success_threshold, self.success_speed))
+        )
+        # A diverged or singular state is penalised like a collision (so it is no escape route).
+        d_a = self.d_approach if finite else self.reward_weights.d_cap
+        return _StepStatus(finite, bool(singular), not finite or singular, collided, success, d_a)
+
+    def _reward_terms(self, a: np.ndarray, a_change: np.ndarray, result, st: _StepStatus) -> dict:
+        """The step's reward terms (:func:`cfsr_gym.envs.task.reward_terms`)."""
+        finite, w = st.finite, self.reward_weights
+        # counted once per step, for the reward and for info (a non-finite q violates no limit either)
+        n_lim = self._n_lim = task_mod.limit_violations(self.sim.q, self.robot_params) if finite else 0
+        fuel_step = result.fuel_used_step if result is not None else 0.0
+        prox = task_mod.self_proximity(self.self_clearance, w.self_margin) if finite else 1.0
+        keep = (
+            task_mod.keepout_proximity(self.clearance_obstacles, self.scenario.d_critical) if finite else 1.0
+        )
+        return task_mod.reward_terms(
+            w,
+            self.d_prev,
+            st.d_a,
+            fuel_step,
+            st.collided or st.failed,
+            n_lim,
+            st.success,
+            prox,
+            a[6:],
+            d_goal=self.d if finite else w.d_cap,
+            action_change=a_change,
+            keepout=keep,
+        )
+
+    def _goal_terms(self, obs: dict) -> dict:
+        """The goal terms exactly as compute_reward sees them (float32 goals), so that
+        reward == compute_reward(achieved_goal, desired_goal, info) bit for bit."""
+        goal_vec = obs["desired_goal"].astype(float) - obs["achieved_goal"]
+        goal = task_mod.goal_terms(self.reward_weights, goal_vec, self._e_p, self.success_threshold)
+        return {k: float(v) for k, v in goal.items()}
+
+    def _step_info(self, st: _StepStatus, result, terms: dict) -> dict:
+        info = self._get_info(st.collided, st.success, result, terms)
+        info["is_nonfinite"] = not st.finite
+        info["is_singular"] = st.singular
+        info["keepout_breach"] = bool(info["min_obstacle_clearance"] < self.scenario.d_critical)
+        info["cost"] = 1.0 if (st.collided or st.failed or info["keepout_breach"]) else 0.0
+        return info
 
     def goal_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
         """Vectorised reward for (relabelled) goals: the goal-dependent terms recomputed, the others
