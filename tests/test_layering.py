@@ -78,3 +78,20 @@ def test_one_episode_loop():
         if isinstance(node, ast.FunctionDef) and node.name == "run_episode"
     ]
     assert defs == ["cfsr_gym/episode.py:run_episode"], defs
+
+
+def test_env_step_reads_as_its_phases():
+    """``CFSREnv.step`` is a short sequence of named phases (action, closed loop, status, reward,
+    observation, info), at most 25 lines."""
+    import ast
+    import inspect
+    import textwrap
+
+    from cfsr_gym.envs.cfsr_env import CFSREnv
+
+    fn = ast.parse(textwrap.dedent(inspect.getsource(CFSREnv.step))).body[0]
+    assert fn.end_lineno - fn.lineno + 1 <= 25
+    called = {
+        n.func.attr for n in ast.walk(fn) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+    }
+    assert {"_advance", "_status", "_reward_terms", "_get_obs", "_step_info"} <= called
