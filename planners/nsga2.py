@@ -368,28 +368,18 @@ class NSGA2Planner:
         if not self.avoid_obstacles:  # ablation (paper Figs. 18-19): the planner ignores obstacles
             self._distance_fn, self._n_obstacles = None, 0
         scene = getattr(v, "scene", None)
-        self.evaluator = StepEvaluator(
+        self.evaluator = StepEvaluator.from_config(
+            self.config,
             self.kin,
             self.robot_params,
             self.scenario,
             self.dt,
             self._distance_fn,
             grasp_radius=float(getattr(scene, "grasp_radius", 0.05)),
-            ceiling_floor=self.ceiling_floor,
-            dct_base_cap=self.dct_base_cap,
-            dct_ceiling_floor=self.dct_ceiling_floor,
-            keepout_margin=self.keepout_margin,
-            keepout_brake=self.keepout_brake,
             safety_rate=self._safety_rate(),
             velocity_limits=self.vmax,
-            thrust_objective=self.fuel_weight > 0 and self.tracking in self.fuel_modes,
-            align_funnel=self.align_funnel,
-            limit_rows=self.limit_rows,
-            tool_clearance=self.tool_clearance,
-            safety_keepout=self.safety_keepout,
+            tracking=self.tracking,
             detour_spheres=self._detour_spheres(v),
-            detour_pad=self.detour_pad,
-            target_margin=self.target_margin,
         )
         has_target = scene is not None and getattr(scene, "_target_index", None) is not None
         self._scene = scene if has_target else None

@@ -100,6 +100,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from pymoo.core.problem import Problem
@@ -341,6 +342,51 @@ class StepEvaluator:
             inflate = scenario.d_critical + self.keepout_margin + self.ee_radius + float(detour_pad)
             self.detour_centers = centers.reshape(-1, 3).copy()
             self.detour_radii = radii.reshape(-1) + inflate
+
+    @classmethod
+    def from_config(
+        cls,
+        config: Any,
+        kin: BatchKinematics,
+        robot_params: RobotParams,
+        scenario: ScenarioParams,
+        dt: float,
+        distance_fn: DistanceFn | None = None,
+        *,
+        grasp_radius: float = 0.05,
+        safety_rate: float | np.ndarray | None = None,
+        velocity_limits: np.ndarray | None = None,
+        tracking: str = "DT",
+        detour_spheres: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> StepEvaluator:
+        """The evaluator of a :class:`planners.config.PlannerConfig` (its rows, margins and objectives,
+        taken whole); the rest is what the episode gives: the scene's grasp radius, the safety rate and
+        the velocity limits resolved for this robot, the tracking mode (f7 is on where ``fuel_weight > 0``
+        and the mode is one of ``fuel_modes``) and the detour spheres of the obstacles."""
+        c = config
+        return cls(
+            kin,
+            robot_params,
+            scenario,
+            dt,
+            distance_fn,
+            grasp_radius=grasp_radius,
+            ceiling_floor=float(c.ceiling_floor),
+            dct_base_cap=None if c.dct_base_cap is None else float(c.dct_base_cap),
+            dct_ceiling_floor=float(c.dct_ceiling_floor),
+            keepout_margin=float(c.keepout_margin),
+            keepout_brake=None if c.keepout_brake is None else float(c.keepout_brake),
+            safety_rate=safety_rate,
+            velocity_limits=velocity_limits,
+            thrust_objective=c.fuel_weight > 0 and tracking in c.fuel_modes,
+            align_funnel=c.align_funnel,
+            limit_rows=bool(c.limit_rows),
+            tool_clearance=bool(c.tool_clearance),
+            safety_keepout=bool(c.safety_keepout),
+            detour_spheres=detour_spheres,
+            detour_pad=float(c.detour_pad),
+            target_margin=float(c.target_margin),
+        )
 
     @property
     def detour(self) -> bool:
