@@ -92,13 +92,9 @@ error state ``x = [e_dot, e, int e]`` per coordinate.
    The deficit filter is stable by itself (it is the nominal closed loop), so ``s_delta`` fades once the
    commands are feasible again; below 1e-12 it is dropped. Adaptation is frozen only with an empty tank
    (the base cannot act).
-   Measured (`tests/test_controller.py`; 60 s of thruster-saturating velocity steps, exact model): the
-   plain law falls to the bound 0.5 m_0, this one stays within 0.2 % of the true (burning) mass; with the
-   base 10 % heavier it ends within 0.5 % of the true 219.3 kg; on 60 s of smooth sinusoids it reaches
-   219.8 kg of 220. What it cannot tell from a mass error is an unmodelled force correlated with the
-   commanded accelerations: under the ``disturbed`` robustness preset (0.3 N constant + 0.2 N at 0.3 Hz
-   on the base) and the same sinusoids the estimate wanders between 191 and 214 kg (the plain law: 194 to
-   214); the projection bounds it, and the H-infinity term carries the tracking.
+   What it cannot tell from a mass error is an unmodelled force correlated with the commanded
+   accelerations; the projection bounds the estimate then, and the H-infinity term carries the tracking
+   (the measurements: docs/choices.md, "Controller and closed loop"; the checks: tests/test_controller.py).
 
    **Only the base mass is adapted**; link masses and a payload (what
    :class:`~cfsr_gym.disturbance.ModelMismatch` also perturbs) are left to the H-infinity feedback. A

@@ -21,10 +21,8 @@ Choice (paper §3 "weighted objectives")
     point that lies in the warning zone), and, where two or more obstacles are within d_sphere of the robot,
     among those only the ones that make at least ``avoid_progress`` (default 0.75) of the largest feasible
     decrease of f1 (our choice: in clutter the weighted choice kept picking the candidates of most f6 and
-    least progress, and 3 of 20 test tasks crawled to their time limit; 0.75 over 0.5 by the validation
-    tasks 20 000-20 019 of ReachClutter-v0, 20 of 20 safe against 17; with one obstacle the detour's f1 is
-    exact and the choice needs no floor, so the paper scenarios plan as before; every candidate kept is
-    feasible, so the keep-out rows still hold).
+    least progress; with one obstacle the detour's f1 is exact and the choice needs no floor, so the paper
+    scenarios plan as before; every candidate kept is feasible, so the keep-out rows still hold).
 
 Fuel-aware choice (our addition, ``fuel_weight``, default 0.1)
     A seventh objective ``f7 = (m_b ||dv_cmd||_1 + I_b ||dw_cmd||_1 / l) / (I_sp g0)``: the fuel (kg) the
@@ -50,11 +48,8 @@ Detour round the keep-out zones (our addition, ``detour``, default on)
     tangent, great-circle arc, tangent), instead of the straight d. The straight d has a local minimum at
     the keep-out boundary when an obstacle stands beside the approach; this path length has none, so the EE
     is led round the zone on its shorter side before the keep-out rows have to stop it. The segments, the
-    safety ceiling and the progress row keep the straight d (the env's). Measured (with the braking room
-    below) on development tasks of RandomReachObstacle-v0, seeds 5000-5019: 20/20 within 5 mm with it,
-    19/20 without (a time-out); before the braking room, seeds 3000-3011: minimum obstacle clearance 0.103 m
-    with it, 0.088 m (a breach) without. A 1 cm pad stalled ReachObstacle-v0 DCT 184 mm short (the arm
-    alone, the base capped, cannot make the wider way round), so there is none by default.
+    safety ceiling and the progress row keep the straight d (the env's). No pad by default (a 1 cm pad
+    stalled ReachObstacle-v0 DCT: the arm alone, the base capped, cannot make the wider way round).
 
 Braking room in the keep-out rows (our addition, ``keepout_brake``, default 0.01 m/s^2)
     The rows (10) hold at the one-step prediction only, while the rate box lets a body slow by about eps1
@@ -124,10 +119,6 @@ The target's own geometry (our addition, ``target_rows``, ``target_route``, ``ta
       dropped once reached (3 cm) or once the next one is in clear sight. On the cube target the straight
       line is always clear, so the paper scenarios plan exactly as before (same steps, accuracy and fuel).
 
-    Measured: ReachClient-v0 DT 0.43 mm, no collision (without them: a collision with the wing at step
-    ~30); RandomReachClient-v0 planner 16/16 safe on development seeds 100-115, 19/20 on validation seeds
-    20000-20019 (one time-out, no collision). A one-step row without braking room let the EE link hit the
-    wing at 5 cm/s on 3 of 16 development tasks.
 
 Presets
     ``preset="paper"`` (``PlannerConfig.paper()``, :data:`planners.config.PAPER_PRESET`) is the paper's
