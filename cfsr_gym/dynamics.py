@@ -130,6 +130,19 @@ class RobotModel:
             n: self.geom_model.geometryObjects[i].parentJoint for n, i in self._geom_index.items()
         }
         self.ee_body: str | None = self._find_ee_body()
+        #: The tool: every collision body on the EE body's joint (the EE body first), e.g. a UR5's wrist 3 and
+        #: its ``ee_link`` box, a Panda's link 7, hand and fingers; the shipped arm's is link 5 alone. Their
+        #: contact with the target near the grasp point is the grasp (the scene, the planner's target rows).
+        self.tool_bodies: tuple[str, ...] = (
+            ()
+            if self.ee_body is None
+            else (self.ee_body,)
+            + tuple(
+                n
+                for n in self.body_names
+                if n != self.ee_body and self.body_joint[n] == self.body_joint[self.ee_body]
+            )
+        )
         self.data = self.model.createData()
         self.geom_data = self.geom_model.createData()
         #: The tool axis in the EE body's geometry frame (:func:`tool_axis`): ``(k, sign)`` where it is that

@@ -483,8 +483,9 @@ class NSGA2Planner:
         placements = {n: fk.body_placements[n][0] for n in names}
         dist, p_body, p_obj = self._scene.target_witness(placements, TARGET_HORIZON)
         keep = np.isfinite(dist)
-        if d < TARGET_EXEMPT:
-            keep[names.index(self.nominal.ee_body)] = False
+        if d < TARGET_EXEMPT:  # the tool (every body on the EE's joint) may touch at the grasp point
+            for body in getattr(self.nominal, "tool_bodies", (self.nominal.ee_body,)):
+                keep[names.index(body)] = False
         idx = np.flatnonzero(keep)
         if not len(idx):
             return None

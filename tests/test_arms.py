@@ -141,6 +141,36 @@ def test_tool_axis_is_the_last_links_direction(erd):
         np.testing.assert_allclose(axis, u / np.linalg.norm(u), atol=1e-9)
 
 
+def test_the_tool_is_every_body_on_the_ee_joint(erd):
+    """The tool bodies (grasp contact, no target row near the grasp point): the shipped arm's link 5 alone,
+    the UR5's wrist 3 and its 1 cm ``ee_link`` box, the Panda's link 7, hand and fingers."""
+    shipped = gym.make("CFSR/Reach-v0").unwrapped
+    ur5 = gym.make("CFSR/Reach-v0", arm_urdf=erd["ur5"], ee_frame="ee_link", package_dirs=[erd["share"]])
+    panda = gym.make("CFSR/Reach-v0", arm_urdf=erd["panda"], ee_frame="panda_hand_tcp",
+                     package_dirs=[erd["share"]], arm_q0=PANDA_Q0)  # fmt: skip
+    assert shipped.plant.tool_bodies == ("link5",)
+    assert ur5.unwrapped.plant.tool_bodies == ("wrist_3_link", "ee_link")
+    assert panda.unwrapped.plant.tool_bodies == (
+        "panda_link7",
+        "panda_hand",
+        "panda_leftfinger",
+        "panda_rightfinger",
+    )
+
+
+def test_planner_reaches_with_a_mounted_ur5(erd):
+    """With the UR5's ee_link box part of the tool, the planner reaches within 5 mm without a contact (it
+    stopped 5.5 mm out while the target rows held the box 1 cm off); seed 0 of the acceptance's 0-9."""
+    from cfsr_gym.episode import run_episode
+    from planners.nsga2 import NSGA2Planner
+
+    kw = {"arm_urdf": erd["ur5"], "ee_frame": "ee_link", "package_dirs": [erd["share"]], "arm_q0": UR5_Q0}
+    env = gym.make("CFSR/RandomReach-v0", **kw)
+    ep = run_episode(env, NSGA2Planner(env, seed=0), 0, max_steps=400)
+    assert ep.terminated and ep.info["is_success"] and not ep.info["is_collision"]
+    assert ep.info["d"] < 5e-3
+
+
 def test_greedy_reaches_with_a_mounted_ur5(erd):
     """From a start with the flange towards the target, the greedy agent reaches a random task within 5 mm
     without touching anything (seed 0 of the acceptance's 0-9: all ten in the closing measurement)."""

@@ -125,6 +125,9 @@ class CollisionScene:
         ee_body: name of the end-effector body (default: the paper robot's ``"link5"``; pass
             ``RobotModel.ee_body`` for another arm, as :meth:`from_robot` does). A name that is not a
             robot body is a ``ValueError``.
+        tool_bodies: the bodies whose target contact within ``grasp_radius`` of the grasp point is the grasp
+            (default: ``ee_body`` alone; :meth:`from_robot` passes ``RobotModel.tool_bodies``, every body
+            on the EE's joint).
         margin: exact distances are computed only for pairs whose lower bound is below this (m).
         cylinder_sections: facets of the cylinder meshes.
         primitive_objects: query sphere/box objects as exact fcl primitives (default); False uses their
@@ -141,6 +144,7 @@ class CollisionScene:
         grasp_point: Sequence[float] | None = None,
         grasp_radius: float = DEFAULT_GRASP_RADIUS,
         ee_body: str = DEFAULT_EE_BODY,
+        tool_bodies: Sequence[str] | None = None,
         margin: float = 0.2,
         cylinder_sections: int = DEFAULT_CYLINDER_SECTIONS,
         primitive_objects: bool = True,
@@ -178,6 +182,12 @@ class CollisionScene:
         if ee_body is not None and ee_body not in self.body_names and ee_body != DEFAULT_EE_BODY:
             raise ValueError(f"ee_body {ee_body!r} is not a robot body; bodies: {self.body_names}")
         self._ee_index = self.body_names.index(ee_body) if ee_body in self.body_names else None
+        tools = (ee_body,) if tool_bodies is None else tuple(tool_bodies)
+        unknown = [b for b in tools if b is not None and b not in self.body_names and b != DEFAULT_EE_BODY]
+        if unknown:
+            raise ValueError(f"tool_bodies {unknown} are not robot bodies; bodies: {self.body_names}")
+        #: Rows of the bodies whose contact with the target near the grasp point is the grasp (the tool).
+        self._tool_indices = frozenset(self.body_names.index(b) for b in tools if b in self.body_names)
         self._target_index = 0 if target is not None else None
         # Meshes (picklable) and derived constants.
         self.body_meshes = [body_mesh(self.robot_shapes[n], self.cylinder_sections) for n in self.body_names]
@@ -231,6 +241,7 @@ class CollisionScene:
         d_sphere."""
         sc = scenario or ScenarioParams()
         kwargs.setdefault("ee_body", getattr(robot, "ee_body", DEFAULT_EE_BODY))
+        kwargs.setdefault("tool_bodies", getattr(robot, "tool_bodies", None))
         kwargs.setdefault("grasp_point", tuple(sc.grasp_point))
         kwargs.setdefault("margin", float(sc.d_sphere))
         kwargs.setdefault("primitive_objects", getattr(robot, "collision_geometry", "urdf") != "mesh")
@@ -439,7 +450,7 @@ class CollisionScene:
         for i, k in zip(*np.nonzero(overlap), strict=True) if overlap.any() else ():
             if not self._touches(i, k):
                 continue
-            if i == self._ee_index and k == self._target_index and self.grasp_point is not None:
+            if i in self._tool_indices and k == self._target_index and self.grasp_point is not None:
                 if self._grasp_only(i, k):
                     grasp = True
                     continue

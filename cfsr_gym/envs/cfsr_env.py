@@ -438,6 +438,7 @@ class CFSREnv(gym.Env):
             obstacles,
             excluded_pairs=self._adjacent,
             ee_body=self.plant.ee_body,
+            tool_bodies=self.plant.tool_bodies,
             grasp_point=tuple(goal),
             margin=float(sc.d_sphere),
             primitive_objects=self.collision_geometry != "mesh",
