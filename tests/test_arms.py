@@ -184,16 +184,19 @@ def test_greedy_reaches_with_a_mounted_ur5(erd):
     assert ep.info["d"] < 5e-3
 
 
-def test_a_random_task_with_a_mounted_arm_resets_and_passes_the_checker(erd):
+@pytest.mark.parametrize("arm", ["ur5", "panda"])
+def test_a_random_task_with_a_mounted_arm_resets_and_passes_the_checker(erd, arm):
     from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    env = gym.make(
-        "CFSR/RandomReach-v0", arm_urdf=erd["ur5"], ee_frame="ee_link", package_dirs=[erd["share"]]
-    )
+    kw = {"ee_frame": "ee_link"} if arm == "ur5" else {"ee_frame": "panda_hand_tcp", "arm_q0": PANDA_Q0}
+    env = gym.make("CFSR/RandomReach-v0", arm_urdf=erd[arm], package_dirs=[erd["share"]], **kw)
     check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped)
+    n_act = 12 if arm == "ur5" else 13
     obs, info = env.reset(seed=0)
     assert obs.shape == env.observation_space.shape and np.isfinite(obs).all()
-    obs, *_ = env.step(np.zeros(12, dtype=np.float32))
+    obs, *_ = env.step(np.zeros(n_act, dtype=np.float32))
     assert np.isfinite(obs).all()
 
 
