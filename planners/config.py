@@ -65,6 +65,45 @@ def _checked_engine(engine: str) -> str:
 _ENGINE_WARNED: list[bool] = []
 
 
+#: The type every numeric, boolean and tuple setting is held as (None stays None where allowed).
+_TYPES: dict[str, Any] = {
+    **dict.fromkeys(("pop_size", "n_gen", "seed", "min_gen", "patience"), int),
+    **dict.fromkeys(
+        (
+            "smoothing",
+            "f1_tol",
+            "random_fraction",
+            "ceiling_floor",
+            "dct_base_cap",
+            "dct_ceiling_floor",
+            "keepout_margin",
+            "keepout_brake",
+            "fuel_weight",
+            "avoid_progress",
+            "detour_pad",
+            "target_margin",
+        ),
+        float,
+    ),  # fmt: skip
+    **dict.fromkeys(
+        (
+            "warm_start",
+            "avoid_obstacles",
+            "prefer_progress",
+            "limit_rows",
+            "tool_clearance",
+            "safety_keepout",
+            "smoothing_fallback",
+            "detour",
+            "target_rows",
+            "target_route",
+        ),
+        bool,
+    ),  # fmt: skip
+    "fuel_modes": tuple,
+}
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Every setting of :class:`planners.nsga2.NSGA2Planner`.
@@ -160,6 +199,11 @@ class PlannerConfig:
     engine: str = "array"
 
     def __post_init__(self) -> None:
+        # one type per setting (numbers given as strings by a CLI, numpy scalars, lists), before the checks
+        for name, kind in _TYPES.items():
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, kind(value))
         if self.preset not in PRESETS:
             raise ValueError(f"preset must be one of {PRESETS}, got {self.preset!r}")
         if self.engine not in ENGINES:

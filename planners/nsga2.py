@@ -273,40 +273,13 @@ class NSGA2Planner:
         self.preset = c.preset
         self.engine = _checked_engine(c.engine)
         self.env = env
-        self.pop_size = int(c.pop_size)
-        self.n_gen = int(c.n_gen)
+        # every setting as an attribute of the same name (typed by the config), except the two the episode
+        # resolves (weights -> the scenario's when None, tracking -> the view's when None) and the engine
+        for f in dataclasses.fields(c):
+            if f.name not in ("weights", "tracking", "engine", "preset"):
+                setattr(self, f.name, getattr(c, f.name))
         self.weights_arg = None if c.weights is None else np.asarray(c.weights, dtype=float)
-        self.seed = int(c.seed)
-        self.distance_mode = c.distance_mode
         self.tracking_arg = c.tracking
-        self.smoothing = float(c.smoothing)
-        self.selection = c.selection
-        self.warm_start = bool(c.warm_start)
-        self.min_gen = int(c.min_gen)
-        self.patience = int(c.patience)
-        self.f1_tol = float(c.f1_tol)
-        self.random_fraction = float(c.random_fraction)
-        self.ceiling_floor = float(c.ceiling_floor)
-        self.dct_base_cap = None if c.dct_base_cap is None else float(c.dct_base_cap)
-        self.dct_ceiling_floor = float(c.dct_ceiling_floor)
-        self.keepout_margin = float(c.keepout_margin)
-        self.keepout_brake = None if c.keepout_brake is None else float(c.keepout_brake)
-        self.safety_rate = c.safety_rate
-        self.fuel_weight = float(c.fuel_weight)
-        self.fuel_modes = tuple(c.fuel_modes)
-        self.avoid_obstacles = bool(c.avoid_obstacles)
-        self.align_funnel = c.align_funnel
-        self.prefer_progress = bool(c.prefer_progress)
-        self.avoid_progress = float(c.avoid_progress)
-        self.limit_rows = bool(c.limit_rows)
-        self.tool_clearance = bool(c.tool_clearance)
-        self.safety_keepout = bool(c.safety_keepout)
-        self.smoothing_fallback = bool(c.smoothing_fallback)
-        self.detour = bool(c.detour)
-        self.detour_pad = float(c.detour_pad)
-        self.target_rows = bool(c.target_rows)
-        self.target_route = bool(c.target_route)
-        self.target_margin = float(c.target_margin)
         self.history: list[StepDiagnostics] = []
         self.last_info: StepDiagnostics | None = None
         self._state: PlannerState | None = None
@@ -484,7 +457,7 @@ class NSGA2Planner:
         dist, p_body, p_obj = self._scene.target_witness(placements, TARGET_HORIZON)
         keep = np.isfinite(dist)
         if d < TARGET_EXEMPT:  # the tool (every body on the EE's joint) may touch at the grasp point
-            for body in getattr(self.nominal, "tool_bodies", (self.nominal.ee_body,)):
+            for body in self.nominal.tool_bodies:
                 keep[names.index(body)] = False
         idx = np.flatnonzero(keep)
         if not len(idx):
