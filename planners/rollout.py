@@ -10,16 +10,17 @@ planner behaviour can be studied apart from the controller and the dynamics; the
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from typing import Any
 
 import numpy as np
 
 from cfsr_gym.dynamics import RobotModel
+from cfsr_gym.envs.measure import arm_rows, observation
 from cfsr_gym.envs.observation import ObservationLayout
-from cfsr_gym.envs.task import approach_direction, approach_vector, encode_obstacle_slots
 from cfsr_gym.envs.view import PlanningView
 from cfsr_gym.episode import Recorder, Step, run_episode
-from cfsr_gym.kinematics import BatchKinematics
 from cfsr_gym.params import RobotParams, ScenarioParams
 
 
@@ -44,66 +45,47 @@ def make_view(
     return PlanningView(params, sc, robot, scene, list(obstacles), layout=layout, tracking=tracking)
 
 
-def observation(
-    view: PlanningView, kin: BatchKinematics, q: np.ndarray, qdot: np.ndarray, **extra
-) -> np.ndarray:
-    """Flat observation for (q, qdot) on the view's nominal model (clearance and fuel are placeholders)."""
-    layout = view.layout
-    goal = np.asarray(view.scenario.grasp_point, float)
-    fk = kin.forward(q[None])
-    ee = fk.ee_pos[0]
-    jac = kin.ee_jacobian(q[None], fk)[0]
-    obs_slots = encode_obstacle_slots(view.obstacles, layout.max_obstacles, layout.slot_width).ravel()
-    values = dict(
-        q=q,
-        qdot=qdot,
-        ee_pos=ee,
-        ee_vel=jac[:3] @ qdot,
-        goal=goal,
-        goal_vec=goal - ee,
-        distance=np.linalg.norm(goal - ee),
-        manipulability=kin.manipulability(q[None], fk)[0],
-        clearance=np.ones(layout.n_bodies),
-        self_clearance=np.ones(layout.n_arm_bodies),
-        ee_clearance=1.0,
-        approach_vec=(av := approach_vector(goal - ee, np.asarray(view.scenario.approach_direction, float))),
-        approach_dir=approach_direction(av),
-        obstacles=obs_slots,
-        fuel=view.robot_params.fuel_mass,
-        segment=0,
-        last_action=np.zeros(layout.nq),
-    )
-    values.update(extra)
-    return layout.encode(**values)
-
-
 class IdealTrackingPlant:
     """A plant that tracks the commanded velocity perfectly, behind the env's ``reset``/``step``.
 
     A step advances the configuration by the total commanded velocity (``action * velocity_limits``, plus
-    the coupling velocity ``J_coup(q) qdot_m`` of the base in DCT) times the agent dt; the observation is
-    :func:`observation` of the view's nominal model; the episode terminates when ``d < success_d``.
+    the coupling velocity ``J_coup(q) qdot_m`` of the base in DCT) times the agent dt; the observation is the
+    env's (:func:`cfsr_gym.envs.measure.observation`) of the view's measurement of the nominal model
+    (:meth:`PlanningView.measure`, in a copy of the view's scene), with the fuel left at the tank's; the
+    episode terminates when ``d < success_d``.
     """
 
     def __init__(self, view: PlanningView, success_d: float = 0.005) -> None:
-        self.view, self.success_d = view, success_d
-        self.kin = BatchKinematics(view.nominal)
+        # the plant's own scene: measuring moves its bodies, the planner's view keeps its own
+        self.view = dataclasses.replace(view, scene=copy.deepcopy(view.scene))
+        self.success_d = success_d
         self.vmax = np.asarray(view.velocity_limits)
         self.goal = np.asarray(view.scenario.grasp_point, float)
+        self.rows = arm_rows(view.nominal)
+
+    def _observe(self) -> np.ndarray:
+        self.measurement = m = self.view.measure(self.q, self.qdot, self.goal)
+        view = self.view
+        fuel = view.robot_params.fuel_mass
+        return observation(
+            view.layout, m, self.q, self.qdot, self.goal, view.obstacles, fuel, self.a, self.rows
+        )
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict]:
         self.q = self.view.scenario.q0_for(self.view.nominal.n_joints)
-        self.qdot = np.zeros(self.kin.nq)
-        return observation(self.view, self.kin, self.q, self.qdot), {}
+        self.qdot = np.zeros(self.view.nominal.nq)
+        self.a = np.zeros(self.view.nominal.nq)
+        return self._observe(), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        self.qdot = action.astype(float) * self.vmax
+        self.a = np.asarray(action, dtype=float)
+        self.qdot = self.a * self.vmax
         v_tot = self.qdot.copy()
         if self.view.tracking == "DCT":
             v_tot[:6] += self.view.nominal.coupling_matrix(self.q) @ self.qdot[6:]
         self.q = self.q + v_tot * self.view.agent_dt
-        d = float(np.linalg.norm(self.goal - self.kin.forward(self.q[None]).ee_pos[0]))
-        obs = observation(self.view, self.kin, self.q, self.qdot)
+        obs = self._observe()
+        d = self.measurement.d
         return obs, 0.0, d < self.success_d, False, {"d": d}
 
 
@@ -146,4 +128,4 @@ def kinematic_rollout(
     return out
 
 
-__all__ = ["IdealTrackingPlant", "kinematic_rollout", "make_view", "observation"]
+__all__ = ["IdealTrackingPlant", "kinematic_rollout", "make_view"]

@@ -247,3 +247,38 @@ def test_compiled_broad_phase_equals_numpy():
     assert n_hits > 10 and n_self > 5  # the sample reaches contacts, self-contacts included
     with pytest.raises(ValueError, match="NaN"):
         fast.update_array(np.full_like(t, np.nan))
+
+
+@pytest.mark.parametrize("env_id", ["CFSR/ReachObstacle-v0", "CFSR/RandomReachObstacle-v0"])
+def test_measure_compiled_equals_python_at_the_same_states(env_id):
+    """measure() at one state gives the same derived state through the compiled kinematics (the env's
+    default) and through Pinocchio from Python, and the planner's view measures the nominal model alike
+    (no mismatch: the same robot) — every field, along an episode that comes near the obstacles."""
+    from cfsr_gym.envs.measure import measure
+
+    env = gym.make(env_id)
+    u = env.unwrapped
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    near = False
+    for _ in range(40):
+        env.step(rng.uniform(-1, 1, u.nq))
+        q, v = u.sim.q.copy(), u.sim.v.copy()
+        args = (u.plant, copy.deepcopy(u.scene), q, v, u.goal, u.scenario, u.reward_weights.d_cap)
+        compiled, python = measure(*args, fast=u.sim._fast), measure(*args, fast=None)
+        viewed = u.planning_view().measure(q, v, u.goal)
+        for m in (python, viewed):
+            for name in ("ee", "ee_vel", "approach_vec"):
+                np.testing.assert_allclose(getattr(compiled, name), getattr(m, name), rtol=0, atol=TOL)
+            for name in ("manipulability", "d", "ee_clearance"):
+                assert getattr(compiled, name) == pytest.approx(getattr(m, name), abs=TOL)
+            # fcl's GJK distances converge to ~1e-6 m (see test_envs_run_compiled_and_match_python)
+            for name in ("clearance_obstacles", "clearance", "self_clearance"):
+                np.testing.assert_allclose(getattr(compiled, name), getattr(m, name), rtol=0, atol=2e-5)
+            assert compiled.segment == m.segment and compiled.collision == m.collision
+        assert compiled.d_approach == pytest.approx(
+            min(np.linalg.norm(compiled.approach_vec), u.reward_weights.d_cap), abs=TOL
+        )
+        np.testing.assert_allclose(compiled.ee, u.ee, rtol=0, atol=0)  # what the env measured itself
+        near |= compiled.min_obstacle_clearance < u.scenario.d_sphere
+    assert u.sim.uses_fast_path and near

@@ -164,15 +164,15 @@ from cfsr_gym.collision import (
     parse_obstacles,
 )
 from cfsr_gym.disturbance import apply_robustness, parse_disturbance, parse_mismatch
-from cfsr_gym.dynamics import RobotModel, manipulability_of
+from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs import task as task_mod
+from cfsr_gym.envs.measure import CLEARANCE_CAP, Measurement, arm_rows, measure, observation
 from cfsr_gym.envs.observation import ObservationLayout
 from cfsr_gym.envs.view import AGENT_DT, PlanningView
 from cfsr_gym.kinematics import BatchKinematics, primitive_distances
 from cfsr_gym.params import RobotParams, ScenarioParams, parse_params, replace_checked
 from cfsr_gym.simulation import TRACKING_MODES, ClosedLoop
 
-CLEARANCE_CAP = 2.0
 #: Episodes end (as failures) beyond this base pitch (rad); Z-Y-X angles are singular at 90°.
 SINGULAR_PITCH = np.radians(80.0)
 #: ``target_mesh`` value naming the shipped client spacecraft (:mod:`cfsr_gym.client`).
@@ -201,6 +201,11 @@ INNER_EXACT_BAND = 0.05
 
 #: Tasks drawn per reset before it gives up with a ValueError (each with its obstacle redraws).
 TASK_DRAWS = 200
+
+
+def _measured(name: str, doc: str) -> property:
+    """A read-only env attribute that reads field ``name`` of the env's current measurement."""
+    return property(lambda self: getattr(self.measurement, name), doc=doc)
 
 
 class _StepStatus(NamedTuple):
@@ -372,10 +377,28 @@ class CFSREnv(gym.Env):
             self.plant, max_obstacles=self._slots, shape_codes=self._slots > task_mod.DEFAULT_SLOTS
         )
         # rows of the arm bodies in the scene's self-clearance (all but the base)
-        self._arm_rows = np.array([i for i, b in enumerate(self.plant.body_names) if b != "base"], dtype=int)
+        self._arm_rows = arm_rows(self.plant)
         self._adjacent = adjacent_body_pairs(self.plant)
         self._e_p = np.asarray(self.scenario0.approach_direction, dtype=float)
         self.velocity_limits = self.robot_params.velocity_limits_for(self.n_joints)
+
+    # ------------------------------------------------------------------------------------ measured state
+    #: The derived state at the plant's current state (:class:`~cfsr_gym.envs.measure.Measurement`),
+    #: updated after every reset and step; the attributes below read it.
+    measurement: Measurement
+    ee = _measured("ee", "End-effector point r_e (m).")
+    ee_vel = _measured("ee_vel", "End-effector velocity (m/s).")
+    manipulability = _measured("manipulability", "Manipulability M (paper eq. 3).")
+    collision = _measured("collision", "The scene's collision report.")
+    clearance_obstacles = _measured("clearance_obstacles", "Per-body clearance to the obstacles (m).")
+    clearance = _measured("clearance", "Per-body clearance to obstacles and target (m).")
+    min_clearance = _measured("min_clearance", "Smallest body clearance to obstacles and target (m).")
+    self_clearance = _measured("self_clearance", "Per-body clearance to the robot's other bodies (m).")
+    ee_clearance = _measured("ee_clearance", "EE body to target distance (m).")
+    d = _measured("d", "Distance to the goal (m).")
+    approach_vec = _measured("approach_vec", "r_a - r_e to the approach aim point (m).")
+    d_approach = _measured("d_approach", "Capped distance to the approach aim point (m).")
+    segment = _measured("segment", "Segment of paper Table 1.")
 
     # ------------------------------------------------------------------------------------ spaces
     @property
@@ -604,65 +627,17 @@ class CFSREnv(gym.Env):
 
     # ------------------------------------------------------------------------------------ geometry
     def _update_geometry(self) -> None:
-        """FK, EE state, manipulability, collision and clearances at the current plant state."""
-        q, v = self.sim.q, self.sim.v
-        plant = self.plant
-        plant.forward(q)  # also keeps plant.data current for body_placements() (render, snapshot)
-        fast = self.sim._fast
-        if fast is not None and self.scene.body_names == plant.body_names:
-            # the same EE frame, Jacobian and body placements in one compiled call (simulation.py)
-            k = fast.kinematics(q, v)
-            self.ee, self.ee_vel, self.manipulability = k[0:3], k[3:6], float(k[6])
-            self.scene.update_array(k[7:].reshape(-1, 4, 4))
-        else:
-            self.ee = plant.data.oMf[plant.ee_frame].translation.copy()
-            jac = plant.ee_jacobian(q)
-            self.ee_vel = jac[:3] @ v
-            self.manipulability = float(manipulability_of(jac))
-            self.scene.update(plant.body_placements())
-        self.collision = self.scene.check()
-        dist = self.scene.distances()
-        self.clearance_obstacles = dist.clearance_to_obstacles
-        target = dist.clearance_to_target.copy()
-        if dist.ee_row is not None:
-            target[dist.ee_row] = np.inf  # the EE approaches the target on purpose
-        self.clearance = np.minimum(self.clearance_obstacles, target)
-        self.min_clearance = float(self.clearance.min())
-        self.self_clearance = self.scene.self_distances()
-        self.ee_clearance = (
-            float(dist.clearance_to_target[dist.ee_row]) if dist.ee_row is not None else CLEARANCE_CAP
-        )
-        goal_vec = self.goal - self.ee
-        self.d = float(np.linalg.norm(goal_vec))
-        self.approach_vec = task_mod.approach_vector(goal_vec, self._e_p)
-        self.d_approach = float(min(np.linalg.norm(self.approach_vec), self.reward_weights.d_cap))
-        obstacle_clear = float(self.clearance_obstacles.min()) if self.obstacles else np.inf
-        self.segment = task_mod.segment_of(self.d, obstacle_clear, self.scenario)
-
-    def _obstacle_slots(self) -> np.ndarray:
-        lay = self.layout
-        return task_mod.encode_obstacle_slots(self.obstacles, lay.max_obstacles, lay.slot_width)
+        """Measure the plant at its current state in the episode's scene (:func:`measure`)."""
+        self.measurement = measure(
+            self.plant, self.scene, self.sim.q, self.sim.v, self.goal, self.scenario,
+            self.reward_weights.d_cap, fast=self.sim._fast,
+        )  # fmt: skip
 
     def _get_obs(self):
-        flat = self.layout.encode(
-            q=self.sim.q,
-            qdot=self.sim.v,
-            ee_pos=self.ee,
-            ee_vel=self.ee_vel,
-            goal=self.goal,
-            goal_vec=self.goal - self.ee,
-            distance=self.d,
-            manipulability=self.manipulability,
-            clearance=np.minimum(self.clearance, CLEARANCE_CAP),
-            self_clearance=np.minimum(self.self_clearance[self._arm_rows], CLEARANCE_CAP),
-            ee_clearance=min(self.ee_clearance, CLEARANCE_CAP),
-            approach_vec=self.approach_vec,
-            approach_dir=task_mod.approach_direction(self.approach_vec),
-            obstacles=self._obstacle_slots(),
-            fuel=self.sim.fuel_remaining,
-            segment=self.segment,
-            last_action=self.last_action,
-        )
+        flat = observation(
+            self.layout, self.measurement, self.sim.q, self.sim.v, self.goal, self.obstacles,
+            self.sim.fuel_remaining, self.last_action, self._arm_rows,
+        )  # fmt: skip
         space = self.observation_space["observation"] if self.goal_conditioned else self.observation_space
         flat = np.clip(flat, space.low, space.high)
         if self.goal_conditioned:

@@ -10,6 +10,7 @@ import numpy as np
 
 from cfsr_gym.collision import CollisionScene
 from cfsr_gym.dynamics import RobotModel
+from cfsr_gym.envs.measure import Measurement, measure
 from cfsr_gym.envs.observation import ObservationLayout
 from cfsr_gym.params import RobotParams, ScenarioParams
 
@@ -38,6 +39,14 @@ class PlanningView:
     def __post_init__(self) -> None:
         if self.velocity_limits is None:
             self.velocity_limits = self.robot_params.velocity_limits_for(self.nominal.n_joints)
+
+    def measure(self, q: np.ndarray, v: np.ndarray, goal: np.ndarray | None = None) -> Measurement:
+        """The derived state of the nominal model at ``(q, v)`` in the view's scene (the env's
+        :func:`~cfsr_gym.envs.measure.measure` on the model a planner knows), towards ``goal`` (the
+        scenario's grasp point by default). The approach distance is uncapped (the view knows no reward).
+        It moves the scene's bodies to the new placements: measure a copy where they matter."""
+        goal = np.asarray(self.scenario.grasp_point if goal is None else goal, dtype=float)
+        return measure(self.nominal, self.scene, q, v, goal, self.scenario, d_cap=np.inf)
 
 
 __all__ = ["AGENT_DT", "PlanningView"]
