@@ -137,7 +137,7 @@ def test_infeasible_task_config_is_a_clear_error():
     import dataclasses
 
     env = gym.make("CFSR/RandomReachObstacle-v0").unwrapped
-    env.task_config = dataclasses.replace(env.task_config, obstacle_radius=(0.9, 1.0))
+    env.task.config = dataclasses.replace(env.task.config, obstacle_radius=(0.9, 1.0))
     with pytest.raises(ValueError, match=r"reset\(seed=3\): no feasible task in 200 draws.*obstacle_radius"):
         env.reset(seed=3)
 

@@ -37,7 +37,7 @@ def test_blocked_tasks_stand_in_the_straight_way_and_have_a_witness(blocked):
         near = [np.linalg.norm(line - o.bounding_sphere()[0], axis=1).min() for o in u.obstacles]
         assert 1 <= len(u.obstacles) <= 2 and min(near) < d_crit, seed
         assert float(u.clearance_obstacles.min()) >= d_crit + START_MARGIN
-        assert u._goal_pose_clearance() >= d_crit + START_MARGIN
+        assert u.task.goal_pose_clearance(u.sim.q, u.goal, u.scene) >= d_crit + START_MARGIN
         way = task_mod.detour_witness(start, goal, u.obstacles, d_crit + 0.04)
         assert way is not None and len(way) >= 4  # the straight line is not a witness
         pts = np.vstack([_segment_points(a, b) for a, b in zip(way[:-1], way[1:], strict=True)])
@@ -110,7 +110,7 @@ def test_client_tasks_draw_under_the_wing_clear_of_the_ring():
         assert off[0] == 0.0 and -0.15 <= off[1] <= 0.15 and -0.15 <= off[2] <= 0.05
         assert u.goal[2] < centre[2] + WING_HEIGHT - 0.1  # the wing is overhead
         assert not 0.01 < np.linalg.norm(off[1:]) < 0.13
-        assert u._goal_pose_target_clearance() >= START_MARGIN
+        assert u.task.goal_pose_target_clearance(u.sim.q, u.goal, u.scene) >= START_MARGIN
         assert not u.collision.is_collision
         d0.append(u.d)
     assert max(d0) > 0.8 and u.episode_limit == task_mod.episode_limit(u.d)
@@ -160,7 +160,7 @@ def test_clutter_tasks_hold_mixed_obstacles_a_witness_and_every_slot():
             if task_mod.shape_code(o) != 1.0:  # (a sphere is its own; its mesh is drawn circumscribed)
                 assert np.linalg.norm(o.world_mesh().vertices - c, axis=1).max() <= r * (1 + 1e-9) + 1e-12
         assert float(u.clearance_obstacles.min()) >= d_crit + START_MARGIN
-        assert u._goal_pose_clearance() >= d_crit + START_MARGIN
+        assert u.task.goal_pose_clearance(u.sim.q, u.goal, u.scene) >= d_crit + START_MARGIN
         slots = u.layout.decode(obs)["obstacles"].reshape(8, 5)
         for k, o in enumerate(obstacles):
             c, r = o.bounding_sphere()

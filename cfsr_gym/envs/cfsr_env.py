@@ -157,10 +157,7 @@ from gymnasium import spaces
 from cfsr_gym.collision import (
     CollisionScene,
     Obstacle,
-    adjacent_body_pairs,
-    default_target,
     load_mesh,
-    mesh_target,
     parse_obstacles,
 )
 from cfsr_gym.disturbance import apply_robustness, parse_disturbance, parse_mismatch
@@ -168,8 +165,8 @@ from cfsr_gym.dynamics import RobotModel
 from cfsr_gym.envs import task as task_mod
 from cfsr_gym.envs.measure import CLEARANCE_CAP, Measurement, arm_rows, measure, observation
 from cfsr_gym.envs.observation import ObservationLayout
+from cfsr_gym.envs.reach_task import OBSTACLE_REDRAWS, START_MARGIN, TASK_DRAWS, Task  # noqa: F401
 from cfsr_gym.envs.view import AGENT_DT, PlanningView
-from cfsr_gym.kinematics import BatchKinematics, primitive_distances
 from cfsr_gym.params import RobotParams, ScenarioParams, parse_params, replace_checked
 from cfsr_gym.simulation import TRACKING_MODES, ClosedLoop
 
@@ -177,10 +174,6 @@ from cfsr_gym.simulation import TRACKING_MODES, ClosedLoop
 SINGULAR_PITCH = np.radians(80.0)
 #: ``target_mesh`` value naming the shipped client spacecraft (:mod:`cfsr_gym.client`).
 SHIPPED_CLIENT = "cfsr_gym:client"
-#: Random starts keep every body at least d_critical + this from every obstacle (m).
-START_MARGIN = 0.03
-#: Obstacle draws per sampled start before a new start is drawn (:meth:`CFSREnv._draw_obstacles`).
-OBSTACLE_REDRAWS = 20
 
 
 def _load_target_mesh(target_mesh: str | None):
@@ -197,10 +190,6 @@ def _load_target_mesh(target_mesh: str | None):
 #: The controller-rate obstacle clearance is computed exactly wherever it lies below d_critical + this (m);
 #: above, the inner states are only bounded (they cannot breach), which keeps the check cheap far from them.
 INNER_EXACT_BAND = 0.05
-
-
-#: Tasks drawn per reset before it gives up with a ValueError (each with its obstacle redraws).
-TASK_DRAWS = 200
 
 
 def _measured(name: str, doc: str) -> property:
@@ -273,26 +262,23 @@ class CFSREnv(gym.Env):
             raise ValueError(
                 "ee_frame and arm_q0 go with arm_urdf (a standard arm's own URDF); none was given"
             )
-        self.reward_weights = parse_params(task_mod.RewardWeights, reward_weights)
-        self.task_config = task_mod.parse_task_config(
+        weights = parse_params(task_mod.RewardWeights, reward_weights)
+        cfg = task_mod.parse_task_config(
             randomize=randomize,
             paper_obstacle=paper_obstacle,
             random_obstacles=int(random_obstacles),
             **task_options,
         )
-        cfg = self.task_config
-        self.user_obstacles = parse_obstacles(obstacles)
+        user_obstacles = parse_obstacles(obstacles)
         self._slots = task_mod.obstacle_slots(cfg)
-        n_obs = len(self.user_obstacles) + cfg.random_obstacles + cfg.blocked_obstacles + int(paper_obstacle)
+        n_obs = len(user_obstacles) + cfg.random_obstacles + cfg.blocked_obstacles + int(paper_obstacle)
         n_obs += cfg.clutter_obstacles[1]
         if n_obs > self._slots:
             raise ValueError(
                 f"at most {self._slots} obstacles in total (the observation has {self._slots} obstacle slots)"
             )
         self.episode_limit: int | None = None
-        self._target_mesh = _load_target_mesh(target_mesh)
-        self.success_threshold = float(success_threshold)
-        self.success_speed = float(success_speed)
+        target = _load_target_mesh(target_mesh)
         self.urdf_path = urdf_path
         self.collision_geometry = collision_geometry
         self.inner_dt = float(inner_dt)
@@ -315,6 +301,11 @@ class CFSREnv(gym.Env):
             controller_kwargs=controller_kwargs,
         )
         self._setup_robot()
+        #: What the robot is asked to do: sampling, reward, success (:class:`~cfsr_gym.envs.reach_task.Task`).
+        self.task = Task(
+            self.plant, self.scenario0, cfg, weights, success_threshold, success_speed, user_obstacles,
+            target_mesh=target, primitive_objects=collision_geometry != "mesh",
+        )  # fmt: skip
         self.action_space = spaces.Box(-1.0, 1.0, (self.nq,), dtype=np.float32)
         self.observation_space = self._make_observation_space()
         self._renderer = None
@@ -323,7 +314,7 @@ class CFSREnv(gym.Env):
         self._reset_state(
             self.scenario0.q0_for(self.n_joints),
             np.array(self.scenario0.grasp_point),
-            list(self.user_obstacles),
+            list(user_obstacles),
         )
         if self.collision.is_collision and not randomize:
             hint = " or give the arm another start, arm_q0=[...] (rad)" if self.arm is not None else ""
@@ -368,8 +359,6 @@ class CFSREnv(gym.Env):
     def _setup_robot(self) -> None:
         """The robot's sizes and fixed geometry, read from the closed loop's plant."""
         self.plant = self.sim.plant
-        self._batch_kin: BatchKinematics | None = None  # built on the first goal-pose check
-        self._q_goal: np.ndarray | None = None
         #: Arm joints n and generalized coordinates nq = 6 + n of the robot (12 for the paper robot).
         self.n_joints, self.nq = self.plant.n_joints, self.plant.nq
         self.scenario0.q0_for(self.n_joints)  # a wrong number of joint_angles is a ValueError here
@@ -378,9 +367,14 @@ class CFSREnv(gym.Env):
         )
         # rows of the arm bodies in the scene's self-clearance (all but the base)
         self._arm_rows = arm_rows(self.plant)
-        self._adjacent = adjacent_body_pairs(self.plant)
-        self._e_p = np.asarray(self.scenario0.approach_direction, dtype=float)
         self.velocity_limits = self.robot_params.velocity_limits_for(self.n_joints)
+
+    # ------------------------------------------------------------------------------------ the task's settings
+    reward_weights = property(lambda self: self.task.weights, doc="The task's reward weights.")
+    task_config = property(lambda self: self.task.config, doc="The task generator's configuration.")
+    success_threshold = property(lambda self: self.task.success_threshold, doc="Success distance (m).")
+    success_speed = property(lambda self: self.task.success_speed, doc="Success EE speed ceiling (m/s).")
+    user_obstacles = property(lambda self: self.task.user_obstacles, doc="The user's obstacles.")
 
     # ------------------------------------------------------------------------------------ measured state
     #: The derived state at the plant's current state (:class:`~cfsr_gym.envs.measure.Measurement`),
@@ -449,175 +443,28 @@ class CFSREnv(gym.Env):
         return lo, hi
 
     # ------------------------------------------------------------------------------------ episode setup
-    def _make_scene(self, goal: np.ndarray, obstacles: list[Obstacle]) -> CollisionScene:
-        sc = self.scenario
-        if self._target_mesh is not None:
-            target: Obstacle = mesh_target(self._target_mesh, sc.target_center)
-        else:
-            target = default_target(sc)
-        return CollisionScene(
-            self.plant.body_shapes,
-            target,
-            obstacles,
-            excluded_pairs=self._adjacent,
-            ee_body=self.plant.ee_body,
-            tool_bodies=self.plant.tool_bodies,
-            grasp_point=tuple(goal),
-            margin=float(sc.d_sphere),
-            primitive_objects=self.collision_geometry != "mesh",
-        )
-
-    def _reset_state(self, q0: np.ndarray, goal: np.ndarray, obstacles: list[Obstacle]) -> None:
+    def _reset_state(
+        self, q0: np.ndarray, goal: np.ndarray, obstacles: list[Obstacle], scene=None, seed: int | None = None
+    ) -> None:
+        """Start an episode at ``q0`` towards ``goal`` among ``obstacles`` (``scene``: their collision
+        scene, built here when None; ``seed``: the closed loop's disturbance seed)."""
         self.scenario = replace_checked(self.scenario0, grasp_point=tuple(float(x) for x in goal))
         self.goal = np.asarray(goal, dtype=float)
         self.obstacles = obstacles
-        self.scene = self._make_scene(self.goal, obstacles)
-        self.sim.reset(q0)
+        self.scene = scene if scene is not None else self.task.scene_for(self.goal, obstacles)
+        self.sim.reset(q0, seed=seed)
         self.last_action = np.zeros(self.nq)
         self.steps = 0
         self._inner_min = math.inf
         self._update_geometry()
         self.d_prev = self.d_approach
 
-    def _draw_obstacles(self, ep: task_mod.Episode, rng: np.random.Generator) -> bool:
-        """Set up ``ep`` with the user's obstacles and freshly sampled ones, redrawing the sampled ones up
-        to OBSTACLE_REDRAWS times until the start and the grasp posture keep out of their keep-out zones;
-        False if no draw does (the caller draws a new episode)."""
-        cfg = self.task_config
-        sampled_any = cfg.random_obstacles or cfg.blocked_obstacles or cfg.clutter_obstacles[1]
-        for _redraw in range(OBSTACLE_REDRAWS if sampled_any else 1):
-            obstacles = list(self.user_obstacles) + ep.obstacles
-            if cfg.clutter_obstacles[1]:
-                clutter = task_mod.sample_clutter(
-                    cfg, self.plant.ee_position(ep.q0), ep.grasp_point, rng, len(obstacles), self.scenario0
-                )
-                if clutter is None:
-                    return False  # no clutter set for this start: draw another task
-                if not self._spheres_clear(ep, clutter):
-                    continue  # cheap bound first: most crowded draws fail here, before a scene is built
-                obstacles += clutter
-            if cfg.blocked_obstacles:
-                blocking = task_mod.sample_blocking_obstacles(
-                    cfg, self.plant.ee_position(ep.q0), ep.grasp_point, rng, len(obstacles), self.scenario0
-                )
-                if blocking is None:
-                    return False  # no blocking set with a witness for this start: draw another task
-                obstacles += blocking
-            if cfg.random_obstacles:
-                start_ee = self.plant.ee_position(ep.q0)
-                sampled = [
-                    task_mod.sample_obstacle(
-                        cfg, start_ee, ep.grasp_point, rng, len(obstacles) + k, self.scenario0
-                    )
-                    for k in range(cfg.random_obstacles)
-                ]
-                if any(o is None for o in sampled):
-                    return False  # 100 draws found no sphere beside this approach: draw another task
-                if not self._spheres_clear(ep, sampled):
-                    continue
-                obstacles += sampled
-            self._reset_state(ep.q0, ep.grasp_point, obstacles)
-            if not (cfg.randomize or cfg.random_obstacles):
-                if self.collision.is_collision:
-                    raise ValueError(
-                        f"the start configuration is in collision ({self.collision.pairs}); move the "
-                        "obstacles or the target away from the robot"
-                    )
-                return True
-            if self._start_ok():
-                return True
-        return False
-
-    def _spheres_clear(self, ep: task_mod.Episode, spheres: list) -> bool:
-        """Cheap pre-check of sampled obstacles (before a collision scene is built for them): every body's
-        capsule (a bound on its cylinder) keeps ``d_critical + START_MARGIN`` from their bounding spheres
-        (the spheres themselves for sphere obstacles) at the start and in the grasp posture
-        (:meth:`_goal_pose_clearance` then checks the exact geometry)."""
-        kin = self._kinematics()
-        self._grasp_posture(ep.q0, ep.grasp_point)
-        if not np.all(np.isfinite(self._q_goal)):
-            return False
-        bounds = [o.bounding_sphere() for o in spheres]
-        centers = np.array([c for c, _ in bounds], dtype=float)
-        radii = np.array([r for _, r in bounds], dtype=float)
-        fk = kin.forward(np.stack([ep.q0, self._q_goal]))
-        dist = primitive_distances(fk, self.plant.body_shapes, centers, radii, self.plant.body_names)
-        return bool(dist.min() >= self.scenario0.d_critical + START_MARGIN)
-
-    def _grasp_posture(self, q0: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """The grasp posture of the task being drawn (computed once per draw; NaN where there is none)."""
-        if self._q_goal is None:
-            e_p = np.asarray(self.scenario0.approach_direction, float)
-            q_goal = self._kinematics().grasp_posture(q0, goal, e_p)
-            self._q_goal = np.full(self.nq, np.nan) if q_goal is None else q_goal
-        return self._q_goal
-
-    def _kinematics(self) -> BatchKinematics:
-        if self._batch_kin is None:
-            self._batch_kin = BatchKinematics(self.plant)
-        return self._batch_kin
-
-    def _start_ok(self) -> bool:
-        report = self.scene.check()
-        if report.is_collision:
-            return False
-        # Every body starts outside the keep-out zone with a 3 cm margin (the warning zone is allowed).
-        limit = self.scenario.d_critical + START_MARGIN
-        if self.obstacles and float(self.clearance_obstacles.min()) < limit:
-            return False
-        cfg = self.task_config
-        sampled = cfg.random_obstacles or cfg.blocked_obstacles or cfg.clutter_obstacles[1]
-        if sampled and self._goal_pose_clearance() < limit:
-            return False
-        # A randomised task on a target mesh (the client): the grasp posture must keep the arm off the
-        # target's other parts (its array wing), START_MARGIN away, the end effector aside.
-        on_mesh = cfg.randomize and self._target_mesh is not None
-        return not (on_mesh and self._goal_pose_target_clearance() < START_MARGIN)
-
-    def _goal_pose_target_clearance(self) -> float:
-        """Smallest distance (m) from a body other than the end effector to the target in the grasp posture;
-        -inf where there is none."""
-        q_goal = self._grasp_posture(self.sim.q, self.goal)
-        if not np.all(np.isfinite(q_goal)):
-            return -math.inf
-        placements = self._kinematics().forward(q_goal[None]).body_placements
-        dist = self.scene.obstacle_distances_batch(placements, include_target=True)[0, :, 0]
-        others = [i for i, n in enumerate(self.scene.body_names) if n != self.plant.ee_body]
-        return float(dist[others].min())
-
-    def _goal_pose_clearance(self) -> float:
-        """Obstacle clearance (m) of the robot in its grasp posture: the configuration nearest the start that
-        puts the EE on the grasp point with its link along e_p (:meth:`BatchKinematics.grasp_posture`);
-        -inf where there is none. A sampled obstacle closer than the keep-out zone to that posture makes a
-        task no planner can finish without breaching it (the arm trails 0.5 m behind the EE)."""
-        q_goal = self._grasp_posture(self.sim.q, self.goal)
-        if not np.all(np.isfinite(q_goal)):
-            return -math.inf
-        placements = self._kinematics().forward(q_goal[None]).body_placements
-        return float(np.min(self.scene.obstacle_distances_batch(placements)))
-
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         rng = self.np_random
-        cfg = self.task_config
-        for _attempt in range(TASK_DRAWS):
-            ep = task_mod.sample_episode(cfg, self.scenario0, rng, n_joints=self.n_joints)
-            self._q_goal = None  # the grasp posture of this draw, computed on the first goal-pose check
-            if self._draw_obstacles(ep, rng):
-                break
-        else:
-            raise ValueError(
-                f"reset(seed={seed}): no feasible task in {TASK_DRAWS} draws (each with {OBSTACLE_REDRAWS} "
-                f"obstacle redraws) under {cfg}: every start or grasp posture came within d_critical + "
-                f"{START_MARGIN} m of an obstacle or collided. Make the obstacles fewer or smaller "
-                "(random_obstacles, obstacle_radius), or the start ranges narrower (base_position_noise, "
-                "base_attitude_noise, joint_noise)."
-            )
-        self.sim.reset(ep.q0, seed=int(rng.integers(2**31)))
-        self._update_geometry()
-        self.d_prev = self.d_approach
-        # the families with wider starts get time in proportion to the start distance (task.episode_limit)
-        self.episode_limit = task_mod.episode_limit(self.d) if cfg.start_offset[1] > 0 else None
+        draw = self.task.draw(rng, fast=self.sim._fast, seed=seed)
+        self._reset_state(draw.q0, draw.goal, draw.obstacles, draw.scene, seed=int(rng.integers(2**31)))
+        self.episode_limit = self.task.episode_limit(self.d)
         obs = self._get_obs()
         info = self._get_info(collided=False, success=False)
         info["keepout_breach"], info["cost"] = False, 0.0  # the sampler starts clear of every keep-out zone
@@ -714,7 +561,7 @@ class CFSREnv(gym.Env):
             zero = np.zeros(self.nq)
             T = np.stack([fast.kinematics(qk, zero)[7:].reshape(-1, 4, 4) for qk in q])
         else:
-            fk = self._kinematics().forward(q).body_placements
+            fk = self.task.kinematics().forward(q).body_placements
             T = np.stack([fk[n] for n in self.scene.body_names], axis=1)
         band = self.scenario.d_critical + INNER_EXACT_BAND
         return self.scene.obstacle_clearance_between(T, self.clearance_obstacles, exact_below=band)
@@ -762,47 +609,25 @@ class CFSREnv(gym.Env):
             self._update_geometry()
         self._inner_min = self._inner_clearance(result) if finite else math.inf
         collided = finite and self.collision.is_collision
-        speed = float(np.linalg.norm(self.ee_vel)) if finite else np.inf
-        success = (
-            finite
-            and not collided
-            and bool(task_mod.success_mask(self.d, speed, self.success_threshold, self.success_speed))
-        )
+        success = finite and not collided and self.task.success(self.measurement)
         # A diverged or singular state is penalised like a collision (so it is no escape route).
-        d_a = self.d_approach if finite else self.reward_weights.d_cap
+        d_a = self.d_approach if finite else self.task.weights.d_cap
         return _StepStatus(finite, bool(singular), not finite or singular, collided, success, d_a)
 
     def _reward_terms(self, a: np.ndarray, a_change: np.ndarray, result, st: _StepStatus) -> dict:
-        """The step's reward terms (:func:`cfsr_gym.envs.task.reward_terms`)."""
-        finite, w = st.finite, self.reward_weights
+        """The step's reward terms (:meth:`Task.reward_terms`)."""
         # counted once per step, for the reward and for info (a non-finite q violates no limit either)
-        n_lim = self._n_lim = task_mod.limit_violations(self.sim.q, self.robot_params) if finite else 0
+        n_lim = self._n_lim = task_mod.limit_violations(self.sim.q, self.robot_params) if st.finite else 0
         fuel_step = result.fuel_used_step if result is not None else 0.0
-        prox = task_mod.self_proximity(self.self_clearance, w.self_margin) if finite else 1.0
-        keep = (
-            task_mod.keepout_proximity(self.clearance_obstacles, self.scenario.d_critical) if finite else 1.0
-        )
-        return task_mod.reward_terms(
-            w,
-            self.d_prev,
-            st.d_a,
-            fuel_step,
-            st.collided or st.failed,
-            n_lim,
-            st.success,
-            prox,
-            a[6:],
-            d_goal=self.d if finite else w.d_cap,
-            action_change=a_change,
-            keepout=keep,
-        )
+        m = self.measurement if st.finite else None
+        failed = st.collided or st.failed
+        return self.task.reward_terms(m, self.d_prev, fuel_step, failed, st.success, n_lim, a, a_change)
 
     def _goal_terms(self, obs: dict) -> dict:
         """The goal terms exactly as compute_reward sees them (float32 goals), so that
         reward == compute_reward(achieved_goal, desired_goal, info) bit for bit."""
         goal_vec = obs["desired_goal"].astype(float) - obs["achieved_goal"]
-        goal = task_mod.goal_terms(self.reward_weights, goal_vec, self._e_p, self.success_threshold)
-        return {k: float(v) for k, v in goal.items()}
+        return {k: float(v) for k, v in self.task.goal_terms(goal_vec).items()}
 
     def _step_info(self, st: _StepStatus, result, terms: dict) -> dict:
         info = self._get_info(st.collided, st.success, result, terms)
@@ -813,19 +638,8 @@ class CFSREnv(gym.Env):
         return info
 
     def goal_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
-        """Vectorised reward for (relabelled) goals: the goal-dependent terms recomputed, the others
-        (:data:`~cfsr_gym.envs.task.GOAL_FREE_TERMS`) taken from ``info`` (a dict or a sequence of dicts)."""
-        goal_vec = np.asarray(desired_goal, float) - np.asarray(achieved_goal, float)
-        d = np.linalg.norm(goal_vec, axis=-1)
-        goal = task_mod.goal_terms(self.reward_weights, goal_vec, self._e_p, self.success_threshold)
-        reward = goal["distance"] + goal["precision"] + goal["success"]
-        if info is not None:
-            infos = [info] if isinstance(info, dict) else list(info)
-            other = np.array(
-                [sum(i.get(f"reward_{k}", 0.0) for k in task_mod.GOAL_FREE_TERMS) for i in infos]
-            )
-            reward = reward + (other[0] if isinstance(info, dict) else other.reshape(np.shape(d)))
-        return reward
+        """Vectorised reward for (relabelled) goals (:meth:`Task.goal_reward`)."""
+        return self.task.goal_reward(achieved_goal, desired_goal, info)
 
     # ------------------------------------------------------------------------------------ planning / render
     def planning_view(self) -> PlanningView:

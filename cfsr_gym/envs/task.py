@@ -468,7 +468,7 @@ def sample_obstacle(
     is at least ``d_critical + 5 cm`` from the grasp point; None if no draw does (the caller draws
     another task; an unchecked draw is never returned). That keeps the EE point's goal out of the
     keep-out zone but not the arm, which trails behind it: the env also redraws a sphere whose keep-out
-    zone (plus 3 cm) reaches the robot in its grasp posture (``CFSREnv._draw_obstacles``).
+    zone (plus 3 cm) reaches the robot in its grasp posture (:meth:`cfsr_gym.envs.reach_task.Task.draw`).
     """
     sc = scenario or ScenarioParams()
     e_p = np.asarray(sc.approach_direction, dtype=float)
