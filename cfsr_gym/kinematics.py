@@ -9,8 +9,8 @@ Pinocchio configuration by configuration. Conventions: :mod:`cfsr_gym.convention
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
@@ -47,9 +47,34 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass
+class _LazyPlacements(Mapping):
+    """Collision-body placements, name -> (N, 4, 4), each computed on first access (a planner reads one
+    or two of them per batch; computing all made up a third of a forward pass)."""
+
+    def __init__(self, geoms: dict, rots: list, poss: list, n: int) -> None:
+        self._geoms, self._rots, self._poss, self._n, self._done = geoms, rots, poss, n, {}
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        t = self._done.get(name)
+        if t is None:
+            j, r_loc, p_loc = self._geoms[name]
+            t = np.zeros((self._n, 4, 4))
+            t[:, :3, :3] = self._rots[j] @ r_loc
+            t[:, :3, 3] = self._poss[j] + self._rots[j] @ p_loc
+            t[:, 3, 3] = 1.0
+            self._done[name] = t
+        return t
+
+    def __iter__(self):
+        return iter(self._geoms)
+
+    def __len__(self) -> int:
+        return len(self._geoms)
+
+
 class KinematicsBatch:
-    """Result of :meth:`BatchKinematics.forward` for N configurations.
+    """Result of :meth:`BatchKinematics.forward` for N configurations: the joint chain, and what is derived
+    from it computed on first access (the same operations whenever they run, so the same bits).
 
     Attributes:
         q: the configurations, (N, nq) (nq = 6 + n; 12 for the paper robot).
@@ -62,14 +87,29 @@ class KinematicsBatch:
         body_placements: world placement of each collision body's geometry frame, name -> (N, 4, 4).
     """
 
-    q: np.ndarray
-    joint_rot: np.ndarray
-    joint_pos: np.ndarray
-    joint_axis: np.ndarray
-    base_rot: np.ndarray
-    ee_pos: np.ndarray
-    com_pos: np.ndarray
-    body_placements: dict[str, np.ndarray]
+    def __init__(self, kin: BatchKinematics, q: np.ndarray, rots: list, poss: list) -> None:
+        self._kin, self.q, self._rots, self._poss = kin, q, rots, poss
+        self.base_rot = rots[1]
+        self.ee_pos = poss[kin.ee_joint] + rots[kin.ee_joint] @ kin.ee_offset
+        self.body_placements: Mapping[str, np.ndarray] = _LazyPlacements(kin.geoms, rots, poss, q.shape[0])
+
+    @cached_property
+    def joint_rot(self) -> np.ndarray:
+        return np.stack([self._rots[j] for j in range(2, self._kin.njoints)], axis=1)
+
+    @cached_property
+    def joint_pos(self) -> np.ndarray:
+        return np.stack([self._poss[j] for j in range(2, self._kin.njoints)], axis=1)
+
+    @cached_property
+    def joint_axis(self) -> np.ndarray:
+        kin = self._kin
+        return np.stack([self._rots[j] @ kin.axes[j] for j in range(2, kin.njoints)], axis=1)
+
+    @cached_property
+    def com_pos(self) -> np.ndarray:
+        kin, rots, poss = self._kin, self._rots, self._poss
+        return np.stack([poss[j] + rots[j] @ c for j, c in zip(kin.massive, kin.com_local)], axis=1)
 
 
 class BatchKinematics:
@@ -132,31 +172,11 @@ class BatchKinematics:
         return rots, poss
 
     def forward(self, q: np.ndarray) -> KinematicsBatch:
-        """FK of every joint, the EE point, link CoMs and collision-body placements for q (N, nq)."""
+        """FK of every joint, the EE point, link CoMs and collision-body placements for q (N, nq) (the
+        last three on first access)."""
         q = self._check(q)
         rots, poss = self._chain(q)
-        ee = poss[self.ee_joint] + rots[self.ee_joint] @ self.ee_offset
-        coms = np.stack([poss[j] + rots[j] @ c for j, c in zip(self.massive, self.com_local)], axis=1)
-        bodies = {}
-        for name, (j, r_loc, p_loc) in self.geoms.items():
-            t = np.zeros((q.shape[0], 4, 4))
-            t[:, :3, :3] = rots[j] @ r_loc
-            t[:, :3, 3] = poss[j] + rots[j] @ p_loc
-            t[:, 3, 3] = 1.0
-            bodies[name] = t
-        arm = range(2, self.njoints)
-        joint_rot = np.stack([rots[j] for j in arm], axis=1)
-        joint_axis = np.stack([rots[j] @ self.axes[j] for j in arm], axis=1)
-        return KinematicsBatch(
-            q=q,
-            joint_rot=joint_rot,
-            joint_pos=np.stack([poss[j] for j in arm], axis=1),
-            joint_axis=joint_axis,
-            base_rot=rots[1],
-            ee_pos=ee,
-            com_pos=coms,
-            body_placements=bodies,
-        )
+        return KinematicsBatch(self, q, rots, poss)
 
     def ee_position(self, q: np.ndarray) -> np.ndarray:
         """End-effector points for q (N, nq), shape (N, 3)."""
