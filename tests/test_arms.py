@@ -3,6 +3,7 @@ spacecraft base from their own URDFs, with the errors a user meets on the way.""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import gymnasium as gym
@@ -38,6 +39,12 @@ def erd():
 
 
 PANDA_Q0 = [0.0, 0.5, 0.0, -2.0, 0.0, 2.5, 0.8]
+#: A Panda mount for reaching (README): its axis along the base's z, 10 cm out from the -X face's centre,
+#: link 0's narrow side flush with the face; on the default mount (axis along -X) the grasp point is 0.65 m
+#: straight up its axis, where no posture puts the hand on it more than 1 cm clear of the target or itself.
+PANDA_MOUNT = ((-0.35, 0.0, 0.0), (0.0, 0.0, math.pi / 2))
+#: A start on that mount with the hand 15 cm out along the approach line (tool axis 10 degrees off e_p).
+PANDA_REACH_Q0 = [-0.822, -0.851, 2.767, -2.755, -2.709, 1.486, -2.703]
 #: A UR5 start with its flange towards the target (tool axis within 4° of e_p), elbow clear of it (README).
 UR5_Q0 = [-2.161, -0.213, -2.887, -1.672, -1.541, 0.0]
 
@@ -184,6 +191,20 @@ def test_greedy_reaches_with_a_mounted_ur5(erd):
     assert ep.info["d"] < 5e-3
 
 
+def test_greedy_reaches_with_a_mounted_panda(erd):
+    """On the reaching mount, from a start with the hand along the approach line, the greedy agent reaches a
+    random task within 5 mm without touching anything (seed 0 of the acceptance's 0-9: all ten, and the ten
+    development seeds 100-109, in the closing measurement)."""
+    from cfsr_gym.episode import run_episode
+    from training.greedy import GreedyReachAgent
+
+    kw = {"ee_frame": "panda_hand_tcp", "package_dirs": [erd["share"]], "arm_q0": PANDA_REACH_Q0}
+    env = gym.make("CFSR/RandomReach-v0", arm_urdf=erd["panda"], mount=PANDA_MOUNT, **kw)
+    ep = run_episode(env, GreedyReachAgent(env), 0, max_steps=400)
+    assert ep.terminated and ep.info["is_success"] and not ep.info["is_collision"]
+    assert ep.info["d"] < 5e-3
+
+
 @pytest.mark.parametrize("arm", ["ur5", "panda"])
 def test_a_random_task_with_a_mounted_arm_resets_and_passes_the_checker(erd, arm):
     from gymnasium.utils.env_checker import check_env
@@ -231,12 +252,18 @@ def test_cfsr_evaluate_runs_a_mounted_arm(erd, tmp_path, capsys):
     out = tmp_path / "out"
     args = ["--agents", "greedy", "--envs", "CFSR/RandomReach-v0", "--seeds", "0", "--max-steps", "3"]
     args += ["--arm-urdf", erd["panda"], "--ee-frame", "panda_hand_tcp", "--package-dirs", erd["share"]]
-    args += ["--arm-q0", *map(str, PANDA_Q0), "--workers", "1", "--no-plots", "--no-progress", "-o", str(out)]
+    (xyz, rpy) = PANDA_MOUNT
+    args += ["--arm-q0", *map(str, PANDA_REACH_Q0), "--mount", *map(str, (*xyz, *rpy))]
+    args += ["--workers", "1", "--no-plots", "--no-progress", "-o", str(out)]
     assert ev.main(args) == 0
     (row,) = read_csv(out / "episodes.csv")
     assert row["agent"] == "greedy" and int(row["n_steps"]) == 3
+    # the mount arrived: on the reaching mount the start is 20 cm from the target; on the default mount
+    # this start is not even collision-free
+    assert float(row["min_clearance_m"]) > 0.1
     for bad, msg in (
-        (["--ee-frame", "x"], "--ee-frame, --package-dirs and --arm-q0 go with --arm-urdf"),
+        (["--ee-frame", "x"], "--ee-frame, --package-dirs, --arm-q0 and --mount go with --arm-urdf"),
+        (["--arm-urdf", erd["panda"], "--ee-frame", "panda_hand", "--mount", "1", "2"], "--mount takes 6"),
         (["--arm-urdf", erd["panda"]], "--arm-urdf needs --ee-frame"),
         (["--arm-urdf", erd["ur5"], "--ee-frame", "ee_link", "--urdf", erd["ur5"]], "give one robot"),
     ):

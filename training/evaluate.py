@@ -151,10 +151,11 @@ def episode_filename(log: EpisodeLog) -> str:
 
 
 def _arm_kwargs(args, kwargs: dict) -> dict:
-    """gym.make's arm_urdf, ee_frame, package_dirs, arm_q0 from ``--arm-urdf`` and its companions."""
+    """gym.make's arm_urdf, ee_frame, package_dirs, arm_q0, mount from ``--arm-urdf`` and its companions."""
     if args.arm_urdf is None:
-        if args.ee_frame is not None or args.arm_q0 is not None or args.package_dirs:
-            raise CLIError("--ee-frame, --package-dirs and --arm-q0 go with --arm-urdf")
+        companions = (args.ee_frame, args.arm_q0, args.package_dirs or None, args.mount)
+        if any(c is not None for c in companions):
+            raise CLIError("--ee-frame, --package-dirs, --arm-q0 and --mount go with --arm-urdf")
         return {}
     if args.urdf is not None or "urdf_path" in kwargs or "arm_urdf" in kwargs:
         raise CLIError("give one robot: --urdf (a whole robot) or --arm-urdf (an arm to mount), once")
@@ -168,6 +169,10 @@ def _arm_kwargs(args, kwargs: dict) -> dict:
         out["package_dirs"] = tuple(str(Path(d).expanduser().resolve()) for d in args.package_dirs)
     if args.arm_q0 is not None:
         out["arm_q0"] = tuple(args.arm_q0)
+    if args.mount is not None:
+        if len(args.mount) != 6:
+            raise CLIError(f"--mount takes 6 numbers, X Y Z (m) ROLL PITCH YAW (rad); got {len(args.mount)}")
+        out["mount"] = (tuple(args.mount[:3]), tuple(args.mount[3:]))
     return out
 
 
@@ -215,6 +220,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--arm-q0", nargs="*", type=float, default=None, metavar="RAD", help="with --arm-urdf: start"
+    )
+    p.add_argument(
+        "--mount",
+        nargs="*",
+        type=float,
+        default=None,
+        metavar="X",
+        help="with --arm-urdf: the arm root's pose on the base, X Y Z (m) ROLL PITCH YAW (rad) (mount)",
     )
     p.add_argument("--planner-kwargs", nargs="*", metavar="KEY:VALUE", help="NSGA2Planner kwargs")
     p.add_argument("--max-steps", type=int, default=None, help="cap episodes at N steps")
