@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -113,6 +114,71 @@ def test_cloning_fits_and_loads_as_an_sb3_bundle(tmp_path):
     env.close()
 
 
+def test_linear_student_is_the_ridge_solution_and_loads_as_an_sb3_bundle(tmp_path):
+    """The closed-form linear student equals ridge regression solved independently (least squares on the
+    system stacked with sqrt(ridge N) I rows, bias unpenalised), recovers an affine map exactly without a
+    penalty, and its saved model.zip + vecnormalize.pkl predict the same through the evaluation's loader."""
+    env = gym.make(ENV)
+    rng = np.random.default_rng(1)
+    d, na = env.observation_space.shape[0], env.action_space.shape[0]
+    obs = (rng.normal(size=(2000, d)) * rng.uniform(0.01, 5.0, d)).astype(np.float32)
+    mean, var = ds.obs_statistics(obs)
+    x = ds.normalize(obs, mean, var).astype(np.float64)
+    w_true, b_true = rng.normal(size=(d, na)) * 0.05, rng.normal(size=na) * 0.1
+    y = x @ w_true + b_true + rng.normal(size=(2000, na)) * 0.01
+    model = ds.make_student(env, seed=0, student="linear")
+    assert model.policy.action_net.in_features == d  # no hidden layer
+    ridge = 0.05
+    mse = ds.fit_linear(model, x, y, ridge)
+    # independent: centred least squares on [X; sqrt(ridge N) I] w = [Y; 0]
+    xc, yc = x - x.mean(0), y - y.mean(0)
+    aug_x = np.vstack([xc, np.sqrt(ridge * len(x)) * np.eye(d)])
+    aug_y = np.vstack([yc, np.zeros((d, na))])
+    w_ref = np.linalg.lstsq(aug_x, aug_y, rcond=None)[0]
+    w = model.policy.action_net.weight.detach().numpy().T
+    np.testing.assert_allclose(w, w_ref, rtol=0, atol=2e-6)
+    assert mse == pytest.approx(np.mean((xc @ w_ref - yc) ** 2), rel=1e-6)
+    ds.fit_linear(model, x, y, 0.0)  # no penalty: the affine map itself, within the noise
+    np.testing.assert_allclose(model.policy.action_net.weight.detach().numpy().T, w_true, atol=2e-3)
+    np.testing.assert_allclose(model.policy.action_net.bias.detach().numpy(), b_true, atol=2e-3)
+    path = ds.save_student(model, env, mean, var, tmp_path / "lin", {"labels": 2000})
+    agent = load_model(path)
+    pred = np.array([agent.predict(o, deterministic=True)[0] for o in obs[:50]])
+    w_fit = model.policy.action_net.weight.detach().numpy().T.astype(float)
+    b_fit = model.policy.action_net.bias.detach().numpy().astype(float)
+    np.testing.assert_allclose(pred, np.clip(x[:50] @ w_fit + b_fit, -1, 1), atol=1e-5)
+    with pytest.raises(ValueError, match="make it with student='linear'"):
+        ds.fit_linear(ds.make_student(env, seed=0), x, y)
+    env.close()
+
+
+def test_heldout_check_holds_out_whole_tasks_and_scores_copying():
+    """The held-out check fits on all tasks but every fifth and scores those: a label that is exactly the
+    previous action is copied perfectly (copy_mse 0), and a linear student of a linear rule generalises."""
+    env = gym.make(ENV)
+    lay = env.unwrapped.layout
+    rng = np.random.default_rng(2)
+    data = ds.Dataset.empty(lay.size, lay.nq)
+    for k in range(10):  # ten tasks of 50 samples
+        obs = rng.normal(size=(50, lay.size)).astype(np.float32)
+        data.add({"obs": obs, "label": obs[:, lay.slices["last_action"]].copy(), "seed": 100_000 + k,
+                  "round": 0, "from_expert": np.ones(50, bool)})  # fmt: skip
+    cfg = ds.DistillConfig(ENV, 1, 0, Path("."), student="linear", ridge=1e-4)
+    out = ds.heldout_check(cfg, env, data, data.label, seed=0)
+    assert out["copy_mse"] == 0.0 and out["heldout_mse"] < 1e-3
+    assert (
+        ds.heldout_check(
+            ds.DistillConfig(ENV, 1, 0, Path("."), residual_scale=2.0, student="linear"),
+            env,
+            data,
+            data.label,
+            seed=0,
+        )["copy_mse"]
+        != 0.0
+    )  # fmt: skip  (NaN: residual)
+    env.close()
+
+
 def test_residual_targets_give_back_the_labels_and_the_student_loads_with_its_prior(planner_run, tmp_path):
     """With scale 2 every correction fits: the greedy prior plus the residual target (the rule the
     evaluation applies) is the planner's label again; a residual student is saved with its wrapper config
@@ -202,3 +268,5 @@ def test_cli_bad_arguments_say_what_is_wrong(tmp_path):
     assert res.returncode == 2 and "--beta must lie in [0, 1]" in res.stderr
     res = _cli("--env", ENV, "--residual-scale", "0", "-o", str(tmp_path))
     assert res.returncode == 2 and "--residual-scale must be a finite number > 0" in res.stderr
+    res = _cli("--env", ENV, "--ridge", "-1", "-o", str(tmp_path))
+    assert res.returncode == 2 and "--ridge must be a finite number >= 0" in res.stderr

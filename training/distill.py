@@ -80,8 +80,14 @@ CURVE_FIELDS = (
     "final_d_median_m",
     "compute_ms_mean",
     "bc_loss",
+    "heldout_mse",
+    "copy_mse",
     "wall_s",
 )
+#: Students: SB3's MlpPolicy fitted by Adam, or its action layer alone (no hidden layer) in closed form.
+STUDENTS = ("mlp", "linear")
+#: Every k-th training task is held out of the held-out fit (the curve's generalisation check).
+HOLDOUT_EVERY = 5
 
 
 # --------------------------------------------------------------------------------------------------
@@ -258,16 +264,48 @@ def obs_statistics(obs: np.ndarray, min_std: float = MIN_OBS_STD) -> tuple[np.nd
     return obs.mean(axis=0), np.maximum(obs.var(axis=0), min_std**2)
 
 
-def make_student(env: Any, seed: int = 0, hyperparams: dict | None = None) -> Any:
+def make_student(env: Any, seed: int = 0, hyperparams: dict | None = None, student: str = "mlp") -> Any:
     """A fresh SB3 PPO model on ``env`` with the policy of ``training/hyperparams/ppo.yml`` (its
-    ``policy_kwargs``), so that a distilled policy can also be fine-tuned by PPO."""
+    ``policy_kwargs``), so that a distilled policy can also be fine-tuned by PPO; ``student="linear"``
+    gives the policy no hidden layer (``net_arch.pi = []``: the action is affine in the normalised
+    observation), the value net as before."""
     from stable_baselines3 import PPO
 
+    if student not in STUDENTS:
+        raise CLIError(f"student must be one of {STUDENTS}, got {student!r}")
     hp = dict(hyperparams or {})
     kwargs = hp.get("policy_kwargs", "dict(log_std_init=-2.0, net_arch=dict(pi=[256, 256], vf=[256, 256]))")
     if isinstance(kwargs, str):
         kwargs = eval(kwargs, {"dict": dict})  # zoo's own convention for policy_kwargs strings
+    if student == "linear":
+        kwargs = {**kwargs, "net_arch": {**kwargs.get("net_arch", {}), "pi": []}}
     return PPO("MlpPolicy", env, seed=seed, policy_kwargs=kwargs, device="cpu", verbose=0)
+
+
+def fit_linear(model: Any, obs_norm: np.ndarray, targets: np.ndarray, ridge: float = 1e-2) -> float:
+    """Fit a linear student's action layer (``make_student(..., student="linear")``) to ``targets`` by ridge
+    regression on the normalised observations, in closed form: ``W = (XᵀX + ridge·N·I)⁻¹ Xᵀ Y`` with an
+    unpenalised bias; returns the training MSE. The penalty is per sample (``ridge`` × N), so its strength
+    does not change as DAgger rounds grow the dataset."""
+    import torch
+
+    layer = model.policy.action_net
+    x = np.asarray(obs_norm, dtype=np.float64)
+    y = np.asarray(targets, dtype=np.float64)
+    if len(x) != len(y) or len(y) == 0:
+        raise ValueError(f"need as many observations as targets (> 0), got {len(x)}, {len(y)}")
+    if layer.in_features != x.shape[1]:
+        raise ValueError(f"a linear student takes the observation itself; this policy's action layer takes "
+                         f"{layer.in_features} features (make it with student='linear')")  # fmt: skip
+    x_mean, y_mean = x.mean(axis=0), y.mean(axis=0)
+    xc, yc = x - x_mean, y - y_mean  # centring leaves the bias out of the penalty
+    a = xc.T @ xc + ridge * len(x) * np.eye(x.shape[1])
+    w = np.linalg.solve(a, xc.T @ yc)  # (D, nq)
+    b = y_mean - x_mean @ w
+    with torch.no_grad():
+        layer.weight.copy_(torch.as_tensor(w.T, dtype=torch.float32))
+        layer.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
+    return float(np.mean((x @ w + b - y) ** 2))
 
 
 def student_actions(model: Any, obs_norm: Any) -> Any:
@@ -373,6 +411,41 @@ def bc_targets(data: Dataset, residual_scale: float | None) -> np.ndarray:
     return np.clip((data.label - data.prior) / float(residual_scale), -1.0, 1.0).astype(np.float32)
 
 
+def fit_student(
+    cfg: DistillConfig, model: Any, obs_norm: np.ndarray, targets: np.ndarray, seed: int
+) -> float:
+    """Fit ``model`` to ``targets`` the way ``cfg.student`` says (Adam on the MSE, or closed-form ridge);
+    returns the training MSE."""
+    if cfg.student == "linear":
+        return fit_linear(model, obs_norm, targets, cfg.ridge)
+    return fit_bc(model, obs_norm, targets, cfg.epochs, cfg.batch_size, cfg.lr, seed)
+
+
+def heldout_check(cfg: DistillConfig, env: Any, data: Dataset, targets: np.ndarray, seed: int) -> dict:
+    """How the student generalises across tasks: a fresh student fitted on all training tasks but every
+    :data:`HOLDOUT_EVERY`-th, its MSE on those held out (``heldout_mse``), and beside it the MSE there of
+    copying the previous action (``copy_mse``, the label ≈ last_action baseline; NaN for a residual
+    student). A student that does not beat copying on held-out tasks has not learnt the task, whatever its
+    training loss (the previous distillation runs: 9.5e-4 against 5.5e-4)."""
+    tasks = np.asarray(data.seeds())
+    held = np.isin(data.seed, tasks[::HOLDOUT_EVERY])
+    if held.all() or not held.any():
+        return {"heldout_mse": math.nan, "copy_mse": math.nan}
+    mean, var = obs_statistics(data.obs[~held])
+    probe = make_student(env, seed=seed, student=cfg.student)
+    fit_student(cfg, probe, normalize(data.obs[~held], mean, var), targets[~held], seed)
+    import torch
+
+    with torch.no_grad():
+        x = torch.as_tensor(normalize(data.obs[held], mean, var), dtype=torch.float32)
+        pred = student_actions(probe, x).numpy()
+    out = {"heldout_mse": float(np.mean((pred - targets[held]) ** 2)), "copy_mse": math.nan}
+    if cfg.residual_scale is None:
+        last = data.obs[held][:, env.unwrapped.layout.slices["last_action"]]
+        out["copy_mse"] = float(np.mean((last - targets[held]) ** 2))
+    return out
+
+
 def beta_schedule(round_: int, beta: float) -> float:
     """β_r: 1 in round 0 (the expert flies), ``beta ** r`` after."""
     return 1.0 if round_ == 0 else float(beta) ** round_
@@ -398,6 +471,8 @@ class DistillConfig:
     max_steps: int | None = None
     planner_reference: bool = True
     residual_scale: float | None = None
+    student: str = "mlp"
+    ridge: float = 1e-2
     command: str = ""
 
 
@@ -511,7 +586,7 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
                       **_evaluate(cfg, "planner"), "wall_s": round(time.time() - t_start, 1)})  # fmt: skip
         _write_curve(curve_path, curve)
     per_round = cfg.n_labels / (cfg.iterations + 1)
-    model = make_student(env, seed=cfg.seed)
+    model = make_student(env, seed=cfg.seed, student=cfg.student)
     done_rounds = [int(r["round"]) for r in curve if r["agent"] == "distilled"]
     if done_rounds:
         model = model.load(out / f"round_{max(done_rounds)}" / "model.zip", env=None, device="cpu")
@@ -542,26 +617,22 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
                 data.add(r)
             data.save(ds_path)
         mean, var = obs_statistics(data.obs)
-        loss = fit_bc(
-            model,
-            normalize(data.obs, mean, var),
-            bc_targets(data, cfg.residual_scale),
-            cfg.epochs,
-            cfg.batch_size,
-            cfg.lr,
-            cfg.seed + rnd,
-        )
+        targets = bc_targets(data, cfg.residual_scale)
+        check = heldout_check(cfg, env, data, targets, cfg.seed + rnd)
+        loss = fit_student(cfg, model, normalize(data.obs, mean, var), targets, cfg.seed + rnd)
         record = {"env": cfg.env_id, "round": rnd, "labels": len(data), "episodes": len(data.seeds()),
                   "train_seeds": f"{min(data.seeds())}-{max(data.seeds())}", "bc_loss": loss,
-                  "command": cfg.command}  # fmt: skip
+                  "student": cfg.student, "command": cfg.command}  # fmt: skip
         path = save_student(model, env, mean, var, out / f"round_{rnd}", record, cfg.residual_scale)
         row = {"round": rnd, "agent": "distilled", "beta": beta, "labels": len(data),
                "episodes": len(data.seeds()), **_evaluate(cfg, str(path)), "bc_loss": f"{loss:.3g}",
+               "heldout_mse": f"{check['heldout_mse']:.3g}", "copy_mse": f"{check['copy_mse']:.3g}",
                "wall_s": round(time.time() - t_start, 1)}  # fmt: skip
         curve.append(row)
         _write_curve(curve_path, curve)
         print(
-            f"cfsr-distill: round {rnd} ({len(data)} labels, β={beta:.3g}, loss {loss:.3g}): validation safe "
+            f"cfsr-distill: round {rnd} ({len(data)} labels, β={beta:.3g}, loss {loss:.3g}, held-out "
+            f"{check['heldout_mse']:.3g} vs copying {check['copy_mse']:.3g}): validation safe "
             f"success {row['safe_success']:.2f}, collisions {row['collision']:.2f}, "
             f"fuel {row['fuel_kg_mean']:.4f} kg",
             flush=True,
@@ -616,6 +687,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="fit a residual on the greedy reach, (label - greedy)/S (2 represents every label); "
         "default: clone the label itself",
     )
+    p.add_argument(
+        "--student",
+        default="mlp",
+        choices=STUDENTS,
+        help="mlp: ppo.yml's policy fitted by Adam; linear: no hidden layer, closed-form ridge regression",
+    )
+    p.add_argument(
+        "--ridge", type=float, default=1e-2, help="with --student linear: the penalty per sample (x N)"
+    )
     p.add_argument("--backend", default="local", choices=BACKENDS)
     p.add_argument("--workers", type=int, default=2, help="episodes at a time")
     p.add_argument("-o", "--output-dir", required=True, help="run folder (resumed when it holds a dataset)")
@@ -634,6 +714,8 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
         raise CLIError(f"--residual-scale must be a finite number > 0, got {args.residual_scale}")
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
+    if not (math.isfinite(args.ridge) and args.ridge >= 0):
+        raise CLIError(f"--ridge must be a finite number >= 0, got {args.ridge}")
     return DistillConfig(
         env_id=args.env,
         n_labels=args.n_labels,
@@ -653,6 +735,8 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
         max_steps=args.max_steps,
         planner_reference=not args.no_planner_reference,
         residual_scale=args.residual_scale,
+        student=args.student,
+        ridge=args.ridge,
         command="cfsr-distill " + " ".join(argv),
     )
 
