@@ -56,8 +56,8 @@ class IdealTrackingPlant:
     """
 
     def __init__(self, view: PlanningView, success_d: float = 0.005) -> None:
-        # the plant's own scene: measuring moves its bodies, the planner's view keeps its own
-        self.view = dataclasses.replace(view, scene=copy.deepcopy(view.scene))
+        # the plant's own model and scene: measuring moves them, the planner's view keeps its own
+        self.view = dataclasses.replace(view, nominal=view.nominal.copy(), scene=copy.deepcopy(view.scene))
         self.success_d = success_d
         self.vmax = np.asarray(view.velocity_limits)
         self.goal = np.asarray(view.scenario.grasp_point, float)

@@ -263,7 +263,10 @@ def test_cfsr_evaluate_runs_a_mounted_arm(erd, tmp_path, capsys):
     assert float(row["min_clearance_m"]) > 0.1
     for bad, msg in (
         (["--ee-frame", "x"], "--ee-frame, --package-dirs, --arm-q0 and --mount go with --arm-urdf"),
-        (["--arm-urdf", erd["panda"], "--ee-frame", "panda_hand", "--mount", "1", "2"], "--mount takes 6"),
+        (
+            ["--arm-urdf", erd["panda"], "--ee-frame", "panda_hand", "--mount", "1", "2"],
+            "--mount: expected 6 arguments",
+        ),
         (["--arm-urdf", erd["panda"]], "--arm-urdf needs --ee-frame"),
         (["--arm-urdf", erd["ur5"], "--ee-frame", "ee_link", "--urdf", erd["ur5"]], "give one robot"),
     ):

@@ -138,7 +138,7 @@ def test_linear_student_is_the_ridge_solution_and_loads_as_an_sb3_bundle(tmp_pat
     w = model.policy.action_net.weight.detach().numpy().T
     np.testing.assert_allclose(w, w_ref, rtol=0, atol=2e-6)
     assert mse == pytest.approx(np.mean((xc @ w_ref - yc) ** 2), rel=1e-6)
-    ds.fit_linear(model, x, y, 0.0)  # no penalty: the affine map itself, within the noise
+    ds.fit_linear(model, x, y, 1e-9)  # (almost) no penalty: the affine map itself, within the noise
     np.testing.assert_allclose(model.policy.action_net.weight.detach().numpy().T, w_true, atol=2e-3)
     np.testing.assert_allclose(model.policy.action_net.bias.detach().numpy(), b_true, atol=2e-3)
     path = ds.save_student(model, env, mean, var, tmp_path / "lin", {"labels": 2000})
@@ -268,5 +268,7 @@ def test_cli_bad_arguments_say_what_is_wrong(tmp_path):
     assert res.returncode == 2 and "--beta must lie in [0, 1]" in res.stderr
     res = _cli("--env", ENV, "--residual-scale", "0", "-o", str(tmp_path))
     assert res.returncode == 2 and "--residual-scale must be a finite number > 0" in res.stderr
-    res = _cli("--env", ENV, "--ridge", "-1", "-o", str(tmp_path))
-    assert res.returncode == 2 and "--ridge must be a finite number >= 0" in res.stderr
+    res = _cli("--env", ENV, "--student", "linear", "--ridge", "0", "-o", str(tmp_path))
+    assert res.returncode == 2 and "--ridge must be a finite number > 0" in res.stderr
+    res = _cli("--env", ENV, "--ridge", "0.1", "-o", str(tmp_path))
+    assert res.returncode == 2 and "--ridge goes with --student linear" in res.stderr

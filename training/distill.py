@@ -25,6 +25,12 @@ AISTATS 2011), written here because the ``imitation`` package pins SB3 ~2.2 / gy
   observations are normalised by the dataset's mean and variance, saved as a ``vecnormalize.pkl`` that
   SB3's ``VecNormalize`` loads, so the result is a plain SB3 model: ``cfsr-evaluate --agents
   out/best/model.zip`` and a bundle ``training/baselines/distilled-<Task>/`` run it like any other.
+  ``--student linear`` gives the policy no hidden layer and fits its action layer in closed form by ridge
+  regression (:func:`fit_linear`): on ~100 training tasks the MLP memorises the tasks (its held-out-task
+  error was worse than copying the previous action) where the linear map generalises.
+* **Generalisation check.** Each round also fits a fresh student on all training tasks but every fifth and
+  reports its MSE on those (``heldout_mse``) beside the MSE of copying the previous action there
+  (``copy_mse``): a student that does not beat copying on held-out tasks has not learnt the task.
 * **Choice.** Every round's policy is evaluated on the validation seeds (20 000 + k, never in the dataset);
   ``best/`` is the round with the highest safe success, then fewest collisions, then least fuel.
 
@@ -35,7 +41,8 @@ seeds. Each episode takes the next unused seed; ``dataset.npz`` keeps the seed o
 Outputs in ``-o``: ``dataset.npz`` (obs, label, seed, round, step, from_expert; checkpointed after every
 batch of episodes, so a stopped run resumes with the same command), ``round_<r>/`` (model.zip,
 vecnormalize.pkl, args.yml), ``curve.csv`` (per round: labels, episodes, validation safe success, success,
-collisions, breaches, cost, fuel, compute, wall time; plus the planner's own row on the same seeds),
+collisions, breaches, cost, fuel, compute, the fit's loss, the held-out and copying MSEs, wall time; plus
+the planner's own row on the same seeds),
 ``curve.png``, ``best/`` and ``distill.yml`` (the command, seeds and settings as run).
 """
 
@@ -284,9 +291,10 @@ def make_student(env: Any, seed: int = 0, hyperparams: dict | None = None, stude
 
 def fit_linear(model: Any, obs_norm: np.ndarray, targets: np.ndarray, ridge: float = 1e-2) -> float:
     """Fit a linear student's action layer (``make_student(..., student="linear")``) to ``targets`` by ridge
-    regression on the normalised observations, in closed form: ``W = (XᵀX + ridge·N·I)⁻¹ Xᵀ Y`` with an
-    unpenalised bias; returns the training MSE. The penalty is per sample (``ridge`` × N), so its strength
-    does not change as DAgger rounds grow the dataset."""
+    regression on the normalised observations, in closed form: ``W = (X_cᵀX_c + ridge·N·I)⁻¹ X_cᵀ Y_c`` on
+    the centred data, the bias ``ȳ − x̄ W`` unpenalised; returns the training MSE. The penalty is per sample
+    (``ridge`` × N), so its strength does not change as DAgger rounds grow the dataset; it must be > 0,
+    since the observation has constant columns (empty obstacle slots) that make X_cᵀX_c singular."""
     import torch
 
     layer = model.policy.action_net
@@ -294,6 +302,8 @@ def fit_linear(model: Any, obs_norm: np.ndarray, targets: np.ndarray, ridge: flo
     y = np.asarray(targets, dtype=np.float64)
     if len(x) != len(y) or len(y) == 0:
         raise ValueError(f"need as many observations as targets (> 0), got {len(x)}, {len(y)}")
+    if not (math.isfinite(ridge) and ridge > 0):
+        raise ValueError(f"ridge must be a finite number > 0, got {ridge}")
     if layer.in_features != x.shape[1]:
         raise ValueError(f"a linear student takes the observation itself; this policy's action layer takes "
                          f"{layer.in_features} features (make it with student='linear')")  # fmt: skip
@@ -422,9 +432,9 @@ def fit_student(
 
 
 def heldout_check(cfg: DistillConfig, env: Any, data: Dataset, targets: np.ndarray, seed: int) -> dict:
-    """How the student generalises across tasks: a fresh student fitted on all training tasks but every
-    :data:`HOLDOUT_EVERY`-th, its MSE on those held out (``heldout_mse``), and beside it the MSE there of
-    copying the previous action (``copy_mse``, the label ≈ last_action baseline; NaN for a residual
+    """How the student generalises across tasks: a fresh (cold-started) student fitted on all training tasks
+    but every :data:`HOLDOUT_EVERY`-th, its MSE on those held out (``heldout_mse``), and beside it the MSE
+    there of copying the previous action (``copy_mse``, the label ≈ last_action baseline; NaN for a residual
     student). A student that does not beat copying on held-out tasks has not learnt the task, whatever its
     training loss (the previous distillation runs: 9.5e-4 against 5.5e-4)."""
     tasks = np.asarray(data.seeds())
@@ -589,7 +599,13 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
     model = make_student(env, seed=cfg.seed, student=cfg.student)
     done_rounds = [int(r["round"]) for r in curve if r["agent"] == "distilled"]
     if done_rounds:
-        model = model.load(out / f"round_{max(done_rounds)}" / "model.zip", env=None, device="cpu")
+        last = out / f"round_{max(done_rounds)}"
+        ran = yaml.safe_load((last / "args.yml").read_text()).get("student", "mlp")
+        if ran != cfg.student:
+            raise CLIError(
+                f"{out} holds a run of --student {ran}; resume it with --student {ran} or pick another -o"
+            )
+        model = model.load(last / "model.zip", env=None, device="cpu")
     next_seed = DISTILL_SEED_BASE + (max(data.seeds()) - DISTILL_SEED_BASE + 1 if len(data) else 0)
     for rnd in range(cfg.iterations + 1):
         if rnd in done_rounds:
@@ -714,8 +730,10 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
         raise CLIError(f"--residual-scale must be a finite number > 0, got {args.residual_scale}")
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
-    if not (math.isfinite(args.ridge) and args.ridge >= 0):
-        raise CLIError(f"--ridge must be a finite number >= 0, got {args.ridge}")
+    if not (math.isfinite(args.ridge) and args.ridge > 0):
+        raise CLIError(f"--ridge must be a finite number > 0, got {args.ridge}")
+    if args.student != "linear" and "--ridge" in argv:
+        raise CLIError("--ridge goes with --student linear (the mlp student is fitted by Adam)")
     return DistillConfig(
         env_id=args.env,
         n_labels=args.n_labels,

@@ -170,8 +170,6 @@ def _arm_kwargs(args, kwargs: dict) -> dict:
     if args.arm_q0 is not None:
         out["arm_q0"] = tuple(args.arm_q0)
     if args.mount is not None:
-        if len(args.mount) != 6:
-            raise CLIError(f"--mount takes 6 numbers, X Y Z (m) ROLL PITCH YAW (rad); got {len(args.mount)}")
         out["mount"] = (tuple(args.mount[:3]), tuple(args.mount[3:]))
     return out
 
@@ -223,11 +221,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--mount",
-        nargs="*",
+        nargs=6,
         type=float,
         default=None,
-        metavar="X",
-        help="with --arm-urdf: the arm root's pose on the base, X Y Z (m) ROLL PITCH YAW (rad) (mount)",
+        metavar=("X", "Y", "Z", "ROLL", "PITCH", "YAW"),
+        help="with --arm-urdf: the arm root's pose on the base, m and rad (gym.make's mount)",
     )
     p.add_argument("--planner-kwargs", nargs="*", metavar="KEY:VALUE", help="NSGA2Planner kwargs")
     p.add_argument("--max-steps", type=int, default=None, help="cap episodes at N steps")

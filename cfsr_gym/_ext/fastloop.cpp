@@ -261,7 +261,7 @@ public:
       m.inertias[j] = pin::Inertia(mass[j], lever[j], pin::Symmetric3(inertia[j]));
   }
 
-  // Env kinematics on the plant (cfsr_env._update_geometry): the EE frame (parent joint, placement) and
+  // Env kinematics on the plant (cfsr_gym.envs.measure.measure): the EE frame (parent joint, placement) and
   // the collision bodies' geometry frames (parent joint, placement), in the scene's body order.
   void set_kinematics(
     int ee_joint, const Eigen::Matrix4d & ee_placement, const std::vector<int> & geom_joints,

@@ -192,6 +192,13 @@ def _load_target_mesh(target_mesh: str | None):
 INNER_EXACT_BAND = 0.05
 
 
+def _task_field(name: str, doc: str) -> property:
+    """An env attribute that reads and sets field ``name`` of the env's task (the env's settings of old)."""
+    return property(
+        lambda self: getattr(self.task, name), lambda self, v: setattr(self.task, name, v), doc=doc
+    )
+
+
 def _measured(name: str, doc: str) -> property:
     """A read-only env attribute that reads field ``name`` of the env's current measurement."""
     return property(lambda self: getattr(self.measurement, name), doc=doc)
@@ -370,11 +377,11 @@ class CFSREnv(gym.Env):
         self.velocity_limits = self.robot_params.velocity_limits_for(self.n_joints)
 
     # ------------------------------------------------------------------------------------ the task's settings
-    reward_weights = property(lambda self: self.task.weights, doc="The task's reward weights.")
-    task_config = property(lambda self: self.task.config, doc="The task generator's configuration.")
-    success_threshold = property(lambda self: self.task.success_threshold, doc="Success distance (m).")
-    success_speed = property(lambda self: self.task.success_speed, doc="Success EE speed ceiling (m/s).")
-    user_obstacles = property(lambda self: self.task.user_obstacles, doc="The user's obstacles.")
+    reward_weights = _task_field("weights", "The task's reward weights.")
+    task_config = _task_field("config", "The task generator's configuration.")
+    success_threshold = _task_field("success_threshold", "Success distance (m).")
+    success_speed = _task_field("success_speed", "Success EE speed ceiling (m/s).")
+    user_obstacles = _task_field("user_obstacles", "The user's obstacles (of every episode).")
 
     # ------------------------------------------------------------------------------------ measured state
     #: The derived state at the plant's current state (:class:`~cfsr_gym.envs.measure.Measurement`),
@@ -503,16 +510,14 @@ class CFSREnv(gym.Env):
             "fuel_used": self.sim.fuel_used,
             "min_clearance": self.min_clearance,
             "min_obstacle_clearance": (
-                min(float(self.clearance_obstacles.min()), self._inner_min)
-                if self.obstacles
-                else float("inf")
+                min(self.measurement.min_obstacle_clearance, self._inner_min) if self.obstacles else math.inf
             ),
             "clearance": self.clearance.copy(),
             "self_clearance": self.self_clearance.copy(),
             "d_approach": self.d_approach,
             "segment": int(self.segment),
             "manipulability": self.manipulability,
-            "ee_speed": float(np.linalg.norm(self.ee_vel)),
+            "ee_speed": self.measurement.ee_speed,
             "colliding_pairs": list(self.collision.pairs),
         }
         if result is not None:

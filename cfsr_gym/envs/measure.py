@@ -32,7 +32,7 @@ from cfsr_gym.params import ScenarioParams
 CLEARANCE_CAP = 2.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Measurement:
     """The derived state at one ``(q, v)`` (see the module docstring); arrays are per collision body in
     the scene's body order unless stated.
@@ -116,8 +116,8 @@ def measure(
             scene.update(model.body_placements())
     if scene is None:
         n_bodies = len(model.body_names)
-        collision, cap = None, np.full(n_bodies, CLEARANCE_CAP)
-        clearance_obstacles, clearance, self_clearance, ee_clearance = cap, cap, cap, CLEARANCE_CAP
+        collision, ee_clearance = None, CLEARANCE_CAP
+        clearance_obstacles, clearance, self_clearance = (np.full(n_bodies, CLEARANCE_CAP) for _ in range(3))
     else:
         collision = scene.check()
         dist = scene.distances()
