@@ -4,6 +4,7 @@ small ``-n``)."""
 
 from __future__ import annotations
 
+import csv
 import re
 import shlex
 import subprocess
@@ -36,6 +37,9 @@ def test_record_matches_the_model(name, folder):
         text = (folder / f).read_text()
         assert not MACHINE_PATH.search(text), f"{name}/{f} holds a machine path: {MACHINE_PATH.search(text)}"
     assert (folder / "command.txt").read_text().strip() == rec["command"]
+    if rec["algo"] == "distilled":
+        _check_distilled(name, folder, rec)
+        return
     args = _zoo_yaml(folder / "args.yml")
     assert (rec["algo"], rec["env"], rec["seed"]) == (args["algo"], args["env"], args["seed"])
     assert name.startswith(rec["algo"] + "-") and name.endswith(rec["env"].split("/")[1])
@@ -46,6 +50,38 @@ def test_record_matches_the_model(name, folder):
         assert (REPO / rec["initial_model"]).is_file(), (
             f"{name}: initial model {rec['initial_model']} not shipped"
         )
+
+
+def _check_distilled(name: str, folder, rec: dict) -> None:
+    """A distilled bundle: named after its task, its student's label count the record's and the picked
+    curve row's, the picked row the best of its curve, and it loads as an SB3 policy."""
+    from training.agents import load_model
+
+    assert name == "distilled-" + rec["env"].split("/")[1] and rec["command"].startswith("cfsr-distill ")
+    student = yaml.safe_load((folder / "args.yml").read_text())
+    row = rec["picked_at"]["row"]
+    assert (
+        int(student["labels"]) == rec["labels"] == int(row["labels"])
+        and int(row["round"]) == student["round"]
+    )
+    with open(folder / "distill_curve.csv") as fh:
+        own = [r for r in csv.DictReader(fh) if r["agent"] == "distilled"]
+    assert float(row["safe_success"]) == max(float(r["safe_success"]) for r in own)
+    load_model(folder / "model.zip")
+
+
+def _short_distill(command: str, out: str) -> list[str]:
+    """The recorded cfsr-distill command on a tiny budget: its own -o, -n, --iterations, --n-val and
+    --workers replaced."""
+    tokens, kept, k = shlex.split(command)[1:], [], 0
+    while k < len(tokens):
+        if tokens[k] in ("-o", "--output-dir", "-n", "--n-labels", "--iterations", "--n-val", "--workers"):
+            k += 2
+        else:
+            kept.append(tokens[k])
+            k += 1
+    short = ["-n", "30", "--iterations", "0", "--n-val", "1", "--workers", "1", "--max-steps", "15"]
+    return [sys.executable, "-m", "training.distill", *kept, *short, "--no-planner-reference", "-o", out]
 
 
 def _short_command(command: str, log: str) -> list[str]:
@@ -84,6 +120,12 @@ def _short_command(command: str, log: str) -> list[str]:
 @pytest.mark.parametrize(("name", "folder"), _records())
 def test_recorded_command_runs(name, folder, tmp_path):
     rec = yaml.safe_load((folder / "record.yml").read_text())
+    if rec["algo"] == "distilled":
+        cmd = _short_distill(rec["command"], str(tmp_path / "run"))
+        res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, f"{shlex.join(cmd)}\n{res.stderr[-3000:]}"
+        assert (tmp_path / "run" / "best" / "model.zip").is_file()
+        return
     cmd = _short_command(rec["command"], str(tmp_path / "logs"))
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, f"{shlex.join(cmd)}\n{res.stderr[-3000:]}"

@@ -259,6 +259,25 @@ def test_cli_end_to_end_and_resume(tmp_path):
     res = _cli(*args, "--residual-scale", "2")
     assert res.returncode == 0, res.stderr[-3000:]
     assert len(ds.Dataset.load(out / "dataset.npz")) == len(data)
+    # shipped as a bundle: a record without machine paths, the best round's labels, a loadable policy
+    import yaml
+
+    from training.bundle import bundle_distilled
+
+    name = "distilled-" + ENV.split("/")[1]
+    folder = bundle_distilled(out, name, root=tmp_path / "bundles")
+    rec = yaml.safe_load((folder / "record.yml").read_text())
+    assert (
+        rec["algo"] == "distilled"
+        and rec["env"] == ENV
+        and str(tmp_path) not in (folder / "record.yml").read_text()
+    )
+    assert rec["labels"] == int(rec["picked_at"]["row"]["labels"]) and rec["command"].startswith(
+        "cfsr-distill "
+    )
+    load_model(folder / "model.zip", env=gym.make(ENV))
+    with pytest.raises(ValueError, match="is named distilled-<Task>: distilled-RandomReachObstacle-v0"):
+        bundle_distilled(out, "distilled-Other-v0", root=tmp_path / "bundles")
 
 
 def test_cli_bad_arguments_say_what_is_wrong(tmp_path):

@@ -1,4 +1,5 @@
-"""``python -m training.bundle RUN_DIR NAME [--curves CSV ...]``: ship a zoo run as a bundled baseline.
+"""``python -m training.bundle RUN_DIR NAME [--curves CSV ...]``: ship a zoo run (or a ``cfsr-distill`` run,
+:func:`bundle_distilled`) as a bundled baseline.
 
 The bundle is ``training/baselines/NAME``.
 
@@ -209,16 +210,72 @@ def bundle(
     return out
 
 
+def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | None = None) -> Path:
+    """Ship a ``cfsr-distill`` run folder as the bundle ``name`` (``distilled-<Task>``): its ``best/`` student
+    (``model.zip``, ``vecnormalize.pkl``, ``args.yml``), the run's ``curve.csv`` and plot as
+    ``distill_curve.csv`` / ``learning_curve.png``, ``distill.yml``, and a ``record.yml`` / ``command.txt``
+    without machine paths: the command, env, seed, student, labels and rounds, the training and validation
+    seeds and the curve row it was picked at."""
+    run_dir = Path(run_dir)
+    info_path, best = run_dir / "distill.yml", run_dir / "best"
+    if not info_path.is_file() or not (best / "model.zip").is_file():
+        raise ValueError(f"{run_dir} is not a finished cfsr-distill run (no distill.yml and best/model.zip)")
+    info = yaml.safe_load(info_path.read_text())
+    if not name.startswith("distilled-") or name.split("-", 1)[1] != info["env_id"].split("/")[1]:
+        raise ValueError(
+            f"a distilled bundle is named distilled-<Task>: distilled-{info['env_id'].split('/')[1]}"
+        )
+    out = (root or baselines_dir()) / name
+    out.mkdir(parents=True, exist_ok=True)
+    for f in ("model.zip", "vecnormalize.pkl"):
+        shutil.copy(best / f, out / f)
+    command = portable_command(info["command"])
+    student = yaml.safe_load((best / "args.yml").read_text())
+    student["command"] = command
+    (out / "args.yml").write_text(yaml.safe_dump(student, sort_keys=False))
+    shutil.copy(run_dir / "curve.csv", out / "distill_curve.csv")
+    if (run_dir / "curve.png").is_file():
+        shutil.copy(run_dir / "curve.png", out / "learning_curve.png")
+    info["out"], info["command"] = portable_path(str(info["out"]), "-o"), command
+    (out / "distill.yml").write_text(yaml.safe_dump(info, sort_keys=False))
+    with open(run_dir / "curve.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    picked = [r for r in rows if r["agent"] == "distilled" and int(r["round"]) == int(info["best_round"])]
+    record = {
+        "command": command,
+        "algo": "distilled",
+        "env": info["env_id"],
+        "seed": info["seed"],
+        "student": info.get("student", "mlp"),
+        "labels": int(student["labels"]),
+        "rounds": int(info["best_round"]) + 1,
+        "train_seeds": info["train_seeds"],
+        "validation_seeds": info["validation_seeds"],
+        "picked_at": {"round": int(info["best_round"]), "row": picked[0] if picked else None},
+        "notes": notes,
+    }
+    (out / "record.yml").write_text(yaml.safe_dump(record, sort_keys=False))
+    (out / "command.txt").write_text(command + "\n")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m training.bundle", description=__doc__.splitlines()[0])
-    p.add_argument("run_dir", type=Path, help="zoo run folder, e.g. logs/ppo/CFSR-RandomReach-v0_1")
+    p.add_argument(
+        "run_dir",
+        type=Path,
+        help="zoo run folder (e.g. logs/ppo/CFSR-RandomReach-v0_1) or cfsr-distill -o folder",
+    )
     p.add_argument("name", help="bundle name, e.g. ppo-RandomReach-v0")
     p.add_argument("--curves", nargs="*", type=Path, default=[], help="reach_curve.csv of every seed")
     p.add_argument("--final", action="store_true", help="zoo's final model instead of the curve's best")
     p.add_argument("--notes", default="", help="what the record should say besides the command (free text)")
     args = p.parse_args(argv)
     try:
-        print(bundle(args.run_dir, args.name, args.curves, args.final, notes=args.notes))
+        if (args.run_dir / "distill.yml").is_file():
+            print(bundle_distilled(args.run_dir, args.name, notes=args.notes))
+        else:
+            print(bundle(args.run_dir, args.name, args.curves, args.final, notes=args.notes))
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
     return 0
