@@ -215,7 +215,7 @@ def test_bundled_policy_loads_and_acts():
     a1, _ = agent.predict(obs, deterministic=True)
     a2, _ = agent.predict(obs, deterministic=True)
     assert a1.shape == (12,) and np.array_equal(a1, a2) and np.all(np.abs(a1) <= 1)
-    with pytest.raises(ValueError, match="available: ppo-RandomReach-v0"):
+    with pytest.raises(ValueError, match="available: distilled-RandomReachObstacle-v0, ppo-RandomReach-v0"):
         load_bundled("nope")
 
 
@@ -265,13 +265,13 @@ def test_bundled_random_reach_policy_reaches_5cm(seed):
     [
         (
             ["--agents", "plannr"],
-            "unknown agent 'plannr'; valid: planner, greedy, bundled:ppo, bundled:ppo_lag, "
-            "bundled:ppo-RandomReach-v0",
+            "unknown agent 'plannr'; valid: planner, greedy, bundled:distilled, bundled:ppo, "
+            "bundled:ppo_lag, bundled:distilled-RandomReachObstacle-v0, bundled:ppo-RandomReach-v0",
         ),
         (
             ["--agents", "bundled:ppo-X"],
-            "unknown bundled model 'ppo-X'; available: bundled:ppo, bundled:ppo_lag, "
-            "bundled:ppo-RandomReach-v0",
+            "unknown bundled model 'ppo-X'; available: bundled:distilled, bundled:ppo, bundled:ppo_lag, "
+            "bundled:distilled-RandomReachObstacle-v0, bundled:ppo-RandomReach-v0",
         ),
         (["--agents", "missing.zip"], "no such model file"),
         (["--envs", "CFSR/Reach-v9"], "unknown env id 'CFSR/Reach-v9'; valid: CFSR/RandomReach-v0, "),
