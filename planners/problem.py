@@ -314,14 +314,7 @@ class StepEvaluator:
         self.e_p = np.asarray(scenario.approach_direction, dtype=float)
         self.ee_body = kin.robot.ee_body
         self.ee_axis = kin.robot.ee_axis  # the tool axis in the EE body's frame (cfsr_gym.dynamics.tool_axis)
-        shape = kin.robot.body_shapes[self.ee_body]
-        self.ee_radius = (
-            float(shape.size[0])
-            if shape.kind in ("cylinder", "sphere")
-            else _radius_about(shape.mesh.vertices, self.ee_axis)
-            if shape.kind == "mesh"
-            else 0.5 * float(max(shape.size))
-        )
+        self.ee_radius = ee_link_radius(kin.robot)
         self.tool_tolerance = float(tool_tolerance)
         self.ceiling_floor = float(ceiling_floor)
         self.dct_base_cap = None if dct_base_cap is None else float(dct_base_cap)
@@ -674,6 +667,17 @@ class StepEvaluator:
         )
 
 
+def ee_link_radius(robot: Any) -> float:
+    """Radius (m) of the EE link about its tool axis: a cylinder's or sphere's radius, a mesh's largest
+    vertex distance from the axis, half a box's largest side (the tool rows' and the detour's r_link)."""
+    shape = robot.body_shapes[robot.ee_body]
+    if shape.kind in ("cylinder", "sphere"):
+        return float(shape.size[0])
+    if shape.kind == "mesh":
+        return _radius_about(shape.mesh.vertices, robot.ee_axis)
+    return 0.5 * float(max(shape.size))
+
+
 def _radius_about(vertices: np.ndarray, ee_axis: tuple[int, float] | np.ndarray) -> float:
     """Largest distance (m) of a mesh's vertices from the tool axis through its frame's origin (the EE
     link's radius for the tool rows)."""
@@ -712,6 +716,7 @@ class StepProblem(Problem):
 
 
 __all__ = [
+    "ee_link_radius",
     "DISTANCE_MODES",
     "SEGMENT_NAMES",
     "Evaluation",

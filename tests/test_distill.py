@@ -229,6 +229,10 @@ def test_dataset_round_trip_and_bad_file(tmp_path):
     back = ds.Dataset.load(tmp_path / "d.npz")
     assert len(back) == 3 and back.seeds() == [7] and list(back.step) == [0, 1, 2]
     np.testing.assert_array_equal(back.prior, 1.0)
+    assert back.prior_name == "greedy"
+    nav = ds.Dataset.empty(4, 2, prior_name="navigation")
+    nav.save(tmp_path / "n.npz")
+    assert ds.Dataset.load(tmp_path / "n.npz").prior_name == "navigation"
     (tmp_path / "bad.npz").write_text("not a dataset")
     with pytest.raises(ds.CLIError, match="not a cfsr-distill dataset"):
         ds.Dataset.load(tmp_path / "bad.npz")
@@ -259,6 +263,12 @@ def test_cli_end_to_end_and_resume(tmp_path):
     res = _cli(*args, "--residual-scale", "2")
     assert res.returncode == 0, res.stderr[-3000:]
     assert len(ds.Dataset.load(out / "dataset.npz")) == len(data)
+    res = _cli(*args, "--residual-scale", "2", "--prior", "navigation")  # its labels carry greedy's actions
+    assert (
+        res.returncode == 2
+        and "records the greedy prior's actions; resume it with --prior greedy" in res.stderr
+    )
+    assert "prior: greedy" in (out / "best" / "config.yml").read_text()
     # shipped as a bundle: a record without machine paths, the best round's labels, a loadable policy
     import yaml
 

@@ -265,7 +265,7 @@ def test_bundled_random_reach_policy_reaches_5cm(seed):
     [
         (
             ["--agents", "plannr"],
-            "unknown agent 'plannr'; valid: planner, greedy, bundled:distilled, bundled:ppo, "
+            "unknown agent 'plannr'; valid: planner, greedy, navigation, bundled:distilled, bundled:ppo, "
             "bundled:ppo_lag, bundled:distilled-RandomReachObstacle-v0, bundled:ppo-RandomReach-v0",
         ),
         (

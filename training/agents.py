@@ -5,7 +5,9 @@ An *agent spec* is a string (the ``--agents`` of ``cfsr-evaluate``):
 =============================  ===================================================================
 ``planner``                    :class:`planners.nsga2.NSGA2Planner` (the paper's reference agent)
 ``greedy``                     :class:`~training.greedy.GreedyReachAgent`: damped-least-squares EE
-                               reaching (cheap)
+                               reaching (cheap, obstacle-blind)
+``navigation``                 :class:`~training.greedy.NavigationReachAgent`: the greedy reach round the
+                               keep-out zones (navigation function, body repulsion; cheap, reactive)
 ``bundled:<name>``             a model shipped in ``training/baselines/<name>/`` (e.g.
                                ``bundled:ppo-RandomReach-v0``), see :func:`load_bundled`
 ``bundled:<algo>``             per task, the bundle of that algorithm trained on it (``bundled:ppo``:
@@ -28,9 +30,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from training.greedy import GreedyReachAgent
+from training.greedy import GreedyReachAgent, NavigationReachAgent
 
-BUILTIN_AGENTS = ("planner", "greedy")
+BUILTIN_AGENTS = ("planner", "greedy", "navigation")
 BUNDLED_PREFIX = "bundled:"
 
 
@@ -127,21 +129,23 @@ def model_files(path: str | Path) -> tuple[Path, str | None, Path | None]:
 
 def load_model(path: str | Path, device: str = "cpu", env: Any = None) -> Any:
     """Load an SB3 model trained by ``cfsr-train`` / rl-baselines3-zoo (``.zip``) as an :class:`SB3Agent`,
-    with its VecNormalize observation statistics (:func:`model_files`). A model trained as a residual on the
-    greedy prior (``env_wrapper: training.residual.GreedyResidual`` in its ``config.yml``) comes back as a
-    :class:`~training.residual.ResidualAgent` on ``env``, which it then needs."""
-    from training.residual import ResidualAgent, residual_scale
+    with its VecNormalize observation statistics (:func:`model_files`). A model trained as a residual on a
+    prior (``env_wrapper: training.residual.GreedyResidual`` in its ``config.yml``, its ``prior`` the greedy
+    reach by default) comes back as a :class:`~training.residual.ResidualAgent` on ``env``, which it then
+    needs."""
+    from training.residual import ResidualAgent, residual_config
 
     agent = _load_sb3(path, device)
-    scale = residual_scale(model_env_wrapper(path))
-    if scale is None:
+    config = residual_config(model_env_wrapper(path))
+    if config is None:
         return agent
+    scale, prior = config
     if env is None:
         raise ValueError(
-            f"{path} was trained as a residual on the greedy prior (training.residual.GreedyResidual): "
+            f"{path} was trained as a residual on the {prior} prior (training.residual.GreedyResidual): "
             "load it with load_model(path, env=env), the env it will act in"
         )
-    return ResidualAgent(agent, env, scale)
+    return ResidualAgent(agent, env, scale, prior)
 
 
 def _load_sb3(path: str | Path, device: str) -> SB3Agent:
@@ -231,6 +235,8 @@ def make_agent(spec: str, env: Any, seed: int = 0, planner_kwargs: dict | None =
         return NSGA2Planner(env, seed=seed, **(planner_kwargs or {}))
     if spec == "greedy":
         return GreedyReachAgent(env)
+    if spec == "navigation":
+        return NavigationReachAgent(env)
     if spec.startswith(BUNDLED_PREFIX):
         spec_env = getattr(env, "spec", None)
         agent = load_bundled(

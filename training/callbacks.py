@@ -67,16 +67,21 @@ class _NormalizedPolicy:
 
 
 def curve_row(
-    model: Any, env: Any, seeds: list[int], timesteps: int, wall_s: float, residual: float | None = None
+    model: Any,
+    env: Any,
+    seeds: list[int],
+    timesteps: int,
+    wall_s: float,
+    residual: tuple[float, str] | None = None,
 ) -> dict[str, Any]:
     """Evaluate ``model`` on ``env`` reset with each seed; one row of :data:`CURVE_FIELDS`. ``residual``: the
-    scale of a model trained as a residual on the greedy prior (:mod:`training.residual`), else None."""
+    ``(scale, prior)`` of a model trained as a residual on a prior (:mod:`training.residual`), else None."""
     from training.episode_log import episode_metrics, log_episode
     from training.residual import ResidualAgent
 
     agent: Any = _NormalizedPolicy(model)
     if residual is not None:
-        agent = ResidualAgent(agent, env, residual)
+        agent = ResidualAgent(agent, env, *residual)
     rows = [episode_metrics(log_episode(env, agent, seed)) for seed in seeds]
     d = np.array([r["final_d_m"] for r in rows])
 
@@ -169,7 +174,7 @@ class ReachCurveCallback(BaseCallback):
         self.log_path = log_path
         self.env_id, self.env_kwargs = env_id, env_kwargs
         self._env = None
-        self._residual: float | None = None
+        self._residual: tuple[float, str] | None = None
         self._env_name = "env"
         self._next = 0
         self._t0 = 0.0
@@ -192,7 +197,8 @@ class ReachCurveCallback(BaseCallback):
 
         self._residual = None  # a residual learner is evaluated with its prior, as it trains
         if self.training_env.env_is_wrapped(GreedyResidual)[0]:
-            self._residual = float(self.training_env.get_attr("scale", [0])[0])
+            scale, prior = (self.training_env.get_attr(k, [0])[0] for k in ("scale", "prior_name"))
+            self._residual = (float(scale), str(prior))
         self._env_name = env_name(env_id)  # zoo's run-folder name of the id
         self._next = self.num_timesteps  # evaluate the starting policy too (a resumed run continues)
 

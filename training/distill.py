@@ -109,7 +109,7 @@ class DAggerPilot:
         learner: anything with SB3's ``predict`` (None: the expert flies, round 0).
         beta: probability per step that the expert's action is sent.
         rng: the draw of the mixing (seeded per episode by the caller).
-        prior: the greedy reach (:class:`~training.greedy.GreedyReachAgent`) whose action at every visited
+        prior: the residual's prior (:data:`training.residual.PRIORS`) whose action at every visited
             state is recorded beside the label, so that a residual student can be fitted to the difference
             (None: no prior column; zeros are stored).
     """
@@ -159,6 +159,7 @@ class LabelJob:
     env_kwargs: tuple = ()
     planner_kwargs: tuple = ()
     max_steps: int | None = None
+    prior: str = "greedy"
 
 
 def label_episode(job: LabelJob) -> dict[str, Any]:
@@ -169,7 +170,7 @@ def label_episode(job: LabelJob) -> dict[str, Any]:
     from planners.nsga2 import NSGA2Planner
     from training.agents import load_model
     from training.episode_log import episode_metrics, log_episode
-    from training.greedy import GreedyReachAgent
+    from training.residual import make_prior
 
     env = gym.make(job.env_id, tracking=job.tracking, **dict(job.env_kwargs))
     try:
@@ -177,7 +178,7 @@ def label_episode(job: LabelJob) -> dict[str, Any]:
         learner = load_model(job.learner, env=env) if job.learner else None
         rng = np.random.default_rng((job.seed, job.round))
         beta = job.beta if learner is not None else 1.0
-        pilot = DAggerPilot(expert, learner, beta, rng, prior=GreedyReachAgent(env))
+        pilot = DAggerPilot(expert, learner, beta, rng, prior=make_prior(job.prior, env))
         log = log_episode(env, pilot, job.seed, agent_name=f"dagger-{job.round}", max_steps=job.max_steps)
     finally:
         env.close()
@@ -210,9 +211,11 @@ class Dataset:
     round: np.ndarray
     step: np.ndarray
     from_expert: np.ndarray
+    #: which prior filled ``prior`` (:data:`training.residual.PRIORS`); datasets before it are the greedy's
+    prior_name: str = "greedy"
 
     @classmethod
-    def empty(cls, obs_dim: int, act_dim: int) -> Dataset:
+    def empty(cls, obs_dim: int, act_dim: int, prior_name: str = "greedy") -> Dataset:
         return cls(
             np.zeros((0, obs_dim), np.float32),
             np.zeros((0, act_dim), np.float32),
@@ -221,6 +224,7 @@ class Dataset:
             np.zeros(0, np.int64),
             np.zeros(0, np.int64),
             np.zeros(0, bool),
+            prior_name,
         )
 
     def __len__(self) -> int:
@@ -246,7 +250,8 @@ class Dataset:
         try:
             with np.load(path) as z:
                 data = cls(
-                    **{k: z[k] for k in ("obs", "label", "prior", "seed", "round", "step", "from_expert")}
+                    **{k: z[k] for k in ("obs", "label", "prior", "seed", "round", "step", "from_expert")},
+                    prior_name=str(z["prior_name"]) if "prior_name" in z.files else "greedy",
                 )
         except (OSError, KeyError, ValueError) as exc:
             raise CLIError(
@@ -382,6 +387,7 @@ def save_student(
     folder: Path,
     record: dict,
     residual_scale: float | None = None,
+    prior: str = "greedy",
 ) -> Path:
     """``folder/model.zip`` + ``vecnormalize.pkl`` (SB3's VecNormalize, observation statistics only) +
     ``args.yml`` (algo ppo and the record), loadable by :func:`training.agents.load_model`; a residual
@@ -402,7 +408,7 @@ def save_student(
     (folder / "args.yml").write_text(yaml.safe_dump({"algo": "ppo", **record}, sort_keys=False))
     config = folder / "config.yml"
     if residual_scale is not None:
-        wrapper = {WRAPPER_PATH: {"scale": float(residual_scale)}}
+        wrapper = {WRAPPER_PATH: {"scale": float(residual_scale), "prior": prior}}
         config.write_text(yaml.safe_dump({"algo": "ppo", "env_wrapper": wrapper}, sort_keys=False))
     elif config.is_file():
         config.unlink()
@@ -481,6 +487,7 @@ class DistillConfig:
     max_steps: int | None = None
     planner_reference: bool = True
     residual_scale: float | None = None
+    prior: str = "greedy"
     student: str = "mlp"
     ridge: float = 1e-2
     command: str = ""
@@ -585,7 +592,12 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
     env = gym.make(cfg.env_id, tracking=cfg.tracking, **cfg.env_kwargs)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     ds_path = out / "dataset.npz"
-    data = Dataset.load(ds_path) if ds_path.is_file() else Dataset.empty(obs_dim, act_dim)
+    data = Dataset.load(ds_path) if ds_path.is_file() else Dataset.empty(obs_dim, act_dim, cfg.prior)
+    if data.prior_name != cfg.prior and (len(data) or cfg.residual_scale is not None):
+        raise CLIError(
+            f"{ds_path} records the {data.prior_name} prior's actions; resume it with --prior "
+            f"{data.prior_name} or pick another -o"
+        )
     if data.obs.shape[1] != obs_dim or data.label.shape[1] != act_dim:
         raise CLIError(f"{ds_path} holds {data.obs.shape[1]}-float observations; {cfg.env_id} has {obs_dim}")
     curve_path = out / "curve.csv"
@@ -619,7 +631,7 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
             jobs = [
                 LabelJob(cfg.env_id, next_seed + k, rnd, beta, learner, cfg.tracking,
                          tuple(sorted(cfg.env_kwargs.items())), tuple(sorted(cfg.planner_kwargs.items())),
-                         cfg.max_steps)
+                         cfg.max_steps, cfg.prior)
                 for k in range(n_eps)
             ]  # fmt: skip
             next_seed += n_eps
@@ -638,8 +650,10 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
         loss = fit_student(cfg, model, normalize(data.obs, mean, var), targets, cfg.seed + rnd)
         record = {"env": cfg.env_id, "round": rnd, "labels": len(data), "episodes": len(data.seeds()),
                   "train_seeds": f"{min(data.seeds())}-{max(data.seeds())}", "bc_loss": loss,
-                  "student": cfg.student, "command": cfg.command}  # fmt: skip
-        path = save_student(model, env, mean, var, out / f"round_{rnd}", record, cfg.residual_scale)
+                  "student": cfg.student, "prior": cfg.prior, "command": cfg.command}  # fmt: skip
+        path = save_student(
+            model, env, mean, var, out / f"round_{rnd}", record, cfg.residual_scale, cfg.prior
+        )
         row = {"round": rnd, "agent": "distilled", "beta": beta, "labels": len(data),
                "episodes": len(data.seeds()), **_evaluate(cfg, str(path)), "bc_loss": f"{loss:.3g}",
                "heldout_mse": f"{check['heldout_mse']:.3g}", "copy_mse": f"{check['copy_mse']:.3g}",
@@ -672,6 +686,7 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
 # CLI
 # --------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
+    from training.residual import PRIORS
     from training.runner import BACKENDS
 
     p = argparse.ArgumentParser(
@@ -700,8 +715,15 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         metavar="S",
-        help="fit a residual on the greedy reach, (label - greedy)/S (2 represents every label); "
+        help="fit a residual on the prior, (label - prior)/S (2 represents every label); "
         "default: clone the label itself",
+    )
+    p.add_argument(
+        "--prior",
+        default="greedy",
+        choices=sorted(PRIORS),
+        help="the residual's prior (recorded beside every label): the obstacle-blind greedy reach or the "
+        "navigation agent that goes round the keep-out zones",
     )
     p.add_argument(
         "--student",
@@ -753,6 +775,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
         max_steps=args.max_steps,
         planner_reference=not args.no_planner_reference,
         residual_scale=args.residual_scale,
+        prior=args.prior,
         student=args.student,
         ridge=args.ridge,
         command="cfsr-distill " + " ".join(argv),

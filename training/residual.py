@@ -26,14 +26,34 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from training.greedy import GreedyReachAgent
+from training.greedy import GreedyReachAgent, NavigationReachAgent
 
-__all__ = ["GreedyResidual", "ResidualAgent", "residual_action", "residual_scale"]
+__all__ = [
+    "PRIORS",
+    "GreedyResidual",
+    "ResidualAgent",
+    "make_prior",
+    "residual_action",
+    "residual_config",
+    "residual_scale",
+]
 
 #: The wrapper's import path, as a zoo YAML names it (``env_wrapper``).
 WRAPPER_PATH = "training.residual.GreedyResidual"
 #: Residual weight when the YAML gives none.
 DEFAULT_SCALE = 0.5
+#: The priors a residual can sit on (the wrapper's ``prior``): the obstacle-blind greedy reach (the default,
+#: what every earlier residual bundle was trained on) and its navigation-function variant, which goes round
+#: the keep-out zones itself (:class:`~training.greedy.NavigationReachAgent`).
+PRIORS = {"greedy": GreedyReachAgent, "navigation": NavigationReachAgent}
+DEFAULT_PRIOR = "greedy"
+
+
+def make_prior(name: str, env: gym.Env) -> GreedyReachAgent:
+    """The prior agent ``name`` (a key of :data:`PRIORS`) on ``env``."""
+    if name not in PRIORS:
+        raise ValueError(f"unknown residual prior {name!r}: choose one of {sorted(PRIORS)}")
+    return PRIORS[name](env)
 
 
 def residual_action(prior: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:
@@ -57,12 +77,14 @@ class GreedyResidual(gym.Wrapper):
     Args:
         env: a CFSR env (or a wrapper of one).
         scale: weight of the residual (the largest change it can make, in normalised action units).
+        prior: which prior the residual corrects (a key of :data:`PRIORS`).
     """
 
-    def __init__(self, env: gym.Env, scale: float = DEFAULT_SCALE) -> None:
+    def __init__(self, env: gym.Env, scale: float = DEFAULT_SCALE, prior: str = DEFAULT_PRIOR) -> None:
         super().__init__(env)
         self.scale = _check_scale(scale)
-        self.prior = GreedyReachAgent(env)
+        self.prior_name = prior
+        self.prior = make_prior(prior, env)
         self._obs: Any = None
 
     def reset(self, **kwargs):
@@ -91,12 +113,13 @@ class ResidualAgent:
         policy: the learner (an :class:`~training.agents.SB3Agent`, normalising its observations itself).
         env: the env the episode runs in (the prior reads its nominal model).
         scale: the residual's weight it was trained with.
+        prior: the prior it was trained on (a key of :data:`PRIORS`).
     """
 
-    def __init__(self, policy: Any, env: Any, scale: float) -> None:
+    def __init__(self, policy: Any, env: Any, scale: float, prior: str = DEFAULT_PRIOR) -> None:
         self.policy = policy
         self.model = getattr(policy, "model", None)  # spaces, for the agent checks
-        self.prior = GreedyReachAgent(env)
+        self.prior = make_prior(prior, env)
         self.scale = _check_scale(scale)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
@@ -107,13 +130,20 @@ class ResidualAgent:
         return residual_action(prior, res, self.scale), state
 
 
-def residual_scale(env_wrapper: Any) -> float | None:
-    """The residual scale a zoo ``env_wrapper`` entry (a name, a ``{name: kwargs}`` dict or a list of them)
-    gives :class:`GreedyResidual`, or None when it does not name it."""
+def residual_config(env_wrapper: Any) -> tuple[float, str] | None:
+    """``(scale, prior)`` that a zoo ``env_wrapper`` entry (a name, a ``{name: kwargs}`` dict or a list of
+    them) gives :class:`GreedyResidual`, or None when it does not name it."""
     entries = env_wrapper if isinstance(env_wrapper, list) else [env_wrapper]
     for entry in entries:
         if entry == WRAPPER_PATH:
-            return DEFAULT_SCALE
+            return DEFAULT_SCALE, DEFAULT_PRIOR
         if isinstance(entry, dict) and WRAPPER_PATH in entry:
-            return float((entry[WRAPPER_PATH] or {}).get("scale", DEFAULT_SCALE))
+            kwargs = entry[WRAPPER_PATH] or {}
+            return float(kwargs.get("scale", DEFAULT_SCALE)), str(kwargs.get("prior", DEFAULT_PRIOR))
     return None
+
+
+def residual_scale(env_wrapper: Any) -> float | None:
+    """The residual scale of :func:`residual_config`, or None when the entry does not name the wrapper."""
+    config = residual_config(env_wrapper)
+    return None if config is None else config[0]

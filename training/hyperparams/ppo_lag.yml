@@ -50,8 +50,15 @@ CFSR/RandomReachObstacle-v0: &avoid
         eval_freq: 25000
         n_episodes: 20
 
+# The blocked task: a residual on the navigation prior (training.greedy.NavigationReachAgent), which goes
+# round the keep-out zones itself; the greedy prior drives straight into the blocking obstacle, and its
+# residual learners stayed at 0-5 % safe success there (RESULTS.md).
 CFSR/ReachBlocked-v0:
   <<: *avoid
+  env_wrapper:
+    - training.residual.GreedyResidual:
+        scale: 0.5
+        prior: navigation
 
 # The other ids have no obstacle (cost = collisions and divergence only) or one fixed scene; blocks for
 # completeness, so that every registered id trains with the same command.
