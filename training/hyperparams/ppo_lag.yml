@@ -31,15 +31,20 @@ CFSR/RandomReach-v0: &lag
         eval_freq: 50000
         n_episodes: 10
 
-# The avoidance tasks: a residual on the greedy reach (training/residual.py; the evaluation adds the same
-# prior when it loads the model), so what is learnt is the avoidance, not the reaching; curve on 20
-# validation tasks every 25k steps (safe success decides the best point).
+# The avoidance tasks: a residual on the navigation prior (training/residual.py, training.greedy.
+# NavigationReachAgent: the greedy reach round the keep-out zones; the evaluation adds the same prior when it
+# loads the model), so what is learnt is a correction of a reactive avoider; curve on 20 validation tasks
+# every 25k steps (safe success decides the best point). The previous round's bundle
+# ppo_lag-RandomReachObstacle-v0 was trained on the greedy prior (this block without `prior`; its config.yml
+# says so): the greedy prior drives straight into the blocking obstacle of ReachBlocked-v0, where its residual
+# learners stayed at 0-5 % safe success (RESULTS.md).
 CFSR/RandomReachObstacle-v0: &avoid
   <<: *lag
   n_timesteps: !!float 1e6
   env_wrapper:
     - training.residual.GreedyResidual:
         scale: 0.5
+        prior: navigation
   # smaller steps than the from-scratch blocks: at lin_3e-4 and no KL stop the first residual run moved the
   # policy by KL 0.06 per update (46 % of samples clipped) and drifted off the prior's reaching
   learning_rate: lin_1e-4
