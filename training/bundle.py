@@ -118,7 +118,7 @@ def write_record(out: Path, notes: str = "") -> dict[str, Any]:
     from stable_baselines3.common.save_util import load_from_zip_file
 
     from training.callbacks import CURVE_SEED_BASE
-    from training.residual import residual_scale
+    from training.residual import residual_config
 
     out = Path(out)
     previous = yaml.safe_load((out / "record.yml").read_text()) if (out / "record.yml").is_file() else None
@@ -147,6 +147,7 @@ def write_record(out: Path, notes: str = "") -> dict[str, Any]:
         at = [r for r in rows if int(r["timesteps"]) == steps]
         picked = {"timesteps": steps, "row": at[0] if at else None}
     n_curve = int(curve_kwargs.get("n_episodes", 10))
+    residual = residual_config(config.get("env_wrapper"))
     record = {
         "command": command,
         "command_as_logged": logged,
@@ -160,7 +161,8 @@ def write_record(out: Path, notes: str = "") -> dict[str, Any]:
         "curve_seeds": f"{CURVE_SEED_BASE}-{CURVE_SEED_BASE + n_curve - 1}" if curve_kwargs else None,
         "curve_eval_freq": curve_kwargs.get("eval_freq"),
         "picked_at": picked,
-        "residual_scale": residual_scale(config.get("env_wrapper")),
+        "residual_scale": None if residual is None else residual[0],
+        "residual_prior": None if residual is None else residual[1],
         "notes": notes,
     }
     (out / "record.yml").write_text(yaml.safe_dump(record, sort_keys=False))

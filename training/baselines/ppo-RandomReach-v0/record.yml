@@ -29,6 +29,7 @@ picked_at:
     final_d_median_m: 0.002978663829526436
     fuel_kg_mean: 0.09858418401987382
 residual_scale: null
+residual_prior: null
 notes: 'Trained before the reward and adaptation changes of later rounds (config.yml
   is the YAML of that time: normalize without clip_reward). Seeds 0, 1, 2 were run
   with this command (--seed 0/1/2); seed 2 was picked (curves/).'

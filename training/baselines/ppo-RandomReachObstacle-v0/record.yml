@@ -31,6 +31,7 @@ picked_at:
     final_d_median_m: 0.001537469335859601
     fuel_kg_mean: 0.019715984272542626
 residual_scale: 0.5
+residual_prior: greedy
 notes: 'Plain PPO, the reference of ppo_lag-RandomReachObstacle-v0: the same residual
   on the greedy reach, YAML block, seed and budget (stopped at 425k steps, as that
   run was). Replaces the previous obstacle bundle (the RandomReach policy fine-tuned

@@ -32,9 +32,12 @@ picked_at:
     final_d_median_m: 0.0046585590372442455
     fuel_kg_mean: 0.010436423199494902
 residual_scale: 0.5
+residual_prior: greedy
 notes: 'Residual on the greedy reach (env_wrapper in config.yml), from scratch, the
   same YAML and command for seeds 0, 1 and 2 (curves/). Picked across the three seeds
   by the curve callback''s validation safe success (seeds 20000-20019): seed 1 at
   300k steps, 0.75 (seed 0''s best 0.55 at 75k, the previous bundle; seed 2''s best
   0.60 at 200k). Seeds 1 and 2 were stopped at 325k and 350k steps (the session''s
-  budget), seed 0 at 425k.'
+  budget), seed 0 at 425k. The YAML block of that time had no `prior` (the greedy
+  reach); ppo_lag.yml''s avoidance blocks are on the navigation prior since, so rerunning
+  this command trains that; this bundle''s config.yml is the block it ran with.'
