@@ -5,6 +5,11 @@ costs microseconds of Python overhead each, so this module re-implements the *ki
 vectorised numpy over a leading batch axis. It reads every constant (joint placements, axes, frame and
 geometry offsets, link CoMs) from a :class:`~cfsr_gym.dynamics.RobotModel`, and the tests check it against
 Pinocchio configuration by configuration. Conventions: :mod:`cfsr_gym.conventions`.
+
+The joint chain and the EE Jacobian also run compiled (``cfsr_gym._fastloop.BatchChain``, the same
+arithmetic in C++, one configuration after another) when the extension is built; this numpy code stays the
+reference (``CFSR_FAST=0`` selects it) and the compiled one is checked against it at construction and in
+tests/test_fastpath.py.
 """
 
 from __future__ import annotations
@@ -87,10 +92,12 @@ class KinematicsBatch:
         body_placements: world placement of each collision body's geometry frame, name -> (N, 4, 4).
     """
 
-    def __init__(self, kin: BatchKinematics, q: np.ndarray, rots: list, poss: list) -> None:
+    def __init__(
+        self, kin: BatchKinematics, q: np.ndarray, rots: list, poss: list, ee_pos: np.ndarray | None = None
+    ) -> None:
         self._kin, self.q, self._rots, self._poss = kin, q, rots, poss
         self.base_rot = rots[1]
-        self.ee_pos = poss[kin.ee_joint] + rots[kin.ee_joint] @ kin.ee_offset
+        self.ee_pos = poss[kin.ee_joint] + rots[kin.ee_joint] @ kin.ee_offset if ee_pos is None else ee_pos
         self.body_placements: Mapping[str, np.ndarray] = _LazyPlacements(kin.geoms, rots, poss, q.shape[0])
 
     @cached_property
@@ -149,6 +156,50 @@ class BatchKinematics:
             )
             for name, i in robot._geom_index.items()
         }
+        self._fast = self._build_fast()
+
+    def _build_fast(self):
+        """The compiled chain (module docstring), or None: no extension, ``CFSR_FAST=0``, or a result that
+        differs from this numpy code on random configurations by more than 1e-12."""
+        import os
+
+        from cfsr_gym.simulation import FAST_ENV, _fast_module
+
+        mod = _fast_module()
+        if mod is None or not hasattr(mod, "BatchChain") or os.environ.get(FAST_ENV, "1") == "0":
+            return None
+        nj = self.njoints
+        zero = np.zeros(3)
+        try:
+            fast = mod.BatchChain(
+                self.parents,
+                self.placement_rot,
+                self.placement_pos,
+                [self.axes.get(j, zero) for j in range(nj)],
+                [self.idx_q.get(j, -1) for j in range(nj)],
+                self.ee_joint,
+                self.ee_offset,
+                self.nq,
+            )
+        except (ValueError, RuntimeError):
+            return None
+        q = np.random.default_rng(0).uniform(-1.0, 1.0, (8, self.nq))
+        rots, poss = self._chain(q)
+        r, p, ee = fast.forward(q)
+        want_ee = poss[self.ee_joint] + rots[self.ee_joint] @ self.ee_offset
+        checks = [(r[j], rots[j]) for j in range(nj)] + [(p[j], poss[j]) for j in range(nj)]
+        checks += [
+            (ee, want_ee),
+            (fast.ee_jacobian(q), self._point_jacobian(KinematicsBatch(self, q, rots, poss))),
+        ]
+        if not all(np.allclose(a, b, rtol=1e-12, atol=1e-12) for a, b in checks):
+            return None
+        return fast
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the chain and the EE Jacobian run compiled (module docstring)."""
+        return self._fast is not None
 
     def _check(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)
@@ -175,6 +226,9 @@ class BatchKinematics:
         """FK of every joint, the EE point, link CoMs and collision-body placements for q (N, nq) (the
         last three on first access)."""
         q = self._check(q)
+        if self._fast is not None:
+            r, p, ee = self._fast.forward(q)
+            return KinematicsBatch(self, q, list(r), list(p), ee)
         rots, poss = self._chain(q)
         return KinematicsBatch(self, q, rots, poss)
 
@@ -202,7 +256,12 @@ class BatchKinematics:
 
     def ee_jacobian(self, q: np.ndarray, fk: KinematicsBatch | None = None) -> np.ndarray:
         """End-effector Jacobians (N, 6, nq), same convention as :meth:`RobotModel.ee_jacobian`."""
-        fk = fk if fk is not None else self.forward(q)
+        if self._fast is not None:
+            return self._fast.ee_jacobian(self._check(q) if fk is None else fk.q)
+        return self._point_jacobian(fk if fk is not None else self.forward(q))
+
+    def _point_jacobian(self, fk: KinematicsBatch) -> np.ndarray:
+        """The numpy EE Jacobian of ``fk`` (the reference of the compiled one)."""
         return self.point_jacobian(fk, fk.ee_pos, upto=self.ee_joint - 2)
 
     def manipulability(self, q: np.ndarray, fk: KinematicsBatch | None = None) -> np.ndarray:

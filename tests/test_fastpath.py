@@ -282,3 +282,35 @@ def test_measure_compiled_equals_python_at_the_same_states(env_id):
         np.testing.assert_allclose(compiled.ee, u.ee, rtol=0, atol=0)  # what the env measured itself
         near |= compiled.min_obstacle_clearance < u.scenario.d_sphere
     assert u.sim.uses_fast_path and near
+
+
+@pytest.mark.parametrize("arm", ["paper", "arm7"])
+def test_compiled_batch_kinematics_equals_numpy(arm, tmp_path, monkeypatch):
+    """The planner's batched chain and EE Jacobian (cfsr_gym._fastloop.BatchChain) against the numpy
+    reference, for the shipped arm and a 7-joint mesh arm with unaligned axes: joint frames, EE points,
+    body placements and Jacobians within 1e-12 on 200 random configurations; CFSR_FAST=0 gives numpy."""
+    from narm import write_arm_urdf
+
+    from cfsr_gym.dynamics import RobotModel
+    from cfsr_gym.kinematics import BatchKinematics
+
+    robot = RobotModel() if arm == "paper" else RobotModel(urdf_path=write_arm_urdf(tmp_path))
+    fast = BatchKinematics(robot)
+    assert fast.compiled
+    monkeypatch.setenv("CFSR_FAST", "0")
+    ref = BatchKinematics(robot)
+    assert not ref.compiled
+    q = np.random.default_rng(3).uniform(-2.0, 2.0, (200, robot.nq))
+    a, b = fast.forward(q), ref.forward(q)
+    for name in ("ee_pos", "joint_rot", "joint_pos", "joint_axis", "base_rot", "com_pos"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12, err_msg=name)
+    for name in robot.body_names:
+        np.testing.assert_allclose(a.body_placements[name], b.body_placements[name], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.ee_jacobian(q), ref.ee_jacobian(q), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.manipulability(q), ref.manipulability(q), rtol=0, atol=1e-12)
+    # and the numpy path is Pinocchio's (the reference of the reference), at one configuration
+    robot.forward(q[0])
+    np.testing.assert_allclose(a.ee_pos[0], robot.data.oMf[robot.ee_frame].translation, atol=1e-12)
+    np.testing.assert_allclose(fast.ee_jacobian(q[:1])[0], robot.ee_jacobian(q[0]), atol=1e-12)
+    with pytest.raises(ValueError, match=r"q must have shape \(N, "):
+        fast.forward(np.zeros((3, robot.nq + 1)))

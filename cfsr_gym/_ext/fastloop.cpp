@@ -996,6 +996,141 @@ public:
   }
 };
 
+// Batched forward kinematics of the planner's population (cfsr_gym.kinematics.BatchKinematics._chain and
+// point_jacobian at the end effector), one configuration after the other in plain Eigen: the base rotation
+// R_z R_y R_x of the Z-Y-X angles, each arm joint's R_j = (R_parent P_j) Rodrigues(axis_j, q_j) and
+// p_j = p_parent + R_parent t_j, the EE point p_ee_joint + R_ee_joint offset, and the LOCAL_WORLD_ALIGNED EE
+// Jacobian over (base position, Euler rates, arm joints). The numpy path stays the reference
+// (tests/test_fastpath.py checks the two within 1e-12); the products here are summed in Eigen's order, not
+// numpy's, so the last bits may differ.
+class BatchChain
+{
+public:
+  BatchChain(
+    const std::vector<int> & parents, const std::vector<Matrix3d> & placement_rot,
+    const std::vector<Vector3d> & placement_pos, const std::vector<Vector3d> & axes,
+    const std::vector<int> & idx_q, int ee_joint, const Vector3d & ee_offset, int nq)
+  : parents_(parents), prot_(placement_rot), ppos_(placement_pos), idx_q_(idx_q), ee_joint_(ee_joint),
+    ee_offset_(ee_offset), nq_(nq)
+  {
+    nj_ = static_cast<int>(parents.size());
+    if (
+      nj_ < 2 || static_cast<int>(placement_rot.size()) != nj_ || static_cast<int>(placement_pos.size()) != nj_
+      || static_cast<int>(axes.size()) != nj_ || static_cast<int>(idx_q.size()) != nj_ || ee_joint < 1
+      || ee_joint >= nj_)
+      throw std::invalid_argument("BatchChain: parents, placements, axes and idx_q need one entry per joint");
+    for (int j = 2; j < nj_; ++j)
+    {
+      if (parents[j] < 1 || parents[j] >= j || idx_q[j] < 6 || idx_q[j] >= nq)
+        throw std::invalid_argument("BatchChain: joint " + std::to_string(j) + " has a bad parent or q index");
+      const Vector3d & a = axes[j];
+      Matrix3d k;
+      k << 0.0, -a.z(), a.y(), a.z(), 0.0, -a.x(), -a.y(), a.x(), 0.0;
+      k_.push_back(k);
+      k2_.push_back(k * k);
+    }
+    axes_ = axes;
+  }
+
+  // rots (n_joints, N, 3, 3), poss (n_joints, N, 3) and the EE points (N, 3) of the rows of q (N, nq).
+  py::tuple forward(const Eigen::Ref<const RowMat> & q) const
+  {
+    check(q);
+    const long n = q.rows();
+    py::array_t<double> rots({static_cast<long>(nj_), n, 3L, 3L});
+    py::array_t<double> poss({static_cast<long>(nj_), n, 3L});
+    py::array_t<double> ee({n, 3L});
+    double * r = rots.mutable_data();
+    double * p = poss.mutable_data();
+    double * e = ee.mutable_data();
+    std::vector<Matrix3d> rj(nj_);
+    std::vector<Vector3d> pj(nj_);
+    for (long i = 0; i < n; ++i)
+    {
+      chain(q.row(i), rj, pj);
+      for (int j = 0; j < nj_; ++j)
+      {
+        Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(r + ((j * n + i) * 9)) = rj[j];
+        Eigen::Map<Vector3d>(p + ((j * n + i) * 3)) = pj[j];
+      }
+      Eigen::Map<Vector3d>(e + i * 3) = pj[ee_joint_] + rj[ee_joint_] * ee_offset_;
+    }
+    return py::make_tuple(rots, poss, ee);
+  }
+
+  // EE Jacobians (N, 6, nq) of the rows of q (BatchKinematics.ee_jacobian).
+  py::array_t<double> ee_jacobian(const Eigen::Ref<const RowMat> & q) const
+  {
+    check(q);
+    const long n = q.rows();
+    py::array_t<double> out({n, 6L, static_cast<long>(nq_)});
+    double * o = out.mutable_data();
+    std::fill(o, o + n * 6 * nq_, 0.0);
+    std::vector<Matrix3d> rj(nj_);
+    std::vector<Vector3d> pj(nj_);
+    for (long i = 0; i < n; ++i)
+    {
+      chain(q.row(i), rj, pj);
+      Eigen::Map<RowMat> jac(o + i * 6 * nq_, 6, nq_);
+      const Vector3d pe = pj[ee_joint_] + rj[ee_joint_] * ee_offset_;
+      const double sz = std::sin(q(i, 3)), cz = std::cos(q(i, 3)), sy = std::sin(q(i, 4)), cy = std::cos(q(i, 4));
+      const Vector3d e_rate[3] = {Vector3d(0.0, 0.0, 1.0), Vector3d(-sz, cz, 0.0), Vector3d(cz * cy, sz * cy, -sy)};
+      const Vector3d rel = pe - q.row(i).segment<3>(0).transpose();
+      for (int k = 0; k < 3; ++k)
+      {
+        jac(k, k) = 1.0;
+        jac.block<3, 1>(0, 3 + k) = e_rate[k].cross(rel);
+        jac.block<3, 1>(3, 3 + k) = e_rate[k];
+      }
+      for (int j = 2; j <= ee_joint_; ++j)
+      {
+        const Vector3d z = rj[j] * axes_[j];
+        jac.block<3, 1>(0, 4 + j) = z.cross(pe - pj[j]);
+        jac.block<3, 1>(3, 4 + j) = z;
+      }
+    }
+    return out;
+  }
+
+private:
+  void check(const Eigen::Ref<const RowMat> & q) const
+  {
+    if (q.cols() != nq_)
+      throw std::invalid_argument("BatchChain: q must have " + std::to_string(nq_) + " columns");
+  }
+
+  template <typename Row>
+  void chain(const Row & q, std::vector<Matrix3d> & rj, std::vector<Vector3d> & pj) const
+  {
+    rj[0].setIdentity();
+    pj[0].setZero();
+    const double sz = std::sin(q(3)), cz = std::cos(q(3)), sy = std::sin(q(4)), cy = std::cos(q(4));
+    const double sx = std::sin(q(5)), cx = std::cos(q(5));
+    rj[1] << cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx, sz * cy, sz * sy * sx + cz * cx,
+      sz * sy * cx - cz * sx, -sy, cy * sx, cy * cx;
+    pj[1] = Vector3d(q(0), q(1), q(2));
+    for (int j = 2; j < nj_; ++j)
+    {
+      const int par = parents_[j];
+      const double th = q(idx_q_[j]);
+      const Matrix3d rod = Matrix3d::Identity() + std::sin(th) * k_[j - 2] + (1.0 - std::cos(th)) * k2_[j - 2];
+      pj[j] = pj[par] + rj[par] * ppos_[j];
+      rj[j] = (rj[par] * prot_[j]) * rod;
+    }
+  }
+
+  std::vector<int> parents_;
+  std::vector<Matrix3d> prot_;
+  std::vector<Vector3d> ppos_;
+  std::vector<Vector3d> axes_;
+  std::vector<int> idx_q_;
+  std::vector<Matrix3d> k_, k2_;
+  int ee_joint_;
+  Vector3d ee_offset_;
+  int nq_;
+  int nj_ = 0;
+};
+
 } // namespace
 
 PYBIND11_MODULE(_fastloop, m)
@@ -1021,4 +1156,13 @@ PYBIND11_MODULE(_fastloop, m)
          const RowMat &, const VectorXd &, const VectorXd &, const RowMat &, const RowMat &, const RowMat &,
          const VectorXd &, const Eigen::Matrix<long, Eigen::Dynamic, 2, Eigen::RowMajor> &, double>())
     .def("bounds", &SceneBounds::bounds);
+  py::class_<BatchChain>(m, "BatchChain")
+    .def(
+      py::init<
+        const std::vector<int> &, const std::vector<Matrix3d> &, const std::vector<Vector3d> &,
+        const std::vector<Vector3d> &, const std::vector<int> &, int, const Vector3d &, int>(),
+      py::arg("parents"), py::arg("placement_rot"), py::arg("placement_pos"), py::arg("axes"),
+      py::arg("idx_q"), py::arg("ee_joint"), py::arg("ee_offset"), py::arg("nq"))
+    .def("forward", &BatchChain::forward)
+    .def("ee_jacobian", &BatchChain::ee_jacobian);
 }
