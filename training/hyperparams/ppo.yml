@@ -28,15 +28,17 @@ CFSR/RandomReach-v0: &reach
         eval_freq: 50000
         n_episodes: 10
 
-# The avoidance tasks: the same residual on the greedy reach as ppo_lag.yml's (training/residual.py), the
+# The avoidance tasks: the same residual on the navigation prior as ppo_lag.yml's (training/residual.py), the
 # same budget and curve, so that the constrained learner is compared with plain PPO on equal terms; plain
-# PPO does not see info["cost"], only the reward's keep-out and collision terms.
+# PPO does not see info["cost"], only the reward's keep-out and collision terms. The previous round's bundle
+# ppo-RandomReachObstacle-v0 was trained on the greedy prior (this block without `prior`; its config.yml).
 CFSR/RandomReachObstacle-v0: &avoid
   <<: *reach
   n_timesteps: !!float 1e6
   env_wrapper:
     - training.residual.GreedyResidual:
         scale: 0.5
+        prior: navigation
   # smaller steps than the from-scratch blocks: at lin_3e-4 and no KL stop the first residual run moved the
   # policy by KL 0.06 per update (46 % of samples clipped) and drifted off the prior's reaching
   learning_rate: lin_1e-4
