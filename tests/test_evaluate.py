@@ -231,20 +231,27 @@ def test_bundled_family_is_chosen_per_task():
         resolve_bundled("ppo_lag", "CFSR/RandomReach-v0")
 
 
-def test_residual_bundle_acts_with_its_greedy_prior():
-    """The obstacle bundles were trained as residuals on the greedy reach: ``bundled:`` loads them with the
-    prior, and their action is the prior's plus the scaled residual."""
+@pytest.mark.parametrize(
+    ("spec", "prior_cls"),
+    [("bundled:ppo_lag", "NavigationReachAgent"), ("bundled:ppo", "GreedyReachAgent")],
+)
+def test_residual_bundles_act_with_their_own_prior(spec, prior_cls):
+    """The obstacle bundles were trained as residuals, ppo_lag's on the navigation prior and the older ppo
+    one on the greedy reach: ``bundled:`` loads each with its prior, and its action is that prior's plus the
+    scaled residual."""
+    import training.greedy as greedy_mod
     from training.agents import make_agent
     from training.residual import ResidualAgent, residual_action
 
     env = gym.make("CFSR/RandomReachObstacle-v0")
-    agent = make_agent("bundled:ppo_lag", env)
+    agent = make_agent(spec, env)
     assert isinstance(agent, ResidualAgent) and agent.scale == 0.5
+    assert type(agent.prior).__name__ == prior_cls
     obs, _ = env.reset(seed=20_000)
     start = np.array([True])
     a, _ = agent.predict(obs, episode_start=start)
     r, _ = agent.policy.predict(obs, episode_start=start)
-    g, _ = GreedyReachAgent(env).predict(obs, episode_start=start)
+    g, _ = getattr(greedy_mod, prior_cls)(env).predict(obs, episode_start=start)
     np.testing.assert_allclose(a, residual_action(g, r, 0.5))
     assert not np.allclose(a, g)  # the learnt residual is not zero
 
