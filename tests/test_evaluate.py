@@ -233,12 +233,11 @@ def test_bundled_family_is_chosen_per_task():
 
 @pytest.mark.parametrize(
     ("spec", "prior_cls"),
-    [("bundled:ppo_lag", "NavigationReachAgent"), ("bundled:ppo", "GreedyReachAgent")],
+    [("bundled:ppo_lag", "NavigationReachAgent"), ("bundled:ppo", "NavigationReachAgent")],
 )
 def test_residual_bundles_act_with_their_own_prior(spec, prior_cls):
-    """The obstacle bundles were trained as residuals, ppo_lag's on the navigation prior and the older ppo
-    one on the greedy reach: ``bundled:`` loads each with its prior, and its action is that prior's plus the
-    scaled residual."""
+    """The obstacle bundles were trained as residuals on the navigation prior: ``bundled:`` loads each with
+    its prior (named in its config.yml), and its action is that prior's plus the scaled residual."""
     import training.greedy as greedy_mod
     from training.agents import make_agent
     from training.residual import ResidualAgent, residual_action

@@ -11,6 +11,7 @@
     - 0.0
   - - env_wrapper
     - - training.residual.GreedyResidual:
+          prior: navigation
           scale: 0.5
   - - gae_lambda
     - 0.95
