@@ -14,6 +14,7 @@ tests/test_fastpath.py.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from functools import cached_property
 
@@ -161,8 +162,6 @@ class BatchKinematics:
     def _build_fast(self):
         """The compiled chain (module docstring), or None: no extension, ``CFSR_FAST=0``, or a result that
         differs from this numpy code on random configurations by more than 1e-12."""
-        import os
-
         from cfsr_gym.simulation import FAST_ENV, _fast_module
 
         mod = _fast_module()

@@ -11,7 +11,7 @@ import pytest
 import cfsr_gym  # noqa: F401
 from cfsr_gym.episode import run_episode
 from training.agents import GreedyReachAgent, load_model, make_agent
-from training.residual import GreedyResidual, ResidualAgent, residual_action, residual_scale
+from training.residual import GreedyResidual, ResidualAgent, residual_action, residual_config
 
 ENV = "CFSR/RandomReachObstacle-v0"
 
@@ -80,11 +80,11 @@ def test_bad_input_is_a_clear_error():
         w.step(np.full(12, np.nan))
 
 
-def test_residual_scale_reads_zoo_env_wrapper():
-    assert residual_scale(None) is None
-    assert residual_scale("training.residual.GreedyResidual") == 0.5
-    assert residual_scale([{"training.residual.GreedyResidual": {"scale": 0.25}}]) == 0.25
-    assert residual_scale([{"rl_zoo3.wrappers.TimeFeatureWrapper": {}}]) is None
+def test_residual_config_reads_zoo_env_wrapper():
+    assert residual_config(None) is None
+    assert residual_config("training.residual.GreedyResidual") == (0.5, "greedy")
+    assert residual_config([{"training.residual.GreedyResidual": {"scale": 0.25}}]) == (0.25, "greedy")
+    assert residual_config([{"rl_zoo3.wrappers.TimeFeatureWrapper": {}}]) is None
 
 
 def test_saved_residual_model_loads_with_its_prior(tmp_path):

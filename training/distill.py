@@ -63,6 +63,7 @@ import numpy as np
 import yaml
 
 from training.cli import CLIError, check_env_id, parse_key_values
+from training.residual import DEFAULT_PRIOR, PRIORS
 
 #: First training seed (a development sub-range, see the module docstring).
 DISTILL_SEED_BASE = 100_000
@@ -159,7 +160,7 @@ class LabelJob:
     env_kwargs: tuple = ()
     planner_kwargs: tuple = ()
     max_steps: int | None = None
-    prior: str = "greedy"
+    prior: str = DEFAULT_PRIOR
 
 
 def label_episode(job: LabelJob) -> dict[str, Any]:
@@ -200,9 +201,9 @@ def label_episode(job: LabelJob) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------------
 @dataclass
 class Dataset:
-    """Aggregated samples: observations (N, D) raw, labels (N, nq) normalised actions, the greedy prior's
-    action at the same state (N, nq), and per sample the training seed, DAgger round, step in its episode
-    and whether the expert's action was sent."""
+    """Aggregated samples: observations (N, D) raw, labels (N, nq) normalised actions, the residual prior's
+    action at the same state (N, nq; which prior: ``prior_name``), and per sample the training seed, DAgger
+    round, step in its episode and whether the expert's action was sent."""
 
     obs: np.ndarray
     label: np.ndarray
@@ -212,10 +213,10 @@ class Dataset:
     step: np.ndarray
     from_expert: np.ndarray
     #: which prior filled ``prior`` (:data:`training.residual.PRIORS`); datasets before it are the greedy's
-    prior_name: str = "greedy"
+    prior_name: str = DEFAULT_PRIOR
 
     @classmethod
-    def empty(cls, obs_dim: int, act_dim: int, prior_name: str = "greedy") -> Dataset:
+    def empty(cls, obs_dim: int, act_dim: int, prior_name: str = DEFAULT_PRIOR) -> Dataset:
         return cls(
             np.zeros((0, obs_dim), np.float32),
             np.zeros((0, act_dim), np.float32),
@@ -251,7 +252,7 @@ class Dataset:
             with np.load(path) as z:
                 data = cls(
                     **{k: z[k] for k in ("obs", "label", "prior", "seed", "round", "step", "from_expert")},
-                    prior_name=str(z["prior_name"]) if "prior_name" in z.files else "greedy",
+                    prior_name=str(z["prior_name"]) if "prior_name" in z.files else DEFAULT_PRIOR,
                 )
         except (OSError, KeyError, ValueError) as exc:
             raise CLIError(
@@ -387,7 +388,7 @@ def save_student(
     folder: Path,
     record: dict,
     residual_scale: float | None = None,
-    prior: str = "greedy",
+    prior: str = DEFAULT_PRIOR,
 ) -> Path:
     """``folder/model.zip`` + ``vecnormalize.pkl`` (SB3's VecNormalize, observation statistics only) +
     ``args.yml`` (algo ppo and the record), loadable by :func:`training.agents.load_model`; a residual
@@ -487,7 +488,7 @@ class DistillConfig:
     max_steps: int | None = None
     planner_reference: bool = True
     residual_scale: float | None = None
-    prior: str = "greedy"
+    prior: str = DEFAULT_PRIOR
     student: str = "mlp"
     ridge: float = 1e-2
     command: str = ""
@@ -686,7 +687,6 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
 # CLI
 # --------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
-    from training.residual import PRIORS
     from training.runner import BACKENDS
 
     p = argparse.ArgumentParser(
@@ -720,7 +720,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--prior",
-        default="greedy",
+        default=DEFAULT_PRIOR,
         choices=sorted(PRIORS),
         help="the residual's prior (recorded beside every label): the obstacle-blind greedy reach or the "
         "navigation agent that goes round the keep-out zones",

@@ -1,13 +1,15 @@
-"""Residual policy learning on the greedy reaching prior (Silver et al. 2018, *Residual Policy Learning*;
+"""Residual policy learning on a reaching prior (Silver et al. 2018, *Residual Policy Learning*;
 Johannink et al. 2019, *Residual Reinforcement Learning for Robot Control*).
 
-The learner does not command the robot from scratch: it adds a correction to the obstacle-blind
-damped-least-squares reach of :class:`~training.greedy.GreedyReachAgent`::
+The learner does not command the robot from scratch: it adds a correction to a damped-least-squares reach,
+the obstacle-blind :class:`~training.greedy.GreedyReachAgent` (``prior: greedy``, the default) or its
+obstacle-aware :class:`~training.greedy.NavigationReachAgent` (``prior: navigation``)::
 
-    a = clip(a_greedy(obs) + scale · a_residual, -1, 1)
+    a = clip(a_prior(obs) + scale · a_residual, -1, 1)
 
-so what is left to learn on the avoidance tasks is the avoidance (the prior already reaches every
-RandomReachObstacle task within 5 mm but enters a keep-out zone on about a third). Two places use it, one
+so the learner starts from a policy that already reaches (the greedy prior reaches every RandomReachObstacle
+task within 5 mm but enters a keep-out zone on about a third; the navigation prior avoids). Two places use
+it, one
 rule (:func:`residual_action`):
 
 * training: the env wrapper :class:`GreedyResidual`, set in a zoo YAML block by ``env_wrapper`` (the
@@ -15,7 +17,7 @@ rule (:func:`residual_action`):
 * evaluation: :class:`ResidualAgent`, which :func:`training.agents.load_model` builds when the run's
   ``config.yml`` names the wrapper, so a bundle trained this way runs like any other (``bundled:ppo_lag``).
 
-With ``scale`` 0 the policy is the greedy agent; the action head of SB3's policies starts near 0 (orthogonal
+With ``scale`` 0 the policy is the prior; the action head of SB3's policies starts near 0 (orthogonal
 init, gain 0.01), so training starts from the prior's behaviour, not from a random arm.
 """
 
@@ -35,7 +37,6 @@ __all__ = [
     "make_prior",
     "residual_action",
     "residual_config",
-    "residual_scale",
 ]
 
 #: The wrapper's import path, as a zoo YAML names it (``env_wrapper``).
@@ -72,7 +73,7 @@ def _check_scale(scale: float) -> float:
 
 
 class GreedyResidual(gym.Wrapper):
-    """The env with the learner's action read as a residual on the greedy reach (module docstring).
+    """The env with the learner's action read as a residual on a prior (module docstring).
 
     Args:
         env: a CFSR env (or a wrapper of one).
@@ -106,7 +107,7 @@ class GreedyResidual(gym.Wrapper):
 
 
 class ResidualAgent:
-    """A learned residual policy and the greedy prior behind one SB3 ``predict`` (the evaluation's side of
+    """A learned residual policy and its prior behind one SB3 ``predict`` (the evaluation's side of
     :class:`GreedyResidual`).
 
     Args:
@@ -141,9 +142,3 @@ def residual_config(env_wrapper: Any) -> tuple[float, str] | None:
             kwargs = entry[WRAPPER_PATH] or {}
             return float(kwargs.get("scale", DEFAULT_SCALE)), str(kwargs.get("prior", DEFAULT_PRIOR))
     return None
-
-
-def residual_scale(env_wrapper: Any) -> float | None:
-    """The residual scale of :func:`residual_config`, or None when the entry does not name the wrapper."""
-    config = residual_config(env_wrapper)
-    return None if config is None else config[0]
