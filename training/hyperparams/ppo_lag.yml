@@ -50,6 +50,12 @@ CFSR/RandomReachObstacle-v0: &avoid
   learning_rate: lin_1e-4
   target_kl: 0.02
   policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[256, 256], vf=[256, 256]))"
+  # A limit that binds: an episode that collides costs >= 1, so cost_limit 1.0 allowed a collision in every
+  # episode and λ only decayed (0.5 -> ~0.2 over the first round's 300k steps, ppo_lag = ppo with a smaller
+  # reward weight). 0.02 per episode is below the 5 %-collision bar; lagrangian_lr 0.5 moves λ by ~0.02 per
+  # rollout at one collision in 15 episodes and lets it decay to 0 in ~100k steps of zero cost.
+  cost_limit: 0.02
+  lagrangian_lr: 0.5
   callback:
     - training.callbacks.ReachCurveCallback:
         eval_freq: 25000
