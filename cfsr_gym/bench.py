@@ -1,6 +1,6 @@
 """Benchmarks of the core: per-call costs and env throughput (``cfsr-bench``, which
-:func:`planners.bench.main` runs with its planner section added; ``python -m cfsr_gym.bench`` runs the core
-sections alone).
+:func:`training.bench.main` runs with the planner's and PPO's sections added; ``python -m cfsr_gym.bench``
+runs the core sections alone).
 
 Prints a Markdown report; ``--output BENCHMARKS.md`` writes it with the command that made it. Speed is
 measured here, never asserted in tests.
@@ -301,8 +301,24 @@ def _run_vec(venv, n: int, seed: int = 0) -> float:
     return time.perf_counter() - t
 
 
-def bench_vec(lines: list[str], n_steps: int, sizes: tuple[int, ...] = (1, 2, 4)) -> None:
-    """Total env steps/s of ``gym.make_vec(..., "async")`` and SB3's ``SubprocVecEnv`` for N copies."""
+def _reacher_rate(n: int, rounds: int = 2) -> tuple[float, float] | None:
+    """(simulated seconds per wall second, dt) of one unwrapped Gymnasium MuJoCo ``Reacher-v5`` (best of
+    ``rounds``), or None where MuJoCo's envs are not installed."""
+    import gymnasium as gym
+
+    try:
+        anchor = gym.make("Reacher-v5").unwrapped
+    except Exception:  # mujoco missing
+        return None
+    return max(n / _run_env(anchor, n) * anchor.dt for _ in range(rounds)), anchor.dt
+
+
+def bench_vec(lines: list[str], n_steps: int, sizes: tuple[int, ...] = (1, 2, 4, 8, 16)) -> None:
+    """Total env steps/s of the native vector env (``vector_entry_point``, threads), ``gym.make_vec(...,
+    "async")`` and SB3's ``SubprocVecEnv`` for N copies, against one unwrapped Reacher-v5 measured in the same
+    section (PPO's end-to-end training steps/s with each: :mod:`training.bench`)."""
+    import os
+
     import gymnasium as gym
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
@@ -310,22 +326,44 @@ def bench_vec(lines: list[str], n_steps: int, sizes: tuple[int, ...] = (1, 2, 4)
     import cfsr_gym  # noqa: F401
 
     env_id = "CFSR/RandomReach-v0"
+    dt = gym.spec(env_id).make().unwrapped.dt
     lines += [
         "## Vectorised envs",
         "",
-        f"`{env_id}`, {n_steps} vector steps, total env steps/s over all copies (one process per copy).",
+        f"`{env_id}`, {n_steps} vector steps, total env steps/s over all copies; `async` and `SubprocVecEnv` "
+        "run one process per copy, the native env (`cfsr_gym.envs.vector`) one process with "
+        f"min(N, {os.cpu_count()} cores) threads. Last column: the native env's simulated seconds per wall "
+        "second over one unwrapped Reacher-v5's, measured in this section (before and after the table, "
+        "best).",
         "",
-        '| N | `gym.make_vec(..., vectorization_mode="async")` | SB3 `SubprocVecEnv` |',
-        "|---|---|---|",
+        '| N | native `vectorization_mode="vector_entry_point"` | `gym.make_vec(..., "async")` '
+        "| SB3 `SubprocVecEnv` | native ÷ Reacher-v5 |",
+        "|---|---|---|---|---|",
     ]
+    reacher = [_reacher_rate(4 * n_steps)]
+    rows = []
     for n in sizes:
-        venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="async")
-        el_gym = _run_vec(venv, n_steps)
-        venv.close()
-        venv = make_vec_env(f"cfsr_gym:{env_id}", n_envs=n, vec_env_cls=SubprocVecEnv)
-        el_sb3 = _run_vec(venv, n_steps)
-        venv.close()
-        lines.append(f"| {n} | {n * n_steps / el_gym:,.0f} | {n * n_steps / el_sb3:,.0f} |")
+        rates = []
+        for make in (
+            lambda n=n: gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point"),
+            lambda n=n: gym.make_vec(env_id, num_envs=n, vectorization_mode="async"),
+            lambda n=n: make_vec_env(f"cfsr_gym:{env_id}", n_envs=n, vec_env_cls=SubprocVecEnv),
+        ):
+            venv = make()
+            rates.append(n * n_steps / _run_vec(venv, n_steps))
+            venv.close()
+        rows.append((n, rates))
+    reacher.append(_reacher_rate(4 * n_steps))
+    best = max((r for r in reacher if r is not None), default=None)
+    for n, (native, aio, sub) in rows:
+        ratio = f"{native * dt / best[0]:.2f}×" if best else "(no MuJoCo)"
+        lines.append(f"| {n} | {native:,.0f} | {aio:,.0f} | {sub:,.0f} | {ratio} |")
+    if best:
+        rate, anchor_dt = best
+        lines += [
+            "",
+            f"Reacher-v5 (unwrapped, one env): {rate / anchor_dt:,.0f} steps/s, {rate:,.0f} sim. s/wall s.",
+        ]
     lines.append("")
 
 
@@ -374,18 +412,23 @@ def bench_geometry(lines: list[str], n_steps: int) -> None:
     lines.append("")
 
 
-def main(argv: list[str] | None = None, planner_section: Callable[[int], list[str]] | None = None) -> int:
-    """``cfsr-bench``. The core does not know the planner: ``planner_section(n_steps)`` (given by
-    :func:`planners.bench.main`, the installed ``cfsr-bench``) adds its section; without it there is none."""
+def main(
+    argv: list[str] | None = None,
+    planner_section: Callable[[int], list[str]] | None = None,
+    ppo_section: Callable[[], list[str]] | None = None,
+) -> int:
+    """``cfsr-bench``. The core knows neither the planner nor the trainer: ``planner_section(n_steps)``
+    (:mod:`planners.bench`) and ``ppo_section()`` (:mod:`training.bench`; the installed ``cfsr-bench`` is
+    :func:`training.bench.main`, which gives both) add their sections; without them there are none."""
     parser = argparse.ArgumentParser(prog="cfsr-bench", description=__doc__.splitlines()[0])
     parser.add_argument("--env-steps", type=int, default=2000, help="env steps per throughput run")
     parser.add_argument("--planner-steps", type=int, default=60, help="planner steps to time")
     parser.add_argument("--skip-planner", action="store_true")
-    parser.add_argument("--skip-vec", action="store_true", help="skip the vectorised-env section")
+    parser.add_argument("--skip-vec", action="store_true", help="skip the vectorised-env and PPO sections")
     parser.add_argument("--output", "-o", help="write the report (Markdown) to this file")
     parser.add_argument(
         "--only",
-        choices=("core", "env", "geometry", "vec", "planner"),
+        choices=("core", "env", "geometry", "vec", "ppo", "planner"),
         help="run one section only (for a quick look; BENCHMARKS.md is the full run)",
     )
     args = parser.parse_args(argv)
@@ -408,9 +451,11 @@ def main(argv: list[str] | None = None, planner_section: Callable[[int], list[st
         "geometry": lambda: bench_geometry(lines, max(args.env_steps // 4, 10)),
         "vec": lambda: bench_vec(lines, max(args.env_steps // 4, 10)),
     }
+    if ppo_section is not None:
+        sections["ppo"] = lambda: lines.extend(ppo_section())
     if planner_section is not None:
         sections["planner"] = lambda: lines.extend(planner_section(args.planner_steps))
-    skip = {"vec"} if args.skip_vec else set()
+    skip = {"vec", "ppo"} if args.skip_vec else set()
     skip |= {"planner"} if args.skip_planner else set()
     for name, run in sections.items():
         if (args.only is None and name not in skip) or args.only == name:

@@ -163,7 +163,8 @@ __all__ = ["planner_benchmark_lines"]
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``cfsr-bench``: the core benchmarks of :mod:`cfsr_gym.bench` plus this planner section."""
+    """The core benchmarks of :mod:`cfsr_gym.bench` plus this planner section (the installed ``cfsr-bench`` is
+    :func:`training.bench.main`, which adds PPO's section too)."""
     from cfsr_gym.bench import main as core_main
 
     return core_main(argv, planner_section=planner_benchmark_lines)

@@ -324,3 +324,25 @@ def test_monitor_returns_merge_envs_in_time_order(tmp_path):
     )
     png = plot_safety_curves({"ppo_lag": [curve]}, tmp_path / "safety.png", cost_limit=1.0)
     assert_png_drawn(png)
+
+
+def test_native_vec_env_trains_exactly_as_dummy(tmp_path):
+    """``cfsr-train --vec-env native`` (zoo's ExperimentManager.default_vec_env_cls = NativeVecEnv) and
+    ``--vec-env dummy`` on the same seed: the same transitions, so the same PPO weights after 2 updates."""
+    import torch
+    from stable_baselines3 import PPO
+
+    weights = {}
+    for vec in ("native", "dummy"):
+        res = cfsr_train(
+            "--algo", "ppo", "--env", "CFSR/RandomReach-v0", "-n", "128", "--seed", "4", "--vec-env", vec,
+            "--max-episode-steps", "40", "--eval-freq", "-1", "-f", str(tmp_path / vec),
+            "-params", "n_envs:2", "n_steps:32", "batch_size:32", "n_epochs:1", "callback:[]",
+            "policy_kwargs:'dict(net_arch=[16])'",
+            cwd=tmp_path,
+        )  # fmt: skip
+        assert res.returncode == 0, res.stderr[-3000:]
+        assert ("(VecEnv: NativeVecEnv)" in res.stdout) == (vec == "native")
+        model = PPO.load(tmp_path / vec / "ppo" / "CFSR-RandomReach-v0_1" / "CFSR-RandomReach-v0.zip")
+        weights[vec] = torch.cat([p.detach().flatten() for p in model.policy.parameters()])
+    assert torch.equal(weights["native"], weights["dummy"])

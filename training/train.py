@@ -6,7 +6,7 @@ choices, then hands zoo the same run with ``--gym-packages cfsr_gym``, the packa
 So ``cfsr-train --algo ppo --env CFSR/RandomReach-v0 -n 1000000 --seed 0 --vec-env subproc`` is exactly::
 
     python -m rl_zoo3.train --algo ppo --env CFSR/RandomReach-v0 --gym-packages cfsr_gym \\
-        -conf training/hyperparams/ppo.yml -n 1000000 --seed 0 --vec-env subproc --device cpu
+        -conf training/hyperparams/ppo.yml --seed 0 --device cpu --vec-env subproc -n 1000000
 
 and zoo's seeds, ``-optimize`` (optuna), ``--eval-freq``, ``--save-freq``, ``rl_zoo3.plots`` and its folder
 layout (``<log-folder>/<algo>/<EnvName>_<k>/``) come with it. Every zoo flag passes through unchanged.
@@ -18,6 +18,9 @@ Flags of our own, translated for zoo:
 ``--resume RUN_OR_ZIP``     zoo's ``-i`` (continue a run: a ``.zip``, or a run folder holding
                             ``<EnvName>.zip``) into a new run folder; zoo reloads the weights and its
                             ``vecnormalize.pkl``, the step counter starts again from 0
+``--vec-env native``        zoo's ``--vec-env dummy`` with ``ExperimentManager.default_vec_env_cls`` (zoo's
+                            hook for special VecEnvs) set to :class:`training.native_vec.NativeVecEnv`
+                            (zoo's ``args.yml`` then says ``dummy``; ``dummy`` and ``subproc`` pass through)
 ==========================  ==========================================================================
 
 The earlier hand-written trainer's ``evaluations.csv`` is replaced by zoo's ``evaluations.npz`` and, for
@@ -55,6 +58,8 @@ ZOO_KEYS = (
     "noise_type",
     "noise_std",
 )
+#: ``--vec-env`` choices: zoo's two and the native vector env (zoo's hook for special VecEnvs).
+VEC_ENVS = ("dummy", "subproc", "native")
 #: Zoo algorithms that act in a continuous (Box) action space like ours.
 DISCRETE_ONLY = ("dqn", "qrdqn")
 
@@ -142,6 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: from the YAML)")
     p.add_argument("--max-episode-steps", type=int, default=None, help="shorter episodes than the TimeLimit")
     p.add_argument("--resume", default=None, metavar="PATH", help="run folder or model .zip to continue")
+    p.add_argument(
+        "--vec-env",
+        default="dummy",
+        choices=VEC_ENVS,
+        help="dummy, subproc (zoo's) or native (training.native_vec.NativeVecEnv: the sub-envs on threads)",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, auto)")
     return p
@@ -190,6 +201,8 @@ def zoo_argv(argv: list[str]) -> list[str]:
         env_kwargs.append(f"max_episode_steps:{args.max_episode_steps}")  # gym.make's own TimeLimit
     out = ["--algo", args.algo, "--env", args.env, "--gym-packages", "cfsr_gym", "-conf", str(conf)]
     out += ["--seed", str(args.seed), "--device", args.device]
+    # native: zoo builds "dummy" and ExperimentManager.default_vec_env_cls replaces it (main)
+    out += ["--vec-env", "dummy" if args.vec_env == "native" else args.vec_env]
     if env_kwargs:
         out += ["--env-kwargs", *env_kwargs]
     if args.resume is not None:
@@ -205,16 +218,22 @@ def main(argv: list[str] | None = None) -> int:
         zargv = zoo_argv(argv)
     except CLIError as exc:
         build_parser().error(str(exc))
+    from rl_zoo3.exp_manager import ExperimentManager
     from rl_zoo3.train import train as zoo_train
 
-    print("rl_zoo3.train " + shlex.join(zargv), flush=True)
-    old = sys.argv
+    native = build_parser().parse_known_args(argv)[0].vec_env == "native"
+    print("rl_zoo3.train " + shlex.join(zargv) + ("  (VecEnv: NativeVecEnv)" if native else ""), flush=True)
+    old, old_cls = sys.argv, ExperimentManager.default_vec_env_cls
     sys.argv = ["rl_zoo3.train", *zargv]
     zoo_algos()  # puts ppo_lag in zoo's table before zoo checks --algo against it
+    if native:
+        from training.native_vec import NativeVecEnv
+
+        ExperimentManager.default_vec_env_cls = NativeVecEnv
     try:
         zoo_train()
     finally:
-        sys.argv = old
+        sys.argv, ExperimentManager.default_vec_env_cls = old, old_cls
     return 0
 
 

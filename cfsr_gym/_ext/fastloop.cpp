@@ -14,6 +14,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -384,6 +385,11 @@ private:
     //      10 remaining, 11 used, 12 plant_fuel, 13 fuel_tol, 14 isp, 15 lever_arm, 16 g0,
     //      17 plant_dry_mass, 18 plant_unit_inertia, 19-21 plant_base_com, 22 dt, 23 n, 24 dct,
     //      25 agent_dt, 26 adaptation law (1 modified_error, 0 gradient)
+    // Nothing between here and the output arrays touches a Python object (the inputs are Eigen views of
+    // arrays the caller holds), so other Python threads run meanwhile: the native vector env
+    // (cfsr_gym.envs.vector) steps its robots in threads and overlaps their compiled loops.
+    std::optional<py::gil_scoped_release> no_gil;
+    no_gil.emplace();
     double mhat = prm[0];
     const bool modified = prm[26] != 0.0;
     const double m0 = prm[1], lo = prm[2], hi = prm[3], gain = prm[4];
@@ -803,6 +809,7 @@ private:
         }
       }
     }
+    no_gil.reset();  // the GIL again: Python objects from here on
     VectorXd scal(12);
     scal << mhat, remaining, used, plant_fuel, plant.inertias[base_joint].mass(), double(k_done),
       ctrl_force[0], ctrl_force[1], ctrl_force[2], ctrl_torque[0], ctrl_torque[1], ctrl_torque[2];

@@ -58,6 +58,8 @@ def register_envs() -> None:
             register(
                 id=env_id,
                 entry_point="cfsr_gym.envs.cfsr_env:make_cfsr_env",
+                # gym.make_vec(id, N, vectorization_mode="vector_entry_point"): cfsr_gym.envs.vector
+                vector_entry_point="cfsr_gym.envs.vector:make_cfsr_vector_env",
                 max_episode_steps=MAX_TASK_STEPS if env_id in SCALED_LIMIT_IDS else MAX_EPISODE_STEPS,
                 kwargs=kwargs,
             )
