@@ -92,8 +92,8 @@ def test_residual_on_the_navigation_prior():
         obs, *_ = wrapped.step(np.zeros(12, dtype=np.float32))
     assert np.array_equal(obs, ref.obs)
     entry = [{"training.residual.GreedyResidual": {"scale": 0.25, "prior": "navigation"}}]
-    assert residual_config(entry) == (0.25, "navigation")
-    assert residual_config("training.residual.GreedyResidual") == (0.5, "greedy")
+    assert residual_config(entry) == (0.25, "navigation", None)
+    assert residual_config("training.residual.GreedyResidual") == (0.5, "greedy", None)
     agent = ResidualAgent(_Zero(), env, 0.25, "navigation")
     assert isinstance(agent.prior, NavigationReachAgent)
 
@@ -118,4 +118,4 @@ def test_the_learning_curve_evaluates_a_residual_on_its_own_prior(tmp_path):
     cb = ReachCurveCallback(eval_freq=10**9, n_episodes=1, log_path=str(tmp_path))
     cb.init_callback(model)
     cb.on_training_start(locals(), globals())
-    assert cb._residual == (0.25, "navigation")
+    assert cb._residual == (0.25, "navigation", None)

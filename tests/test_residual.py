@@ -67,9 +67,42 @@ def test_agent_and_wrapper_compose_alike():
     assert not np.allclose(greedy.obs, log.obs)
 
 
+def test_fade_hands_the_last_centimetres_to_the_prior():
+    """With fade_radius r the residual's weight is min(1, d / r), d the observed EE-to-goal distance: the
+    composed action is prior + scale·(d/r)·residual inside r and the plain residual action outside."""
+    from training.residual import fade_weight
+
+    assert fade_weight(0.2, None) == 1.0 and fade_weight(0.2, 0.05) == 1.0
+    assert fade_weight(0.01, 0.05) == pytest.approx(0.2) and fade_weight(0.0, 0.05) == 0.0
+    res = np.linspace(-0.6, 0.6, 12).astype(np.float32)
+    env = gym.make(ENV)
+    agent = ResidualAgent(_Const(res), env, 0.4, fade_radius=0.05)
+    obs, _ = env.reset(seed=20_003)
+    layout = env.unwrapped.layout
+    prior = GreedyReachAgent(env)
+    prior.predict(obs, episode_start=np.array([True]))
+    for d in (0.3, 0.02, 0.0):  # the distance the observation reports
+        o = obs.copy()
+        o[layout.slices["distance"]] = d
+        a, _ = agent.predict(o)
+        p, _ = prior.predict(o)
+        d32 = float(o[layout.slices["distance"]][0])  # as observed (float32)
+        np.testing.assert_array_equal(a, residual_action(p, res, 0.4 * min(1.0, d32 / 0.05)))
+    assert np.array_equal(agent.predict(o)[0], prior.predict(o)[0])  # at the goal: the prior's own action
+    # the wrapper composes the same way
+    wrapped = GreedyResidual(gym.make(ENV), scale=0.4, fade_radius=0.05)
+    wrapped.reset(seed=20_003)
+    log = run_episode(env, ResidualAgent(_Const(res), env, 0.4, fade_radius=0.05), 20_003, max_steps=30)
+    for _ in range(log.n_steps):
+        o2, *_ = wrapped.step(res)
+    assert np.array_equal(o2, log.obs)
+
+
 def test_bad_input_is_a_clear_error():
     with pytest.raises(ValueError, match="scale must be a finite number > 0"):
         GreedyResidual(gym.make(ENV), scale=0.0)
+    with pytest.raises(ValueError, match="fade_radius must be a finite distance > 0"):
+        GreedyResidual(gym.make(ENV), fade_radius=-0.01)
     w = GreedyResidual(gym.make(ENV))
     with pytest.raises(RuntimeError, match="before reset"):
         w.step(np.zeros(12))
@@ -82,8 +115,10 @@ def test_bad_input_is_a_clear_error():
 
 def test_residual_config_reads_zoo_env_wrapper():
     assert residual_config(None) is None
-    assert residual_config("training.residual.GreedyResidual") == (0.5, "greedy")
-    assert residual_config([{"training.residual.GreedyResidual": {"scale": 0.25}}]) == (0.25, "greedy")
+    assert residual_config("training.residual.GreedyResidual") == (0.5, "greedy", None)
+    assert residual_config([{"training.residual.GreedyResidual": {"scale": 0.25}}]) == (0.25, "greedy", None)
+    entry = {"training.residual.GreedyResidual": {"scale": 0.5, "prior": "navigation", "fade_radius": 0.05}}
+    assert residual_config(entry) == (0.5, "navigation", 0.05)
     assert residual_config([{"rl_zoo3.wrappers.TimeFeatureWrapper": {}}]) is None
 
 

@@ -326,23 +326,33 @@ def test_monitor_returns_merge_envs_in_time_order(tmp_path):
     assert_png_drawn(png)
 
 
-def test_native_vec_env_trains_exactly_as_dummy(tmp_path):
-    """``cfsr-train --vec-env native`` (zoo's ExperimentManager.default_vec_env_cls = NativeVecEnv) and
-    ``--vec-env dummy`` on the same seed: the same transitions, so the same PPO weights after 2 updates."""
+def test_native_vec_env_trains_exactly_as_dummy(tmp_path, monkeypatch):
+    """``cfsr-train --vec-env native`` (in this process, NativeVecEnv's steps counted: zoo really used it)
+    and ``--vec-env dummy`` (a subprocess) on the same seed: the same transitions, so the same PPO weights
+    after 2 updates; zoo's class hook is restored afterwards."""
     import torch
+    from rl_zoo3.exp_manager import ExperimentManager
     from stable_baselines3 import PPO
 
+    from training.native_vec import NativeVecEnv
+
+    flags = [
+        "--algo", "ppo", "--env", "CFSR/RandomReach-v0", "-n", "128", "--seed", "4",
+        "--max-episode-steps", "40", "--eval-freq", "-1",
+        "-params", "n_envs:2", "n_steps:32", "batch_size:32", "n_epochs:1", "callback:[]",
+        "policy_kwargs:dict(net_arch=[16])",
+    ]  # fmt: skip
+    calls = []
+    step_wait = NativeVecEnv.step_wait
+    monkeypatch.setattr(NativeVecEnv, "step_wait", lambda self: calls.append(1) or step_wait(self))
+    monkeypatch.chdir(tmp_path)
+    own = ["--num-threads", "1", "--verbose", "0"]  # (cfsr_train adds these for the subprocess)
+    assert train_mod.main([*flags, *own, "--vec-env", "native", "-f", str(tmp_path / "native")]) == 0
+    assert len(calls) == 64 and ExperimentManager.default_vec_env_cls is None
+    res = cfsr_train(*flags, "--vec-env", "dummy", "-f", str(tmp_path / "dummy"), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-3000:]
     weights = {}
     for vec in ("native", "dummy"):
-        res = cfsr_train(
-            "--algo", "ppo", "--env", "CFSR/RandomReach-v0", "-n", "128", "--seed", "4", "--vec-env", vec,
-            "--max-episode-steps", "40", "--eval-freq", "-1", "-f", str(tmp_path / vec),
-            "-params", "n_envs:2", "n_steps:32", "batch_size:32", "n_epochs:1", "callback:[]",
-            "policy_kwargs:'dict(net_arch=[16])'",
-            cwd=tmp_path,
-        )  # fmt: skip
-        assert res.returncode == 0, res.stderr[-3000:]
-        assert ("(VecEnv: NativeVecEnv)" in res.stdout) == (vec == "native")
         model = PPO.load(tmp_path / vec / "ppo" / "CFSR-RandomReach-v0_1" / "CFSR-RandomReach-v0.zip")
         weights[vec] = torch.cat([p.detach().flatten() for p in model.policy.parameters()])
     assert torch.equal(weights["native"], weights["dummy"])

@@ -18,7 +18,7 @@ def _actions(n_steps: int, n_envs: int, seed: int = 0) -> np.ndarray:
 
 
 def _assert_infos_equal(a: dict, b: dict, where) -> None:
-    assert set(a) == set(b), (where, set(a) ^ set(b))
+    assert list(a) == list(b), (where, set(a) ^ set(b))
     for k in a:
         x, y = a[k], b[k]
         if isinstance(x, dict):
@@ -35,16 +35,17 @@ def _assert_infos_equal(a: dict, b: dict, where) -> None:
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
 def test_same_seeds_same_trajectories_as_single_envs(mode):
-    """Threads over 3 envs against Gymnasium's SyncVectorEnv of gym.make envs: bit-equal observations,
-    rewards, terminations, truncations and infos through episode ends and autoresets (20-step episodes)."""
-    n, steps = 3, 45
-    kw = {"autoreset_mode": mode, "max_episode_steps": 20, "num_threads": 3}
+    """Threads (2, over 4 envs: two sub-envs per thread) against Gymnasium's SyncVectorEnv of gym.make
+    envs: bit-equal observations, rewards, terminations, truncations and infos, in the same key order,
+    through episode ends and autoresets (20-step episodes)."""
+    n, steps = 4, 45
+    kw = {"autoreset_mode": mode, "max_episode_steps": 20, "num_threads": 2}
     native = gym.make_vec(ENV, n, vectorization_mode="vector_entry_point", **kw)
     sync = gym.make_vec(
         ENV, n, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, max_episode_steps=20
     )
     assert isinstance(native.unwrapped, CFSRVectorEnv) and native.metadata["autoreset_mode"] == mode
-    assert native.unwrapped.num_threads == 3
+    assert native.unwrapped.num_threads == 2
     o1, i1 = native.reset(seed=7)
     o2, i2 = sync.reset(seed=7)
     np.testing.assert_array_equal(o1, o2)
@@ -79,6 +80,71 @@ def test_next_step_autoreset_ignores_the_action_and_returns_the_reset():
     env.close()
 
 
+def test_disabled_mode_and_reset_mask():
+    """DISABLED: stepping an ended sub-env is refused before any sub-env steps; reset_mask resets only the
+    masked ones, and a masked reset in next-step mode clears that env's pending autoreset."""
+    env = make_cfsr_vector_env(2, max_episode_steps=2, autoreset_mode="Disabled", randomize=True)
+    env.reset(seed=3)
+    a = np.zeros((2, 12), np.float32)
+    env.step(a)
+    _, _, _, trunc, _ = env.step(a)
+    assert trunc.all()
+    steps = [e.unwrapped.steps for e in env.envs]
+    with pytest.raises(RuntimeError, match=r"sub-env\(s\) \[0, 1\] ended"):
+        env.step(a)
+    assert [e.unwrapped.steps for e in env.envs] == steps  # nothing stepped
+    obs, info = env.reset(options={"reset_mask": np.array([True, False])})
+    assert info["_is_success"].tolist() == [True, False]
+    with pytest.raises(RuntimeError, match=r"\[1\] ended"):
+        env.step(a)
+    env.reset(options={"reset_mask": np.array([False, True])})
+    _, rew, *_ = env.step(a)
+    assert [e.unwrapped.steps for e in env.envs] == [1, 1]
+    env.close()
+
+
+def test_a_sub_env_error_surfaces_after_every_thread_finished():
+    env = make_cfsr_vector_env(4, num_threads=2, randomize=True)
+    env.reset(seed=0)
+    done = []
+    for i, sub in enumerate(env.envs):
+        step = sub.step
+
+        def patched(action, i=i, step=step):
+            if i == 0:
+                raise FloatingPointError("boom in sub-env 0")
+            out = step(action)
+            done.append(i)
+            return out
+
+        sub.step = patched
+    with pytest.raises(FloatingPointError, match="boom"):
+        env.step(np.zeros((4, 12), np.float32))
+    assert sorted(done) == [1, 3] or sorted(done) == [1, 2, 3]  # thread 0 stops at env 0; the rest ran
+    env.close()
+
+
+def test_stateful_kwargs_are_copied_per_sub_env():
+    """A Disturbance instance passed in (its generator moves every step) is each sub-env's own copy: the
+    threaded envs give the same steps as the same envs stepped one by one."""
+    from cfsr_gym.disturbance import RandomDisturbance
+
+    def run(threads):
+        env = make_cfsr_vector_env(
+            3, num_threads=threads, randomize=True, disturbance=RandomDisturbance(bound=1.0, seed=5)
+        )
+        env.reset(seed=11)
+        obs = [env.step(a)[0] for a in _actions(12, 3, seed=2)]
+        dist = [e.unwrapped.sim.disturbance for e in env.envs]
+        env.close()
+        return np.array(obs), dist
+
+    threaded, dist = run(2)
+    serial, _ = run(1)
+    np.testing.assert_array_equal(threaded, serial)
+    assert len({id(d) for d in dist}) == 3
+
+
 def test_bad_input_is_named():
     with pytest.raises(ValueError, match="num_envs"):
         make_cfsr_vector_env(0)
@@ -86,6 +152,8 @@ def test_bad_input_is_named():
         make_cfsr_vector_env(2, num_threads=0)
     with pytest.raises(ValueError, match="autoreset_mode"):
         make_cfsr_vector_env(1, autoreset_mode="sometimes")
+    with pytest.raises(ValueError, match="num_threads=1"):
+        make_cfsr_vector_env(2, num_threads=2, render_mode="human")
     env = make_cfsr_vector_env(2)
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"shape \(2, 12\)"):
@@ -122,7 +190,9 @@ def test_sb3_adapter_matches_dummy_vec_env():
                 info.get("episode", {}).pop("t", None)  # Monitor's wall-clock time
             _assert_infos_equal(x, y, t)
         dones += int(d1.sum())
-    assert dones == 4 and native.reset_infos[0].keys() == dummy.reset_infos[0].keys()
+    assert dones == 4
+    for x, y in zip(native.reset_infos, dummy.reset_infos, strict=True):
+        _assert_infos_equal(x, y, "reset_infos")
     assert native.env_is_wrapped(gym.wrappers.TimeLimit) == [True, True]
     native.close()
     dummy.close()
@@ -147,4 +217,4 @@ def test_bench_vec_and_ppo_sections_run():
     bench_vec(lines, 5, sizes=(1, 2))
     rows = [ln for ln in lines if ln.startswith("| 1 |") or ln.startswith("| 2 |")]
     assert len(rows) == 2 and all(len(r.split("|")) == 7 for r in rows)
-    assert ppo_fps("native", n_envs=2, n_timesteps=1024) > 0
+    assert 10 < ppo_fps("native", n_envs=2, n_timesteps=1024) < 1e6  # SB3's fps line was found and read

@@ -139,13 +139,12 @@ def load_model(path: str | Path, device: str = "cpu", env: Any = None) -> Any:
     config = residual_config(model_env_wrapper(path))
     if config is None:
         return agent
-    scale, prior = config
     if env is None:
         raise ValueError(
-            f"{path} was trained as a residual on the {prior} prior (training.residual.GreedyResidual): "
-            "load it with load_model(path, env=env), the env it will act in"
+            f"{path} was trained as a residual on the {config.prior} prior "
+            "(training.residual.GreedyResidual): load it with load_model(path, env=env), the env it acts in"
         )
-    return ResidualAgent(agent, env, scale, prior)
+    return ResidualAgent(agent, env, *config)
 
 
 def _load_sb3(path: str | Path, device: str) -> SB3Agent:

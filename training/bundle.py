@@ -161,10 +161,13 @@ def write_record(out: Path, notes: str = "") -> dict[str, Any]:
         "curve_seeds": f"{CURVE_SEED_BASE}-{CURVE_SEED_BASE + n_curve - 1}" if curve_kwargs else None,
         "curve_eval_freq": curve_kwargs.get("eval_freq"),
         "picked_at": picked,
-        "residual_scale": None if residual is None else residual[0],
-        "residual_prior": None if residual is None else residual[1],
+        "residual_scale": None if residual is None else residual.scale,
+        "residual_prior": None if residual is None else residual.prior,
         "notes": notes,
     }
+    if residual is not None and residual.fade_radius is not None:  # (older records have no such key)
+        record.pop("notes")
+        record.update(residual_fade_radius=residual.fade_radius, notes=notes)
     (out / "record.yml").write_text(yaml.safe_dump(record, sort_keys=False))
     return record
 

@@ -72,10 +72,10 @@ def curve_row(
     seeds: list[int],
     timesteps: int,
     wall_s: float,
-    residual: tuple[float, str] | None = None,
+    residual: Any = None,
 ) -> dict[str, Any]:
     """Evaluate ``model`` on ``env`` reset with each seed; one row of :data:`CURVE_FIELDS`. ``residual``: the
-    ``(scale, prior)`` of a model trained as a residual on a prior (:mod:`training.residual`), else None."""
+    :class:`~training.residual.ResidualConfig` of a model trained as a residual on a prior, else None."""
     from training.episode_log import episode_metrics, log_episode
     from training.residual import ResidualAgent
 
@@ -174,7 +174,7 @@ class ReachCurveCallback(BaseCallback):
         self.log_path = log_path
         self.env_id, self.env_kwargs = env_id, env_kwargs
         self._env = None
-        self._residual: tuple[float, str] | None = None
+        self._residual: Any = None  # training.residual.ResidualConfig of a residual learner
         self._env_name = "env"
         self._next = 0
         self._t0 = 0.0
@@ -193,12 +193,14 @@ class ReachCurveCallback(BaseCallback):
         for key in ("randomize", "paper_obstacle", "random_obstacles"):  # set by the id itself
             kwargs.pop(key, None)
         self._env = gym.make(env_id, **kwargs)
-        from training.residual import GreedyResidual
+        from training.residual import GreedyResidual, ResidualConfig
 
         self._residual = None  # a residual learner is evaluated with its prior, as it trains
         if self.training_env.env_is_wrapped(GreedyResidual)[0]:
-            scale, prior = (self.training_env.get_attr(k, [0])[0] for k in ("scale", "prior_name"))
-            self._residual = (float(scale), str(prior))
+            scale, prior, fade = (
+                self.training_env.get_attr(k, [0])[0] for k in ("scale", "prior_name", "fade_radius")
+            )
+            self._residual = ResidualConfig(float(scale), str(prior), fade)
         self._env_name = env_name(env_id)  # zoo's run-folder name of the id
         self._next = self.num_timesteps  # evaluate the starting policy too (a resumed run continues)
 

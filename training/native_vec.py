@@ -51,8 +51,9 @@ class NativeVecEnv(DummyVecEnv):
             if final is not None:  # SB3: the step's info and last observation; the reset's info aside
                 self.reset_infos[i] = info
                 info = final["final_info"]
-                info["terminal_observation"] = final["final_obs"]
             info["TimeLimit.truncated"] = bool(truncated and not terminated)
+            if final is not None:
+                info["terminal_observation"] = final["final_obs"]
             self.buf_rews[i] = reward
             self.buf_dones[i] = terminated or truncated
             self.buf_infos[i] = info

@@ -8,9 +8,16 @@ obstacle-aware :class:`~training.greedy.NavigationReachAgent` (``prior: navigati
     a = clip(a_prior(obs) + scale · a_residual, -1, 1)
 
 so the learner starts from a policy that already reaches (the greedy prior reaches every RandomReachObstacle
-task within 5 mm but enters a keep-out zone on about a third; the navigation prior avoids). Two places use
-it, one
-rule (:func:`residual_action`):
+task within 5 mm but enters a keep-out zone on about a third; the navigation prior avoids).
+
+``fade_radius`` (m, optional) hands the last centimetres back to the prior: the residual's weight becomes
+``scale · min(1, d / fade_radius)``, d the end effector's distance to the grasp point read from the
+observation (its ``distance`` field), so at the grasp point the action is the prior's own. The priors end
+within 5 mm on their own (0.95-1.0 of the validation tasks), and the residual learners' validation curves
+lost exactly that: at 5 cm they reached every task while their 5-mm success fell to 0.15-0.85 after the
+first updates (RESULTS.md), the learnt correction spoiling the final approach it was not needed for.
+
+Two places use it, one rule (:func:`residual_action`):
 
 * training: the env wrapper :class:`GreedyResidual`, set in a zoo YAML block by ``env_wrapper`` (the
   learner's action space stays ``Box(-1, 1, (6 + n,))``, the residual in the same normalised units);
@@ -23,7 +30,7 @@ init, gain 0.01), so training starts from the prior's behaviour, not from a rand
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -34,6 +41,8 @@ __all__ = [
     "PRIORS",
     "GreedyResidual",
     "ResidualAgent",
+    "ResidualConfig",
+    "fade_weight",
     "make_prior",
     "residual_action",
     "residual_config",
@@ -65,6 +74,13 @@ def residual_action(prior: np.ndarray, residual: np.ndarray, scale: float) -> np
     return np.clip(np.asarray(prior, dtype=np.float64) + float(scale) * r, -1.0, 1.0).astype(np.float32)
 
 
+def fade_weight(distance: float, fade_radius: float | None) -> float:
+    """The residual's weight ``min(1, distance / fade_radius)`` (1 without a fade radius)."""
+    if fade_radius is None:
+        return 1.0
+    return float(min(1.0, max(float(distance), 0.0) / fade_radius))
+
+
 def _check_scale(scale: float) -> float:
     scale = float(scale)
     if not np.isfinite(scale) or scale <= 0.0:
@@ -72,20 +88,54 @@ def _check_scale(scale: float) -> float:
     return scale
 
 
-class GreedyResidual(gym.Wrapper):
+def _check_fade(fade_radius: float | None) -> float | None:
+    if fade_radius is None:
+        return None
+    r = float(fade_radius)
+    if not np.isfinite(r) or r <= 0.0:
+        raise ValueError(f"GreedyResidual fade_radius must be a finite distance > 0 (m) or None, got {r}")
+    return r
+
+
+class _Residual:
+    """What the wrapper and the agent share: the prior, the scale and the fade on the observed distance."""
+
+    def _setup(self, env: gym.Env, scale: float, prior: str, fade_radius: float | None) -> None:
+        self.scale = _check_scale(scale)
+        self.prior_name = prior
+        self.prior = make_prior(prior, env)
+        self.fade_radius = _check_fade(fade_radius)
+        self._d_slice = env.unwrapped.layout.slices["distance"]  # the observed EE-to-goal distance
+
+    def _act(self, obs, residual, episode_start=None) -> np.ndarray:
+        prior, _ = self.prior.predict(obs, episode_start=episode_start)
+        weight = 1.0
+        if self.fade_radius is not None:
+            flat = obs["observation"] if isinstance(obs, dict) else obs
+            weight = fade_weight(float(np.asarray(flat).reshape(-1)[self._d_slice][0]), self.fade_radius)
+        return residual_action(prior, residual, self.scale * weight)
+
+
+class GreedyResidual(gym.Wrapper, _Residual):
     """The env with the learner's action read as a residual on a prior (module docstring).
 
     Args:
         env: a CFSR env (or a wrapper of one).
         scale: weight of the residual (the largest change it can make, in normalised action units).
         prior: which prior the residual corrects (a key of :data:`PRIORS`).
+        fade_radius: the EE-to-grasp-point distance (m) under which the residual's weight falls linearly to
+            0 at the grasp point; None (the default): no fade.
     """
 
-    def __init__(self, env: gym.Env, scale: float = DEFAULT_SCALE, prior: str = DEFAULT_PRIOR) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        scale: float = DEFAULT_SCALE,
+        prior: str = DEFAULT_PRIOR,
+        fade_radius: float | None = None,
+    ) -> None:
         super().__init__(env)
-        self.scale = _check_scale(scale)
-        self.prior_name = prior
-        self.prior = make_prior(prior, env)
+        self._setup(env, scale, prior, fade_radius)
         self._obs: Any = None
 
     def reset(self, **kwargs):
@@ -100,13 +150,12 @@ class GreedyResidual(gym.Wrapper):
         a = np.asarray(action)
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
-        prior, _ = self.prior.predict(self._obs)
-        obs, reward, terminated, truncated, info = self.env.step(residual_action(prior, a, self.scale))
+        obs, reward, terminated, truncated, info = self.env.step(self._act(self._obs, a))
         self._obs = obs
         return obs, reward, terminated, truncated, info
 
 
-class ResidualAgent:
+class ResidualAgent(_Residual):
     """A learned residual policy and its prior behind one SB3 ``predict`` (the evaluation's side of
     :class:`GreedyResidual`).
 
@@ -115,30 +164,49 @@ class ResidualAgent:
         env: the env the episode runs in (the prior reads its nominal model).
         scale: the residual's weight it was trained with.
         prior: the prior it was trained on (a key of :data:`PRIORS`).
+        fade_radius: the fade it was trained with (m, or None).
     """
 
-    def __init__(self, policy: Any, env: Any, scale: float, prior: str = DEFAULT_PRIOR) -> None:
+    def __init__(
+        self,
+        policy: Any,
+        env: Any,
+        scale: float,
+        prior: str = DEFAULT_PRIOR,
+        fade_radius: float | None = None,
+    ) -> None:
         self.policy = policy
         self.model = getattr(policy, "model", None)  # spaces, for the agent checks
-        self.prior = make_prior(prior, env)
-        self.scale = _check_scale(scale)
+        self._setup(env, scale, prior, fade_radius)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         res, state = self.policy.predict(
             observation, state=state, episode_start=episode_start, deterministic=deterministic
         )
-        prior, _ = self.prior.predict(observation, episode_start=episode_start)
-        return residual_action(prior, res, self.scale), state
+        return self._act(observation, res, episode_start), state
 
 
-def residual_config(env_wrapper: Any) -> tuple[float, str] | None:
-    """``(scale, prior)`` that a zoo ``env_wrapper`` entry (a name, a ``{name: kwargs}`` dict or a list of
-    them) gives :class:`GreedyResidual`, or None when it does not name it."""
+class ResidualConfig(NamedTuple):
+    """What a zoo ``env_wrapper`` entry gives :class:`GreedyResidual` (its keyword arguments)."""
+
+    scale: float
+    prior: str
+    fade_radius: float | None = None
+
+
+def residual_config(env_wrapper: Any) -> ResidualConfig | None:
+    """The :class:`ResidualConfig` that a zoo ``env_wrapper`` entry (a name, a ``{name: kwargs}`` dict or a
+    list of them) gives :class:`GreedyResidual`, or None when it does not name it."""
     entries = env_wrapper if isinstance(env_wrapper, list) else [env_wrapper]
     for entry in entries:
         if entry == WRAPPER_PATH:
-            return DEFAULT_SCALE, DEFAULT_PRIOR
+            return ResidualConfig(DEFAULT_SCALE, DEFAULT_PRIOR)
         if isinstance(entry, dict) and WRAPPER_PATH in entry:
             kwargs = entry[WRAPPER_PATH] or {}
-            return float(kwargs.get("scale", DEFAULT_SCALE)), str(kwargs.get("prior", DEFAULT_PRIOR))
+            fade = kwargs.get("fade_radius")
+            return ResidualConfig(
+                float(kwargs.get("scale", DEFAULT_SCALE)),
+                str(kwargs.get("prior", DEFAULT_PRIOR)),
+                None if fade is None else float(fade),
+            )
     return None

@@ -361,6 +361,14 @@ public:
     const Eigen::Ref<const RowMat> & dist,
     int dist_mode)
   {
+    // The layout is the Python driver's (simulation.ClosedLoop._step_fast); checked here because the compute
+    // runs without the GIL and without Eigen's asserts (NDEBUG), where a wrong size would read out of bounds.
+    const long NQ = static_cast<long>(plant.nq);
+    const long n = prm.size() > 23 ? static_cast<long>(prm[23]) : -1;
+    if (q_in.size() != NQ || v_in.size() != NQ || ref_in.size() != 4 * NQ + 6 || integral_in.size() != NQ ||
+        deficit_in.size() != 3 * NQ || prm.size() != 27 + NQ || W.rows() < 2 * NQ || W.cols() < 3 * NQ ||
+        n < 1 || blend.rows() < 4 || blend.cols() < n + 1 || (dist_mode != 0 && (dist.rows() < n || dist.cols() != NQ)))
+      throw std::invalid_argument("FastLoop.step: input sizes do not match the model (see ClosedLoop._step_fast)");
     if (plant.nq == PAPER_NQ)
       return step_impl<PAPER_NQ>(q_in, v_in, ref_in, blend, integral_in, deficit_in, W, prm, dist, dist_mode);
     return step_impl<Eigen::Dynamic>(q_in, v_in, ref_in, blend, integral_in, deficit_in, W, prm, dist, dist_mode);

@@ -28,14 +28,15 @@ The threads change the order in which sub-envs run, never what they compute: eac
 plant, controller, scene and random generator, so the same seeds give the same trajectories as N single
 envs (tests/test_vector_env.py checks this against ``SyncVectorEnv`` of ``gym.make`` envs, bit for bit).
 Sub-envs are the registered env wrapped in ``TimeLimit(max_episode_steps)`` only (no env checker, no
-order enforcing: this is the fast path).
+order enforcing: this is the fast path), each built from its own deep copy of the kwargs. With
+``render_mode="human"`` the env steps in the caller's thread (``num_threads=1``).
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from copy import deepcopy
 from functools import partial
 from typing import Any
@@ -88,8 +89,13 @@ class CFSRVectorEnv(SyncVectorEnv):
         super().__init__(env_fns, copy=copy, autoreset_mode=mode)
         n = self.num_envs
         if num_threads is None:
-            num_threads = min(n, os.cpu_count() or 1)
+            num_threads = 1 if self.render_mode == "human" else min(n, os.cpu_count() or 1)
         self.num_threads = min(_positive_int("num_threads", num_threads), n)
+        if self.render_mode == "human" and self.num_threads > 1:
+            raise ValueError(
+                "render_mode='human' draws from the thread that steps (a GL context is bound to its thread): "
+                "pass num_threads=1"
+            )
         # thread k steps sub-envs k, k + T, k + 2T, ...: one task per thread and call
         self._chunks = [range(k, n, self.num_threads) for k in range(self.num_threads)]
         self._pool = ThreadPoolExecutor(self.num_threads, "cfsr-vec") if self.num_threads > 1 else None
@@ -115,11 +121,6 @@ class CFSRVectorEnv(SyncVectorEnv):
         if mode == AutoresetMode.NEXT_STEP and self._autoreset_envs[i]:
             obs, info = env.reset()
             return obs, 0.0, False, False, info, None
-        if mode == AutoresetMode.DISABLED and self._autoreset_envs[i]:
-            raise RuntimeError(
-                f"sub-env {i} ended its episode and autoreset_mode is DISABLED: reset it first with "
-                "reset(options={'reset_mask': mask})"
-            )
         obs, reward, terminated, truncated, info = env.step(action)
         final = None
         if mode == AutoresetMode.SAME_STEP and (terminated or truncated):
@@ -128,7 +129,9 @@ class CFSRVectorEnv(SyncVectorEnv):
         return obs, reward, terminated, truncated, info, final
 
     def _run(self, fn: Callable[[int], tuple]) -> list[tuple]:
-        """fn(i) for every sub-env, on the pool; results in env order."""
+        """fn(i) for every sub-env, on the pool; results in env order. A sub-env's exception is raised once
+        every thread has finished (so no sub-env is still stepping when the caller sees it); the sub-envs
+        that raised, and the rest of their thread's chunk, are left mid-step: reset before stepping again."""
         if self._pool is None:
             return [fn(i) for i in range(self.num_envs)]
         out: list[tuple | None] = [None] * self.num_envs
@@ -137,18 +140,27 @@ class CFSRVectorEnv(SyncVectorEnv):
             for i in idx:
                 out[i] = fn(i)
 
-        for fut in [self._pool.submit(chunk, c) for c in self._chunks]:
-            fut.result()  # re-raises a sub-env's exception here
+        futures = [self._pool.submit(chunk, c) for c in self._chunks]
+        wait(futures)
+        for fut in futures:
+            fut.result()  # the first exception, now that every thread is idle
         return out  # type: ignore[return-value]
 
     def step_each(self, actions) -> list[tuple]:
         """The step of every sub-env, unbatched: in env order, ``(obs, reward, terminated, truncated, info,
         final)`` with ``final`` = ``{"final_obs", "final_info"}`` where ``SAME_STEP`` reset the sub-env in
         this call (``info`` is then the reset's), else None. :meth:`step` batches it; SB3's adapter
-        (:class:`training.native_vec.NativeVecEnv`) maps it to SB3's infos. Call one or the other per step:
-        the autoreset flags are updated by :meth:`step` only."""
+        (:class:`training.native_vec.NativeVecEnv`) maps it to SB3's infos. It keeps the autoreset flags, so
+        either may be called."""
         a = self._check_actions(actions)
-        return self._run(lambda i: self._one(i, a[i]))
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset_envs.any():
+            raise RuntimeError(
+                f"sub-env(s) {np.flatnonzero(self._autoreset_envs).tolist()} ended their episode and "
+                "autoreset_mode is DISABLED: reset them first with reset(options={'reset_mask': mask})"
+            )
+        results = self._run(lambda i: self._one(i, a[i]))
+        self._autoreset_envs = np.array([r[2] or r[3] for r in results], dtype=np.bool_)
+        return results
 
     def step(self, actions):
         results = self.step_each(actions)
@@ -162,7 +174,6 @@ class CFSRVectorEnv(SyncVectorEnv):
                 infos = self._add_info(infos, final, i)
             infos = self._add_info(infos, info, i)
         self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
-        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
         return (
             deepcopy(self._observations) if self.copy else self._observations,
             np.copy(self._rewards),
@@ -181,7 +192,9 @@ class CFSRVectorEnv(SyncVectorEnv):
 def _make_sub_env(max_episode_steps: int | None, kwargs: dict) -> gym.Env:
     from cfsr_gym.envs.cfsr_env import make_cfsr_env
 
-    env = make_cfsr_env(**kwargs)
+    # each sub-env its own copy: a Disturbance or ModelMismatch instance passed in keeps state (a random
+    # disturbance's generator and filter), which sub-envs stepping in threads must not share
+    env = make_cfsr_env(**deepcopy(kwargs))
     if max_episode_steps is not None:
         env = gym.wrappers.TimeLimit(env, max_episode_steps=int(max_episode_steps))
     return env
@@ -193,6 +206,7 @@ def make_cfsr_vector_env(
     max_episode_steps: int | None = None,
     num_threads: int | None = None,
     autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+    copy: bool = True,
     **env_kwargs,
 ) -> CFSRVectorEnv:
     """The ``vector_entry_point`` of every cfsr-gym id: :class:`CFSRVectorEnv` of ``num_envs`` sub-envs built
@@ -201,4 +215,4 @@ def make_cfsr_vector_env(
     if max_episode_steps is not None:
         max_episode_steps = _positive_int("max_episode_steps", max_episode_steps)
     fns = [partial(_make_sub_env, max_episode_steps, dict(env_kwargs)) for _ in range(n)]
-    return CFSRVectorEnv(fns, num_threads=num_threads, autoreset_mode=autoreset_mode)
+    return CFSRVectorEnv(fns, num_threads=num_threads, autoreset_mode=autoreset_mode, copy=copy)
