@@ -35,10 +35,12 @@ CFSR/RandomReach-v0: &reach
 CFSR/RandomReachObstacle-v0: &avoid
   <<: *reach
   n_timesteps: !!float 1e6
+  # fade_radius as ppo_lag.yml's: the residual's weight falls to 0 over the last 5 cm
   env_wrapper:
     - training.residual.GreedyResidual:
         scale: 0.5
         prior: navigation
+        fade_radius: 0.05
   # smaller steps than the from-scratch blocks: at lin_3e-4 and no KL stop the first residual run moved the
   # policy by KL 0.06 per update (46 % of samples clipped) and drifted off the prior's reaching
   learning_rate: lin_1e-4

@@ -41,10 +41,14 @@ CFSR/RandomReach-v0: &lag
 CFSR/RandomReachObstacle-v0: &avoid
   <<: *lag
   n_timesteps: !!float 1e6
+  # fade_radius: the residual's weight falls linearly to 0 over the last 5 cm, where the prior alone ends
+  # within 5 mm; chosen on development tasks 100-119, where the previous round's ReachBlocked bundle went
+  # from 18/20 safe (one tool-target contact, one 5-mm miss) to 20/20 with the fade added at evaluation
   env_wrapper:
     - training.residual.GreedyResidual:
         scale: 0.5
         prior: navigation
+        fade_radius: 0.05
   # smaller steps than the from-scratch blocks: at lin_3e-4 and no KL stop the first residual run moved the
   # policy by KL 0.06 per update (46 % of samples clipped) and drifted off the prior's reaching
   learning_rate: lin_1e-4
@@ -70,6 +74,7 @@ CFSR/ReachBlocked-v0:
     - training.residual.GreedyResidual:
         scale: 0.5
         prior: navigation
+        fade_radius: 0.05
 
 # The other ids have no obstacle (cost = collisions and divergence only) or one fixed scene; blocks for
 # completeness, so that every registered id trains with the same command.
