@@ -155,6 +155,8 @@ def test_bad_input_is_named():
     with pytest.raises(ValueError, match="num_threads=1"):
         make_cfsr_vector_env(2, num_threads=2, render_mode="human")
     env = make_cfsr_vector_env(2)
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.step(np.zeros((2, 12)))
     env.reset(seed=0)
     with pytest.raises(ValueError, match=r"shape \(2, 12\)"):
         env.step(np.zeros((3, 12)))

@@ -395,7 +395,8 @@ private:
     //      25 agent_dt, 26 adaptation law (1 modified_error, 0 gradient)
     // Nothing between here and the output arrays touches a Python object (the inputs are Eigen views of
     // arrays the caller holds), so other Python threads run meanwhile: the native vector env
-    // (cfsr_gym.envs.vector) steps its robots in threads and overlaps their compiled loops.
+    // (cfsr_gym.envs.vector) steps its robots in threads and overlaps their compiled loops. One FastLoop
+    // belongs to one env: calls on the same object from two threads at once are not supported.
     std::optional<py::gil_scoped_release> no_gil;
     no_gil.emplace();
     double mhat = prm[0];

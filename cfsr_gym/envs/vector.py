@@ -100,6 +100,12 @@ class CFSRVectorEnv(SyncVectorEnv):
         self._chunks = [range(k, n, self.num_threads) for k in range(self.num_threads)]
         self._pool = ThreadPoolExecutor(self.num_threads, "cfsr-vec") if self.num_threads > 1 else None
         self._action_shape = (n, *self.single_action_space.shape)
+        self._was_reset = False  # (the sub-envs have no OrderEnforcing wrapper: this is its check)
+
+    def reset(self, *, seed=None, options=None):
+        out = super().reset(seed=seed, options=options)
+        self._was_reset = True
+        return out
 
     # ------------------------------------------------------------------------------------ step
     def _check_actions(self, actions) -> np.ndarray:
@@ -163,6 +169,8 @@ class CFSRVectorEnv(SyncVectorEnv):
         return results
 
     def step(self, actions):
+        if not self._was_reset:
+            raise RuntimeError("CFSRVectorEnv.step before reset: call reset() first")
         results = self.step_each(actions)
         infos: dict[str, Any] = {}
         for i, (obs, reward, terminated, truncated, info, final) in enumerate(results):
