@@ -306,6 +306,15 @@ def test_curve_lands_in_zoo_run_folder_with_evaluation_and_checkpoints_off(tmp_p
     curve = read_csv(folder / "reach_curve.csv")
     assert [int(r["timesteps"]) for r in curve] == [1, 65]
     assert not (tmp_path / "reach_curves").exists() and "no run folder from zoo" not in res.stderr
+    # the trained point is kept (the starting one is not a candidate) and can be bundled by its steps
+    from training.bundle import bundle
+
+    kept = sorted(p.name for p in (folder / "reach_points").iterdir())
+    assert kept == ["model_65.zip", "vecnormalize_65.pkl"]
+    out = bundle(folder, "ppo-at", [], root=tmp_path / "b", at=65)
+    assert yaml.safe_load((out / "record.yml").read_text())["picked_at"]["timesteps"] == 65
+    with pytest.raises(ValueError, match=r"no curve point at 1 steps .*kept: \[65\]"):
+        bundle(folder, "ppo-at1", [], root=tmp_path / "b", at=1)
 
 
 def test_monitor_returns_merge_envs_in_time_order(tmp_path):

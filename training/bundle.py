@@ -4,7 +4,8 @@
 The bundle is ``training/baselines/NAME``.
 
 Copies the policy :class:`~training.callbacks.ReachCurveCallback` kept as best on its success-rate curve
-(``best_reach_model.zip`` + ``best_reach_vecnormalize.pkl``; ``--final`` takes zoo's final model instead),
+(``best_reach_model.zip`` + ``best_reach_vecnormalize.pkl``; ``--final`` takes zoo's final model instead,
+``--at T`` the curve point at T steps that the callback kept in ``reach_points/``),
 zoo's resolved ``config.yml``, ``args.yml`` and ``command.txt``, the run's ``reach_curve.csv`` and the
 learning curves of every seed given with ``--curves`` (and their plot), so the bundle says exactly how it was
 trained and how to train it again. :func:`training.agents.load_model` reads the result.
@@ -179,14 +180,24 @@ def bundle(
     final: bool = False,
     root: Path | None = None,
     notes: str = "",
+    at: int | None = None,
 ) -> Path:
     run_dir = Path(run_dir)
     meta = [p for p in run_dir.iterdir() if p.is_dir() and (p / "config.yml").is_file()]
     if len(meta) != 1:
         raise ValueError(f"{run_dir} is not a zoo run folder (no single <EnvName>/config.yml inside)")
     meta_dir = meta[0]
+    if final and at is not None:
+        raise ValueError("--final and --at name two different models: give one")
     if final:
         model, vec = run_dir / f"{meta_dir.name}.zip", meta_dir / "vecnormalize.pkl"
+    elif at is not None:
+        from training.callbacks import POINTS_DIR
+
+        model, vec = run_dir / POINTS_DIR / f"model_{at}.zip", run_dir / POINTS_DIR / f"vecnormalize_{at}.pkl"
+        if not model.is_file():
+            kept = sorted(int(p.stem.split("_")[1]) for p in (run_dir / POINTS_DIR).glob("model_*.zip"))
+            raise ValueError(f"no curve point at {at} steps in {run_dir / POINTS_DIR}; kept: {kept}")
     else:
         model, vec = run_dir / "best_reach_model.zip", run_dir / "best_reach_vecnormalize.pkl"
     if not model.is_file():
@@ -274,13 +285,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("name", help="bundle name, e.g. ppo-RandomReach-v0")
     p.add_argument("--curves", nargs="*", type=Path, default=[], help="reach_curve.csv of every seed")
     p.add_argument("--final", action="store_true", help="zoo's final model instead of the curve's best")
+    p.add_argument("--at", type=int, default=None, help="the curve point at this many steps (reach_points/)")
     p.add_argument("--notes", default="", help="what the record should say besides the command (free text)")
     args = p.parse_args(argv)
     try:
         if (args.run_dir / "distill.yml").is_file():
             print(bundle_distilled(args.run_dir, args.name, notes=args.notes))
         else:
-            print(bundle(args.run_dir, args.name, args.curves, args.final, notes=args.notes))
+            print(bundle(args.run_dir, args.name, args.curves, args.final, notes=args.notes, at=args.at))
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
     return 0

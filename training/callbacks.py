@@ -6,7 +6,10 @@ evaluation's own episode loop (:func:`training.evaluate.log_episode`) on ``n_epi
 tasks of the training env id, and appends success at 5 mm / 1 cm / 5 cm, collisions, final d and fuel,
 against env steps *and* wall-clock seconds since training started, to ``reach_curve.csv`` in the run folder.
 It also keeps the policy that is best on that curve as ``best_reach_model.zip`` (+ its
-``best_reach_vecnormalize.pkl``): the bundled baselines are chosen by reaching, not by reward.
+``best_reach_vecnormalize.pkl``): the bundled baselines are chosen by reaching, not by reward. The first
+point measures the policy the run starts from (for a residual learner: its prior, nearly) and is not a
+candidate: a bundle is a trained policy. Every trained point is kept in ``reach_points/`` (``model_<t>.zip``
++ ``vecnormalize_<t>.pkl``), so that a point chosen across seeds can be bundled (``training.bundle --at``).
 
 In a zoo YAML::
 
@@ -64,6 +67,10 @@ class _NormalizedPolicy:
         if self.vec_norm is not None:
             obs = self.vec_norm.normalize_obs(np.asarray(observation)[None])[0]
         return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
+#: Subfolder of the run folder holding every trained curve point's model and statistics.
+POINTS_DIR = "reach_points"
 
 
 def curve_row(
@@ -203,6 +210,7 @@ class ReachCurveCallback(BaseCallback):
             self._residual = ResidualConfig(float(scale), str(prior), fade)
         self._env_name = env_name(env_id)  # zoo's run-folder name of the id
         self._next = self.num_timesteps  # evaluate the starting policy too (a resumed run continues)
+        self._starting = True
 
     def _resolve_path(self) -> Path:
         """The run folder: ``log_path``, else zoo's (from its EvalCallback or CheckpointCallback, else from
@@ -252,10 +260,17 @@ class ReachCurveCallback(BaseCallback):
                 writer.writeheader()
             writer.writerow(row)
         score = curve_score(row)
-        if self.best is None or score > self.best:
+        vec_norm = self.model.get_vec_normalize_env()
+        trained, self._starting = not self._starting, False  # the first point: the policy the run starts from
+        if trained:  # every trained point is kept, so that any of them can be bundled (training.bundle --at)
+            points = path / POINTS_DIR
+            points.mkdir(exist_ok=True)
+            self.model.save(points / f"model_{self.num_timesteps}.zip")
+            if vec_norm is not None:
+                vec_norm.save(str(points / f"vecnormalize_{self.num_timesteps}.pkl"))
+        if trained and (self.best is None or score > self.best):
             self.best = score
             self.model.save(path / "best_reach_model.zip")
-            vec_norm = self.model.get_vec_normalize_env()
             if vec_norm is not None:
                 vec_norm.save(str(path / "best_reach_vecnormalize.pkl"))
         if self.verbose:
