@@ -16,7 +16,7 @@ n_eval_envs: 1
 n_evaluations: null
 n_jobs: 1
 n_startup_trials: 10
-n_timesteps: -1
+n_timesteps: 150000
 n_trials: 500
 no_optim_plots: false
 num_threads: 1

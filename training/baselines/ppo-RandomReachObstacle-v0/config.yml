@@ -11,6 +11,7 @@
     - 0.0
   - - env_wrapper
     - - training.residual.GreedyResidual:
+          fade_radius: 0.05
           prior: navigation
           scale: 0.5
   - - gae_lambda

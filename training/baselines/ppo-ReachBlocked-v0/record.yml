@@ -1,6 +1,6 @@
 command: python -m rl_zoo3.train --algo ppo --env CFSR/ReachBlocked-v0 --gym-packages
   cfsr_gym -conf training/hyperparams/ppo.yml --seed 0 --vec-env subproc --num-threads
-  1 -f logs --eval-freq -1 --eval-episodes 5 --save-freq 25000
+  1 -f logs --eval-freq -1 --eval-episodes 5 --save-freq 25000 -n 200000
 command_as_logged: cfsr-train --algo ppo --env CFSR/ReachBlocked-v0 -conf training/hyperparams/ppo.yml
   --seed 0 --vec-env subproc --num-threads 1 -f logs --eval-freq -1 --eval-episodes
   5 --save-freq 25000
@@ -8,16 +8,16 @@ algo: ppo
 env: CFSR/ReachBlocked-v0
 seed: 0
 n_timesteps_yaml: 1000000.0
-n_timesteps_flag: -1
-model_num_timesteps: 200004
+n_timesteps_flag: 200000
+model_num_timesteps: 175004
 initial_model: null
 curve_seeds: 20000-20019
 curve_eval_freq: 25000
 picked_at:
-  timesteps: 200004
+  timesteps: 175004
   row:
-    timesteps: 200004.0
-    wall_s: 1312.3
+    timesteps: 175004.0
+    wall_s: 597.5
     n: 20.0
     safe_success: 1.0
     keepout_breach: 0.0
@@ -28,14 +28,14 @@ picked_at:
     env_success: 1.0
     collision: 0.0
     diverged: 0.0
-    final_d_mean_m: 0.003039848616221954
-    final_d_median_m: 0.0030569417695520944
-    fuel_kg_mean: 0.048840499025177474
+    final_d_mean_m: 0.004935585460369275
+    final_d_median_m: 0.004939139001368798
+    fuel_kg_mean: 0.05364004201677515
 residual_scale: 0.5
 residual_prior: navigation
-notes: 'Plain PPO, the reference of ppo_lag-ReachBlocked-v0: the same residual on
-  the navigation prior, seed, budget and curve (stopped at 300k+ steps of the YAML''s
-  1M, as that run was); picked by the curve''s validation safe success (seeds 20000-20019)
-  at 200k. Its curve''s first point, the prior with a near-zero residual, was 0.95;
-  it fell to 0.10 (25k) and was back at 1.0 from 100k, its fuel rising from 0.019
-  to 0.049 kg at the picked point.'
+residual_fade_radius: 0.05
+notes: 'Residual on the navigation prior with the fade (env_wrapper in config.yml:
+  GreedyResidual scale 0.5, prior navigation, fade_radius 0.05), from scratch, seed
+  0, -n 200000 (the reference for ppo_lag at the same budget); the curve point at
+  175k picked by training.callbacks.curve_score on validation seeds 20000-20019 among
+  its trained points.'

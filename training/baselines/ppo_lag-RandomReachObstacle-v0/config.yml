@@ -8,11 +8,12 @@
   - - clip_range
     - 0.2
   - - cost_limit
-    - 1.0
+    - 0.02
   - - ent_coef
     - 0.0
   - - env_wrapper
     - - training.residual.GreedyResidual:
+          fade_radius: 0.05
           prior: navigation
           scale: 0.5
   - - gae_lambda
@@ -22,7 +23,7 @@
   - - lagrangian_init
     - 0.5
   - - lagrangian_lr
-    - 0.002
+    - 0.5
   - - learning_rate
     - lin_1e-4
   - - max_grad_norm

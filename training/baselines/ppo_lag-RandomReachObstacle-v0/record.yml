@@ -1,23 +1,23 @@
 command: cfsr-train --algo ppo_lag --env CFSR/RandomReachObstacle-v0 -conf training/hyperparams/ppo_lag.yml
-  --seed 0 --vec-env subproc --num-threads 1 -f logs --eval-freq -1 --eval-episodes
-  5 --save-freq 25000
+  --seed 2 --vec-env subproc --num-threads 1 -f logs --eval-freq -1 --eval-episodes
+  5 --save-freq 25000 -n 150000
 command_as_logged: cfsr-train --algo ppo_lag --env CFSR/RandomReachObstacle-v0 -conf
   training/hyperparams/ppo_lag.yml --seed 0 --vec-env subproc --num-threads 1 -f logs
   --eval-freq -1 --eval-episodes 5 --save-freq 25000
 algo: ppo_lag
 env: CFSR/RandomReachObstacle-v0
-seed: 0
+seed: 2
 n_timesteps_yaml: 1000000.0
-n_timesteps_flag: -1
-model_num_timesteps: 125004
+n_timesteps_flag: 150000
+model_num_timesteps: 150004
 initial_model: null
 curve_seeds: 20000-20019
 curve_eval_freq: 25000
 picked_at:
-  timesteps: 125004
+  timesteps: 150004
   row:
-    timesteps: 125004.0
-    wall_s: 692.0
+    timesteps: 150004.0
+    wall_s: 442.4
     n: 20.0
     safe_success: 1.0
     keepout_breach: 0.0
@@ -28,17 +28,16 @@ picked_at:
     env_success: 1.0
     collision: 0.0
     diverged: 0.0
-    final_d_mean_m: 0.0035708447997779983
-    final_d_median_m: 0.004391092594597414
-    fuel_kg_mean: 0.03595943063569264
+    final_d_mean_m: 0.004904238226770117
+    final_d_median_m: 0.004898472676637011
+    fuel_kg_mean: 0.023533309297124362
 residual_scale: 0.5
 residual_prior: navigation
-notes: 'Residual on the navigation prior (env_wrapper in config.yml: GreedyResidual
-  scale 0.5, prior navigation), from scratch, seed 0, stopped at 325k steps of the
-  YAML''s 1M (its linear learning-rate schedule; the session''s budget); picked by
-  the curve''s validation safe success (seeds 20000-20019) at 125k. The curve''s first
-  point, the prior with a near-zero residual, was already 1.0: the residual fell to
-  0.65 (25k), reached 1.0 at 125k and stayed at 0.8-0.95 after, its fuel rising from
-  0.017 to 0.036-0.041 kg. Replaces the previous round''s bundle (residual on the
-  greedy prior, 0.75 on validation; git history). What it adds over the prior alone:
-  RESULTS.md.'
+residual_fade_radius: 0.05
+notes: 'Residual on the navigation prior with the fade (env_wrapper in config.yml:
+  GreedyResidual scale 0.5, prior navigation, fade_radius 0.05; cost_limit 0.02, lagrangian_lr
+  0.5), from scratch, seeds 0, 1, 2 (-n 150000 each); picked across the three seeds''
+  trained curve points by training.callbacks.curve_score on validation seeds 20000-20019:
+  seed 2 at 150k (all three seeds reached 1.0 at several points; seed 0''s run kept
+  only its best point, 25k, its others having no saved statistics). The starting point
+  (the prior, 1.0) is not a candidate.'

@@ -16,7 +16,7 @@ n_eval_envs: 1
 n_evaluations: null
 n_jobs: 1
 n_startup_trials: 10
-n_timesteps: -1
+n_timesteps: 200000
 n_trials: 500
 no_optim_plots: false
 num_threads: 1
@@ -27,7 +27,7 @@ pruner: median
 sampler: tpe
 save_freq: 25000
 save_replay_buffer: false
-seed: 0
+seed: 1
 storage: null
 study_name: null
 tensorboard_log: ''
