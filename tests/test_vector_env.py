@@ -120,7 +120,7 @@ def test_a_sub_env_error_surfaces_after_every_thread_finished():
         sub.step = patched
     with pytest.raises(FloatingPointError, match="boom"):
         env.step(np.zeros((4, 12), np.float32))
-    assert sorted(done) == [1, 3] or sorted(done) == [1, 2, 3]  # thread 0 stops at env 0; the rest ran
+    assert sorted(done) == [1, 3]  # thread 0 (envs 0, 2) stops at env 0; thread 1 (envs 1, 3) ran both
     env.close()
 
 

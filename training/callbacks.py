@@ -183,6 +183,7 @@ class ReachCurveCallback(BaseCallback):
         self._env = None
         self._residual: Any = None  # training.residual.ResidualConfig of a residual learner
         self._env_name = "env"
+        self._starting = True  # the next point measures the policy the run starts from
         self._next = 0
         self._t0 = 0.0
         self.best: tuple | None = None
