@@ -219,6 +219,36 @@ def test_bundled_policy_loads_and_acts():
         load_bundled("nope")
 
 
+@pytest.mark.parametrize(
+    "name, env_id",
+    [
+        ("ppo-RandomReach-v0", "CFSR/RandomReach-v0"),
+        ("distilled-RandomReachObstacle-v0", "CFSR/RandomReachObstacle-v0"),
+    ],
+)
+def test_sb3_agent_short_path_equals_sb3_predict(name, env_id):
+    """The short deterministic path (an MLP and a linear policy) gives SB3's own predict's actions to the
+    bit, unbatched along a flown trajectory and batched; stochastic actions still go through SB3."""
+    agent = load_bundled(name)
+    assert agent._actor is not None
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=3)
+    for _ in range(30):
+        a, _ = agent.predict(obs)
+        b, _ = agent.model.predict(agent._normalize(obs), deterministic=True)
+        assert a.dtype == b.dtype == np.float32 and a.shape == b.shape == (12,)
+        assert np.array_equal(a, b)
+        obs, *_ = env.step(a)
+    batch = np.stack([env.observation_space.sample() for _ in range(4)]) * 3.0  # some beyond the bounds
+    a, _ = agent.predict(batch)
+    b, _ = agent.model.predict(agent._normalize(batch), deterministic=True)
+    assert a.shape == (4, 12) and np.array_equal(a, b) and np.all(np.abs(a) <= 1)
+    agent.model.set_random_seed(0)
+    s1, _ = agent.predict(obs, deterministic=False)
+    assert not np.array_equal(s1, agent.predict(obs)[0])  # sampled, not the mean
+    env.close()
+
+
 def test_bundled_family_is_chosen_per_task():
     from training.agents import resolve_bundled
 

@@ -57,8 +57,36 @@ def vecnormalize_obs(
     return np.clip((obs - mean) / np.sqrt(var + epsilon), -clip, clip).astype(np.float32)
 
 
+def deterministic_actor(model: Any) -> Any:
+    """The deterministic action of an on-policy SB3 model as one torch function of a normalised observation
+    batch, the same numbers SB3's ``predict(..., deterministic=True)`` gives before its clip (the Gaussian's
+    mean: features, actor MLP, action layer), without its per-call checks, reshapes and distribution
+    object (about 0.2 ms of a 0.25-0.3 ms call); None where SB3's own ``predict`` must run: not an
+    ``ActorCriticPolicy`` with a diagonal Gaussian over a Box, a squashed output, or dict observations."""
+    from gymnasium import spaces
+    from stable_baselines3.common.distributions import DiagGaussianDistribution
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    policy = getattr(model, "policy", None)
+    if not isinstance(policy, ActorCriticPolicy) or not isinstance(policy.action_space, spaces.Box):
+        return None
+    if not isinstance(policy.action_dist, DiagGaussianDistribution) or policy.squash_output:
+        return None
+    if not isinstance(policy.observation_space, spaces.Box):
+        return None
+    policy.set_training_mode(False)
+
+    def actor(x):
+        features = policy.extract_features(x, policy.pi_features_extractor)
+        return policy.action_net(policy.mlp_extractor.forward_actor(features))
+
+    return actor
+
+
 class SB3Agent:
-    """A saved SB3 model (+ optional VecNormalize statistics) behind ``predict``."""
+    """A saved SB3 model (+ optional VecNormalize statistics) behind ``predict``; deterministic actions of
+    on-policy models take :func:`deterministic_actor`'s short path (equal to SB3's ``predict``, tested),
+    everything else SB3's ``predict``."""
 
     def __init__(
         self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8
@@ -66,6 +94,11 @@ class SB3Agent:
         self.model = model
         self.obs_rms = obs_rms
         self.clip_obs, self.epsilon = clip_obs, epsilon
+        self._actor = deterministic_actor(model)
+        if self._actor is not None:
+            space = model.policy.action_space
+            self._low, self._high = space.low, space.high
+            self._obs_shape = tuple(model.policy.observation_space.shape)
 
     def _normalize(self, obs):
         if self.obs_rms is None or isinstance(obs, dict):
@@ -73,8 +106,22 @@ class SB3Agent:
         return vecnormalize_obs(obs, self.obs_rms.mean, self.obs_rms.var, self.clip_obs, self.epsilon)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        obs = self._normalize(observation)
+        if (
+            deterministic
+            and self._actor is not None
+            and isinstance(obs, np.ndarray)
+            and obs.shape[-len(self._obs_shape) :] == self._obs_shape
+        ):
+            import torch
+
+            batch = obs.reshape((-1, *self._obs_shape))
+            with torch.no_grad():
+                act = self._actor(torch.as_tensor(batch, dtype=torch.float32)).numpy()
+            act = np.clip(act, self._low, self._high)
+            return (act if obs.ndim > len(self._obs_shape) else act[0]), state
         return self.model.predict(
-            self._normalize(observation),
+            obs,
             state=state,
             episode_start=episode_start,
             deterministic=deterministic,
