@@ -290,6 +290,61 @@ def test_cli_end_to_end_and_resume(tmp_path):
         bundle_distilled(out, "distilled-Other-v0", root=tmp_path / "bundles")
 
 
+def test_handover_student_is_fitted_where_it_acts_and_loads_with_its_prior(tmp_path):
+    """With a handover radius R the fit keeps the samples with d > R/2 (inside, the prior flies alone); the
+    student saved with it loads as a HandoverAgent that sends its own action far from the grasp point."""
+    from training.residual import HandoverAgent
+
+    env = gym.make(ENV)
+    obs, _ = env.reset(seed=SEED)
+    sl = env.unwrapped.layout.slices["distance"]
+    rows = np.repeat(obs[None], 4, axis=0)
+    rows[:, sl] = np.array([[0.5], [0.11], [0.09], [0.0]])
+    data = ds.Dataset.empty(len(obs), 12)
+    data.add({"obs": rows, "label": np.zeros((4, 12), np.float32), "seed": 7, "round": 0,
+              "from_expert": np.ones(4, bool)})  # fmt: skip
+    np.testing.assert_array_equal(ds.acting_mask(data, env, 0.2), [True, True, False, False])
+    assert ds.acting_mask(data, env, None).all()
+    sub = data.subset(ds.acting_mask(data, env, 0.2))
+    assert len(sub) == 2 and np.array_equal(sub.obs, rows[:2]) and list(sub.step) == [0, 1]
+    with pytest.raises(ValueError, match="mask must hold 4 booleans"):
+        data.subset(np.ones(3, bool))
+    model = ds.make_student(env, seed=0, student="linear")
+    mean, var = ds.obs_statistics(data.obs)
+    path = ds.save_student(model, env, mean, var, tmp_path / "h", {"labels": 4}, handover=0.2)
+    assert "training.residual.PriorHandover" in (tmp_path / "h" / "config.yml").read_text()
+    agent = load_model(path, env=env)
+    assert isinstance(agent, HandoverAgent) and agent.radius == 0.2 and agent.prior_name == "greedy"
+    a, _ = agent.predict(obs, episode_start=np.array([True]))  # d ~ 0.3 > R: the student's own action
+    np.testing.assert_array_equal(a, agent.policy.predict(obs)[0])
+    with pytest.raises(ValueError, match="hand over to the greedy prior"):
+        load_model(path)
+    with pytest.raises(ValueError, match="either a residual on its prior or hands over"):
+        ds.save_student(
+            model, env, mean, var, tmp_path / "x", {"labels": 4}, residual_scale=2.0, handover=0.2
+        )
+    env.close()
+
+
+def test_cli_handover_run_is_recorded_and_resumed_alike(tmp_path):
+    import yaml
+
+    from training.bundle import bundle_distilled
+
+    out = tmp_path / "run"
+    args = ["--env", ENV, "-n", "15", "--iterations", "0", "--n-val", "1", "--max-steps", "15",
+            "--student", "linear", "--workers", "1", "--no-planner-reference", "-o", str(out)]  # fmt: skip
+    res = _cli(*args, "--handover", "0.2")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "radius: 0.2" in (out / "best" / "config.yml").read_text()
+    res = _cli(*args)
+    assert res.returncode == 2 and "holds a run with --handover 0.2; resume it so" in res.stderr
+    folder = bundle_distilled(out, "distilled-" + ENV.split("/")[1], root=tmp_path / "bundles")
+    rec = yaml.safe_load((folder / "record.yml").read_text())
+    assert rec["handover_radius"] == 0.2 and rec["handover_prior"] == "greedy"
+    assert type(load_model(folder / "model.zip", env=gym.make(ENV))).__name__ == "HandoverAgent"
+
+
 def test_cli_bad_arguments_say_what_is_wrong(tmp_path):
     res = _cli("--env", "CFSR/Nope-v0", "-o", str(tmp_path))
     assert res.returncode == 2 and "unknown env id" in res.stderr
@@ -297,6 +352,10 @@ def test_cli_bad_arguments_say_what_is_wrong(tmp_path):
     assert res.returncode == 2 and "--beta must lie in [0, 1]" in res.stderr
     res = _cli("--env", ENV, "--residual-scale", "0", "-o", str(tmp_path))
     assert res.returncode == 2 and "--residual-scale must be a finite number > 0" in res.stderr
+    res = _cli("--env", ENV, "--handover", "-1", "-o", str(tmp_path))
+    assert res.returncode == 2 and "--handover must be a finite distance > 0" in res.stderr
+    res = _cli("--env", ENV, "--handover", "0.2", "--residual-scale", "2", "-o", str(tmp_path))
+    assert res.returncode == 2 and "two ways to use the prior: give one" in res.stderr
     res = _cli("--env", ENV, "--student", "linear", "--ridge", "0", "-o", str(tmp_path))
     assert res.returncode == 2 and "--ridge must be a finite number > 0" in res.stderr
     res = _cli("--env", ENV, "--ridge", "0.1", "-o", str(tmp_path))

@@ -143,3 +143,98 @@ def test_saved_residual_model_loads_with_its_prior(tmp_path):
     r, _ = model.predict(obs, deterministic=True)
     g, _ = GreedyReachAgent(plain).predict(obs, episode_start=np.array([True]))
     assert np.allclose(a, residual_action(g, r, 0.25))
+
+
+# ------------------------------------------------------------------------------------------ handover
+class _Counting(GreedyReachAgent):
+    """The greedy prior, counting its calls and the episode starts it was told of."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.calls, self.starts = 0, 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        self.calls += 1
+        self.starts += int(episode_start is not None and bool(np.any(episode_start)))
+        return super().predict(observation, state, episode_start, deterministic)
+
+
+def test_handover_weight_and_action():
+    from training.residual import handover_action, handover_weight
+
+    assert handover_weight(0.5, 0.2) == 1.0 and handover_weight(0.2, 0.2) == 1.0
+    assert handover_weight(0.15, 0.2) == pytest.approx(0.5) and handover_weight(0.1, 0.2) == 0.0
+    assert handover_weight(0.0, 0.2) == 0.0
+    prior = np.array([0.4, -0.4, 0.0])
+    act = np.array([3.0, 0.2, -0.6])  # 3.0 acts as 1.0
+    a = handover_action(prior, act, 0.25)
+    assert a.dtype == np.float32 and np.allclose(a, [0.55, -0.25, -0.15])
+    assert np.array_equal(handover_action(None, act, 1.0), np.float32([1.0, 0.2, -0.6]))
+    assert np.isnan(handover_action(prior, np.array([np.nan, 0, 0]), 0.5)[0])  # the env will raise
+
+
+def test_handover_policy_flies_far_and_prior_finishes():
+    """Beyond the radius the policy's action is sent and the prior is not evaluated; inside radius/2 the
+    action is the prior's own; between, the blend. The prior is told of a new episode at its first call
+    after one, however late in the episode that comes."""
+    from training.residual import HandoverAgent, handover_action
+
+    res = np.linspace(-0.6, 0.6, 12).astype(np.float32)
+    env = gym.make(ENV)
+    agent = HandoverAgent(_Const(res), env, 0.2)
+    agent.prior = counting = _Counting(env)
+    obs, _ = env.reset(seed=20_004)
+    sl = env.unwrapped.layout.slices["distance"]
+    ref = GreedyReachAgent(env)
+    ref.predict(obs, episode_start=np.array([True]))
+    for k, (d, w) in enumerate(((0.5, 1.0), (0.25, 1.0), (0.15, 0.5), (0.05, 0.0))):
+        o = obs.copy()
+        o[sl] = d
+        a, _ = agent.predict(o, episode_start=np.array([k == 0]))
+        if w == 1.0:
+            assert np.array_equal(a, res) and counting.calls == 0
+        else:
+            p, _ = ref.predict(o)
+            np.testing.assert_allclose(a, handover_action(p, res, w), atol=1e-6)
+    assert counting.calls == 2 and counting.starts == 1
+    o[sl] = 0.05
+    agent.predict(o, episode_start=np.array([True]))  # a new episode, straight inside the radius
+    assert counting.starts == 2
+
+
+def test_handover_agent_and_wrapper_compose_alike():
+    from training.residual import HandoverAgent, PriorHandover
+
+    res = np.linspace(-0.3, 0.3, 12).astype(np.float32)
+    env = gym.make(ENV)
+    log = run_episode(env, HandoverAgent(_Const(res), env, 0.6), 20_005, max_steps=60)
+    wrapped = PriorHandover(gym.make(ENV), radius=0.6)
+    sl = env.unwrapped.layout.slices["distance"]
+    for _ in range(2):  # a second episode: the prior re-reads the task
+        obs, _ = wrapped.reset(seed=20_005)
+        d = [float(obs[sl][0])]
+        for _ in range(log.n_steps):
+            obs, *_ = wrapped.step(res)
+            d.append(float(obs[sl][0]))
+        assert np.array_equal(obs, log.obs)
+    assert min(d) < 0.3 < max(d)  # the blend and the prior alone were both flown
+
+
+def test_handover_bad_input_and_config():
+    from training.residual import HandoverConfig, PriorHandover, handover_config
+
+    with pytest.raises(ValueError, match="handover radius must be a finite distance > 0"):
+        PriorHandover(gym.make(ENV), radius=0.0)
+    w = PriorHandover(gym.make(ENV))
+    with pytest.raises(RuntimeError, match="before reset"):
+        w.step(np.zeros(12))
+    w.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(12,\)"):
+        w.step(np.zeros(11))
+    assert handover_config(None) is None and handover_config("training.residual.GreedyResidual") is None
+    entry = {"training.residual.PriorHandover": {"radius": 0.2, "prior": "navigation"}}
+    assert handover_config([entry]) == HandoverConfig(0.2, "navigation")
+    with pytest.raises(ValueError, match="needs its radius"):
+        handover_config({"training.residual.PriorHandover": {}})
+    with pytest.raises(ValueError, match="needs its radius"):
+        handover_config("training.residual.PriorHandover")

@@ -179,19 +179,27 @@ def load_model(path: str | Path, device: str = "cpu", env: Any = None) -> Any:
     with its VecNormalize observation statistics (:func:`model_files`). A model trained as a residual on a
     prior (``env_wrapper: training.residual.GreedyResidual`` in its ``config.yml``, its ``prior`` the greedy
     reach by default) comes back as a :class:`~training.residual.ResidualAgent` on ``env``, which it then
-    needs."""
-    from training.residual import ResidualAgent, residual_config
+    needs; one that hands the final approach to a prior (``training.residual.PriorHandover``) as a
+    :class:`~training.residual.HandoverAgent` on ``env``."""
+    from training.residual import HandoverAgent, ResidualAgent, handover_config, residual_config
 
     agent = _load_sb3(path, device)
-    config = residual_config(model_env_wrapper(path))
-    if config is None:
+    wrapper = model_env_wrapper(path)
+    config, handover = residual_config(wrapper), handover_config(wrapper)
+    if config is None and handover is None:
         return agent
     if env is None:
-        raise ValueError(
-            f"{path} was trained as a residual on the {config.prior} prior "
-            "(training.residual.GreedyResidual): load it with load_model(path, env=env), the env it acts in"
+        how = (
+            f"as a residual on the {config.prior} prior (training.residual.GreedyResidual)"
+            if config is not None
+            else f"to hand over to the {handover.prior} prior (training.residual.PriorHandover)"
         )
-    return ResidualAgent(agent, env, *config)
+        raise ValueError(
+            f"{path} was trained {how}: load it with load_model(path, env=env), the env it acts in"
+        )
+    if config is not None:
+        return ResidualAgent(agent, env, *config)
+    return HandoverAgent(agent, env, *handover)
 
 
 def _load_sb3(path: str | Path, device: str) -> SB3Agent:

@@ -245,6 +245,8 @@ def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | Non
     out.mkdir(parents=True, exist_ok=True)
     for f in ("model.zip", "vecnormalize.pkl"):
         shutil.copy(best / f, out / f)
+    if (best / "config.yml").is_file():  # a residual or handover student loads with its prior
+        shutil.copy(best / "config.yml", out / "config.yml")
     command = portable_command(info["command"])
     student = yaml.safe_load((best / "args.yml").read_text())
     student["command"] = command
@@ -263,6 +265,11 @@ def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | Non
         "env": info["env_id"],
         "seed": info["seed"],
         "student": info.get("student", "mlp"),
+        **(
+            {"handover_radius": info["handover"], "handover_prior": info["prior"]}
+            if info.get("handover")
+            else {}
+        ),
         "labels": int(student["labels"]),
         "rounds": int(info["best_round"]) + 1,
         "train_seeds": info["train_seeds"],

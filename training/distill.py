@@ -28,6 +28,11 @@ AISTATS 2011), written here because the ``imitation`` package pins SB3 ~2.2 / gy
   ``--student linear`` gives the policy no hidden layer and fits its action layer in closed form by ridge
   regression (:func:`fit_linear`): on ~100 training tasks the MLP memorises the tasks (its held-out-task
   error was worse than copying the previous action) where the linear map generalises.
+* **Handover** (``--handover R``): the student flies until the end effector is R from the grasp point and
+  hands the final approach to ``--prior`` (:class:`training.residual.PriorHandover`: fully inside R/2, a
+  linear blend between); the pilot flies that composite, so DAgger visits the states the deployed policy
+  does, and the student is fitted only on the samples where it acts (d > R/2; the prior's share needs no
+  labels). The student's ``config.yml`` records the handover, so it loads with its prior.
 * **Generalisation check.** Each round also fits a fresh student on all training tasks but every fifth and
   reports its MSE on those (``heldout_mse``) beside the MSE of copying the previous action there
   (``copy_mse``): a student that does not beat copying on held-out tasks has not learnt the task.
@@ -267,6 +272,14 @@ class Dataset:
     def seeds(self) -> list[int]:
         return sorted({int(s) for s in self.seed})
 
+    def subset(self, mask: np.ndarray) -> Dataset:
+        """The samples where ``mask`` (N booleans) holds, as a new dataset."""
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != (len(self),):
+            raise ValueError(f"mask must hold {len(self)} booleans, got shape {m.shape}")
+        fields = (self.obs, self.label, self.prior, self.seed, self.round, self.step, self.from_expert)
+        return Dataset(*(f[m] for f in fields), prior_name=self.prior_name)
+
 
 # --------------------------------------------------------------------------------------------------
 # Behaviour cloning
@@ -389,15 +402,17 @@ def save_student(
     record: dict,
     residual_scale: float | None = None,
     prior: str = DEFAULT_PRIOR,
+    handover: float | None = None,
 ) -> Path:
     """``folder/model.zip`` + ``vecnormalize.pkl`` (SB3's VecNormalize, observation statistics only) +
     ``args.yml`` (algo ppo and the record), loadable by :func:`training.agents.load_model`; a residual
     student also gets a ``config.yml`` naming the :class:`~training.residual.GreedyResidual` wrapper and its
-    scale, as a zoo run trained through the wrapper has, so it loads with its prior."""
+    scale, as a zoo run trained through the wrapper has, so it loads with its prior; one with a
+    ``handover`` radius names :class:`~training.residual.PriorHandover` the same way."""
     from stable_baselines3.common.running_mean_std import RunningMeanStd
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from training.residual import WRAPPER_PATH
+    from training.residual import HANDOVER_PATH, WRAPPER_PATH
 
     folder.mkdir(parents=True, exist_ok=True)
     model.save(folder / "model.zip")
@@ -408,8 +423,14 @@ def save_student(
         pickle.dump(vn, fh)
     (folder / "args.yml").write_text(yaml.safe_dump({"algo": "ppo", **record}, sort_keys=False))
     config = folder / "config.yml"
-    if residual_scale is not None:
-        wrapper = {WRAPPER_PATH: {"scale": float(residual_scale), "prior": prior}}
+    if residual_scale is not None and handover is not None:
+        raise ValueError("a student is either a residual on its prior or hands over to it, not both")
+    if residual_scale is not None or handover is not None:
+        wrapper = (
+            {WRAPPER_PATH: {"scale": float(residual_scale), "prior": prior}}
+            if residual_scale is not None
+            else {HANDOVER_PATH: {"radius": float(handover), "prior": prior}}
+        )
         config.write_text(yaml.safe_dump({"algo": "ppo", "env_wrapper": wrapper}, sort_keys=False))
     elif config.is_file():
         config.unlink()
@@ -426,6 +447,15 @@ def bc_targets(data: Dataset, residual_scale: float | None) -> np.ndarray:
     if residual_scale is None:
         return data.label
     return np.clip((data.label - data.prior) / float(residual_scale), -1.0, 1.0).astype(np.float32)
+
+
+def acting_mask(data: Dataset, env: Any, handover: float | None) -> np.ndarray:
+    """The samples the student is fitted on: all of them, or with a handover radius R those where it acts
+    (the observed EE-to-grasp-point distance d > R/2; inside, the prior flies alone)."""
+    if handover is None:
+        return np.ones(len(data), dtype=bool)
+    d = data.obs[:, env.unwrapped.layout.slices["distance"]][:, 0]
+    return d > 0.5 * float(handover)
 
 
 def fit_student(
@@ -490,6 +520,7 @@ class DistillConfig:
     residual_scale: float | None = None
     prior: str = DEFAULT_PRIOR
     student: str = "mlp"
+    handover: float | None = None
     ridge: float = 1e-2
     command: str = ""
 
@@ -618,6 +649,13 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
             raise CLIError(
                 f"{out} holds a run of --student {ran}; resume it with --student {ran} or pick another -o"
             )
+        from training.agents import model_env_wrapper
+        from training.residual import handover_config
+
+        ho = handover_config(model_env_wrapper(last / "model.zip"))
+        if (ho.radius if ho else None) != cfg.handover:
+            flag = f"--handover {ho.radius}" if ho else "no --handover"
+            raise CLIError(f"{out} holds a run with {flag}; resume it so or pick another -o")
         model = model.load(last / "model.zip", env=None, device="cpu")
     next_seed = DISTILL_SEED_BASE + (max(data.seeds()) - DISTILL_SEED_BASE + 1 if len(data) else 0)
     for rnd in range(cfg.iterations + 1):
@@ -645,15 +683,17 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
             for r in results:
                 data.add(r)
             data.save(ds_path)
-        mean, var = obs_statistics(data.obs)
-        targets = bc_targets(data, cfg.residual_scale)
-        check = heldout_check(cfg, env, data, targets, cfg.seed + rnd)
-        loss = fit_student(cfg, model, normalize(data.obs, mean, var), targets, cfg.seed + rnd)
+        acting = acting_mask(data, env, cfg.handover)
+        fit_data = data if acting.all() else data.subset(acting)
+        mean, var = obs_statistics(fit_data.obs)
+        targets = bc_targets(fit_data, cfg.residual_scale)
+        check = heldout_check(cfg, env, fit_data, targets, cfg.seed + rnd)
+        loss = fit_student(cfg, model, normalize(fit_data.obs, mean, var), targets, cfg.seed + rnd)
         record = {"env": cfg.env_id, "round": rnd, "labels": len(data), "episodes": len(data.seeds()),
                   "train_seeds": f"{min(data.seeds())}-{max(data.seeds())}", "bc_loss": loss,
                   "student": cfg.student, "prior": cfg.prior, "command": cfg.command}  # fmt: skip
         path = save_student(
-            model, env, mean, var, out / f"round_{rnd}", record, cfg.residual_scale, cfg.prior
+            model, env, mean, var, out / f"round_{rnd}", record, cfg.residual_scale, cfg.prior, cfg.handover
         )
         row = {"round": rnd, "agent": "distilled", "beta": beta, "labels": len(data),
                "episodes": len(data.seeds()), **_evaluate(cfg, str(path)), "bc_loss": f"{loss:.3g}",
@@ -722,8 +762,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--prior",
         default=DEFAULT_PRIOR,
         choices=sorted(PRIORS),
-        help="the residual's prior (recorded beside every label): the obstacle-blind greedy reach or the "
-        "navigation agent that goes round the keep-out zones",
+        help="the residual's or the handover's prior (recorded beside every label): the obstacle-blind "
+        "greedy reach or the navigation agent that goes round the keep-out zones",
+    )
+    p.add_argument(
+        "--handover",
+        type=float,
+        default=None,
+        metavar="R",
+        help="the student hands the final approach to --prior inside R m of the grasp point (fully inside "
+        "R/2; training.residual.PriorHandover) and is fitted where it acts (d > R/2); default: no handover",
     )
     p.add_argument(
         "--student",
@@ -750,6 +798,11 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
         math.isfinite(args.residual_scale) and args.residual_scale > 0
     ):
         raise CLIError(f"--residual-scale must be a finite number > 0, got {args.residual_scale}")
+    if args.handover is not None:
+        if not (math.isfinite(args.handover) and args.handover > 0):
+            raise CLIError(f"--handover must be a finite distance > 0 (m), got {args.handover}")
+        if args.residual_scale is not None:
+            raise CLIError("--handover and --residual-scale are two ways to use the prior: give one")
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
     if not (math.isfinite(args.ridge) and args.ridge > 0):
@@ -778,6 +831,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
         prior=args.prior,
         student=args.student,
         ridge=args.ridge,
+        handover=args.handover,
         command="cfsr-distill " + " ".join(argv),
     )
 

@@ -26,6 +26,20 @@ Two places use it, one rule (:func:`residual_action`):
 
 With ``scale`` 0 the policy is the prior; the action head of SB3's policies starts near 0 (orthogonal
 init, gain 0.01), so training starts from the prior's behaviour, not from a random arm.
+
+**Handover** (the other composition, for a policy that commands the robot itself, such as a distilled
+student): the policy flies until the end effector is ``radius`` from the grasp point, then hands the final
+approach to the prior over a band::
+
+    a = (1 − w) a_prior(obs) + w clip(a_policy, -1, 1),   w = clip(2 d / radius − 1, 0, 1)
+
+so w = 1 (the policy alone, and the prior is not even evaluated) beyond ``radius`` and w = 0 (the prior
+alone) inside ``radius / 2``. Why: the planner distilled into a linear policy on ``CFSR/ReachBlocked-v0``
+flies round the blocking obstacles but does not finish (0 of 10 validation tasks at 5 mm; it stalls 2-10 cm
+short, or its arm touches the target face), while the greedy reach ends from there within 5 mm without
+touching it; docs/choices.md has the numbers. :class:`PriorHandover` (training, a zoo ``env_wrapper``) and
+:class:`HandoverAgent` (evaluation) share :func:`handover_action`; a student saved with a handover records it
+in its ``config.yml``, so :func:`training.agents.load_model` rebuilds it.
 """
 
 from __future__ import annotations
@@ -40,9 +54,15 @@ from training.greedy import GreedyReachAgent, NavigationReachAgent
 __all__ = [
     "PRIORS",
     "GreedyResidual",
+    "HandoverAgent",
+    "HandoverConfig",
+    "PriorHandover",
     "ResidualAgent",
     "ResidualConfig",
     "fade_weight",
+    "handover_action",
+    "handover_config",
+    "handover_weight",
     "make_prior",
     "residual_action",
     "residual_config",
@@ -209,4 +229,136 @@ def residual_config(env_wrapper: Any) -> ResidualConfig | None:
                 str(kwargs.get("prior", DEFAULT_PRIOR)),
                 None if fade is None else float(fade),
             )
+    return None
+
+
+# --------------------------------------------------------------------------------------------------
+# Handover: the policy flies, the prior finishes (module docstring)
+# --------------------------------------------------------------------------------------------------
+#: The handover wrapper's import path, as a zoo YAML (or a distilled student's config.yml) names it.
+HANDOVER_PATH = "training.residual.PriorHandover"
+
+
+def handover_weight(distance: float, radius: float) -> float:
+    """The policy's weight ``clip(2 d / radius − 1, 0, 1)``: 1 from ``radius`` out, 0 inside ``radius/2``."""
+    return float(min(1.0, max(0.0, 2.0 * float(distance) / radius - 1.0)))
+
+
+def handover_action(prior: np.ndarray | None, action: np.ndarray, weight: float) -> np.ndarray:
+    """``(1 − w) prior + w clip(action, -1, 1)`` (float32; ``prior`` may be None when ``w`` is 1). NaN/inf
+    in ``action`` stay, so the env raises on them."""
+    a = np.asarray(action, dtype=np.float64)
+    a = np.where(np.isfinite(a), np.clip(a, -1.0, 1.0), a)
+    if weight >= 1.0:
+        return a.astype(np.float32)
+    return ((1.0 - weight) * np.asarray(prior, dtype=np.float64) + weight * a).astype(np.float32)
+
+
+def _check_radius(radius: float) -> float:
+    r = float(radius)
+    if not np.isfinite(r) or r <= 0.0:
+        raise ValueError(f"handover radius must be a finite distance > 0 (m), got {radius}")
+    return r
+
+
+class _Handover:
+    """What the wrapper and the agent share: the prior (called only inside ``radius``, told of a new episode
+    at its first call after one) and the weight read from the observed distance."""
+
+    def _setup(self, env: gym.Env, radius: float, prior: str) -> None:
+        self.radius = _check_radius(radius)
+        self.prior_name = prior
+        self.prior = make_prior(prior, env)
+        self._d_slice = env.unwrapped.layout.slices["distance"]
+        self._fresh = True  # the prior has not seen this episode yet
+
+    def _start(self) -> None:
+        self._fresh = True
+
+    def _act(self, obs, action) -> np.ndarray:
+        flat = obs["observation"] if isinstance(obs, dict) else obs
+        w = handover_weight(float(np.asarray(flat).reshape(-1)[self._d_slice][0]), self.radius)
+        prior = None
+        if w < 1.0:
+            prior, _ = self.prior.predict(obs, episode_start=np.array([self._fresh]))
+            self._fresh = False
+        return handover_action(prior, action, w)
+
+
+class PriorHandover(gym.Wrapper, _Handover):
+    """The env with the learner's action handed over to a prior near the grasp point (module docstring).
+
+    Args:
+        env: a CFSR env (or a wrapper of one).
+        radius: the EE-to-grasp-point distance (m) inside which the prior takes over (fully inside
+            ``radius / 2``).
+        prior: the prior that finishes (a key of :data:`PRIORS`).
+    """
+
+    def __init__(self, env: gym.Env, radius: float = 0.2, prior: str = DEFAULT_PRIOR) -> None:
+        super().__init__(env)
+        self._setup(env, radius, prior)
+        self._obs: Any = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        self._start()
+        return obs, info
+
+    def step(self, action):
+        if self._obs is None:
+            raise RuntimeError("PriorHandover.step before reset: call env.reset() first")
+        a = np.asarray(action)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        obs, reward, terminated, truncated, info = self.env.step(self._act(self._obs, a))
+        self._obs = obs
+        return obs, reward, terminated, truncated, info
+
+
+class HandoverAgent(_Handover):
+    """A policy and the prior that finishes for it, behind one SB3 ``predict`` (the evaluation's side of
+    :class:`PriorHandover`).
+
+    Args:
+        policy: the policy (an :class:`~training.agents.SB3Agent`).
+        env: the env the episode runs in (the prior reads its nominal model).
+        radius: the handover radius it was trained or distilled with (m).
+        prior: the prior that finishes (a key of :data:`PRIORS`).
+    """
+
+    def __init__(self, policy: Any, env: Any, radius: float, prior: str = DEFAULT_PRIOR) -> None:
+        self.policy = policy
+        self.model = getattr(policy, "model", None)  # spaces, for the agent checks
+        self._setup(env, radius, prior)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        if episode_start is not None and bool(np.any(episode_start)):
+            self._start()
+        action, state = self.policy.predict(
+            observation, state=state, episode_start=episode_start, deterministic=deterministic
+        )
+        return self._act(observation, action), state
+
+
+class HandoverConfig(NamedTuple):
+    """What a ``PriorHandover`` entry of a zoo ``env_wrapper`` gives (its keyword arguments)."""
+
+    radius: float
+    prior: str
+
+
+def handover_config(env_wrapper: Any) -> HandoverConfig | None:
+    """The :class:`HandoverConfig` that a zoo ``env_wrapper`` entry (a ``{name: kwargs}`` dict or a list of
+    them) gives :class:`PriorHandover`, or None when it does not name it."""
+    entries = env_wrapper if isinstance(env_wrapper, list) else [env_wrapper]
+    for entry in entries:
+        if entry == HANDOVER_PATH:
+            raise ValueError(f"{HANDOVER_PATH} needs its radius: {{{HANDOVER_PATH}: {{radius: 0.2}}}}")
+        if isinstance(entry, dict) and HANDOVER_PATH in entry:
+            kwargs = entry[HANDOVER_PATH] or {}
+            if "radius" not in kwargs:
+                raise ValueError(f"{HANDOVER_PATH} needs its radius (m), got {kwargs}")
+            return HandoverConfig(_check_radius(kwargs["radius"]), str(kwargs.get("prior", DEFAULT_PRIOR)))
     return None
