@@ -75,6 +75,21 @@ def deterministic_actor(model: Any) -> Any:
     if not isinstance(policy.observation_space, spaces.Box):
         return None
     policy.set_training_mode(False)
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    hidden = policy.mlp_extractor.policy_net
+    if (
+        isinstance(policy.pi_features_extractor, FlattenExtractor)
+        and len(policy.observation_space.shape) == 1
+        and np.dtype(policy.observation_space.dtype) == np.float32
+    ):
+        # a float32 (B, D) batch is its own features (preprocess_obs's float() and Flatten are identities)
+        layers = [*hidden, policy.action_net]
+        if len(layers) == 1:
+            return policy.action_net
+        import torch
+
+        return torch.nn.Sequential(*layers)
 
     def actor(x):
         features = policy.extract_features(x, policy.pi_features_extractor)
@@ -118,7 +133,7 @@ class SB3Agent:
             batch = obs.reshape((-1, *self._obs_shape))
             with torch.no_grad():
                 act = self._actor(torch.as_tensor(batch, dtype=torch.float32)).numpy()
-            act = np.clip(act, self._low, self._high)
+            act = np.minimum(np.maximum(act, self._low), self._high)  # np.clip without its wrapper
             return (act if obs.ndim > len(self._obs_shape) else act[0]), state
         return self.model.predict(
             obs,
