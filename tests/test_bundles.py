@@ -67,7 +67,17 @@ def _check_distilled(name: str, folder, rec: dict) -> None:
     with open(folder / "distill_curve.csv") as fh:
         own = [r for r in csv.DictReader(fh) if r["agent"] == "distilled"]
     assert float(row["safe_success"]) == max(float(r["safe_success"]) for r in own)
-    load_model(folder / "model.zip")
+    import gymnasium as gym
+
+    from training.residual import handover_config
+
+    agent = load_model(folder / "model.zip", env=gym.make(rec["env"]))
+    handover = handover_config(_zoo_yaml(folder / "config.yml").get("env_wrapper"))
+    if handover is None:
+        assert "handover_radius" not in rec and type(agent).__name__ == "SB3Agent"
+    else:  # the record says what the shipped config.yml does
+        assert (rec["handover_radius"], rec["handover_prior"]) == tuple(handover)
+        assert (agent.radius, agent.prior_name) == tuple(handover)
 
 
 def _short_distill(command: str, out: str) -> list[str]:

@@ -215,7 +215,9 @@ def test_bundled_policy_loads_and_acts():
     a1, _ = agent.predict(obs, deterministic=True)
     a2, _ = agent.predict(obs, deterministic=True)
     assert a1.shape == (12,) and np.array_equal(a1, a2) and np.all(np.abs(a1) <= 1)
-    with pytest.raises(ValueError, match="available: distilled-RandomReachObstacle-v0, ppo-RandomReach-v0"):
+    with pytest.raises(
+        ValueError, match="available: distilled-RandomReachObstacle-v0, distilled-ReachBlocked-v0, "
+    ):
         load_bundled("nope")
 
 

@@ -272,7 +272,7 @@ def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | Non
         ),
         "labels": int(student["labels"]),
         "rounds": int(info["best_round"]) + 1,
-        "train_seeds": info["train_seeds"],
+        "train_seeds": student.get("train_seeds", info["train_seeds"]),  # the picked round's, not the run's
         "validation_seeds": info["validation_seeds"],
         "picked_at": {"round": int(info["best_round"]), "row": picked[0] if picked else None},
         "notes": notes,

@@ -1,0 +1,5 @@
+algo: ppo
+env_wrapper:
+  training.residual.PriorHandover:
+    radius: 0.2
+    prior: greedy
