@@ -304,12 +304,12 @@ def test_bundled_random_reach_policy_reaches_5cm(seed):
         (
             ["--agents", "plannr"],
             "unknown agent 'plannr'; valid: planner, greedy, navigation, bundled:distilled, bundled:ppo, "
-            "bundled:ppo_lag, bundled:distilled-RandomReachObstacle-v0, bundled:ppo-RandomReach-v0",
+            "bundled:ppo_lag, bundled:distilled-RandomReachObstacle-v0, bundled:distilled-ReachBlocked-v0",
         ),
         (
             ["--agents", "bundled:ppo-X"],
             "unknown bundled model 'ppo-X'; available: bundled:distilled, bundled:ppo, bundled:ppo_lag, "
-            "bundled:distilled-RandomReachObstacle-v0, bundled:ppo-RandomReach-v0",
+            "bundled:distilled-RandomReachObstacle-v0, bundled:distilled-ReachBlocked-v0",
         ),
         (["--agents", "missing.zip"], "no such model file"),
         (["--envs", "CFSR/Reach-v9"], "unknown env id 'CFSR/Reach-v9'; valid: CFSR/RandomReach-v0, "),
