@@ -103,8 +103,14 @@ def test_bad_input_is_a_clear_error():
         GreedyResidual(gym.make(ENV), scale=0.0)
     with pytest.raises(ValueError, match="fade_radius must be a finite distance > 0"):
         GreedyResidual(gym.make(ENV), fade_radius=-0.01)
-    w = GreedyResidual(gym.make(ENV))
-    with pytest.raises(RuntimeError, match="before reset"):
+
+
+@pytest.mark.parametrize("wrapper", ["GreedyResidual", "PriorHandover"])
+def test_wrappers_check_their_actions(wrapper):
+    import training.residual as tr
+
+    w = getattr(tr, wrapper)(gym.make(ENV))
+    with pytest.raises(RuntimeError, match=f"{wrapper}.step before reset"):
         w.step(np.zeros(12))
     w.reset(seed=0)
     with pytest.raises(ValueError, match=r"shape \(12,\)"):
@@ -225,12 +231,6 @@ def test_handover_bad_input_and_config():
 
     with pytest.raises(ValueError, match="handover radius must be a finite distance > 0"):
         PriorHandover(gym.make(ENV), radius=0.0)
-    w = PriorHandover(gym.make(ENV))
-    with pytest.raises(RuntimeError, match="before reset"):
-        w.step(np.zeros(12))
-    w.reset(seed=0)
-    with pytest.raises(ValueError, match=r"shape \(12,\)"):
-        w.step(np.zeros(11))
     assert handover_config(None) is None and handover_config("training.residual.GreedyResidual") is None
     entry = {"training.residual.PriorHandover": {"radius": 0.2, "prior": "navigation"}}
     assert handover_config([entry]) == HandoverConfig(0.2, "navigation")

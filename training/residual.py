@@ -117,6 +117,32 @@ def _check_fade(fade_radius: float | None) -> float | None:
     return r
 
 
+class _PriorWrapper(gym.Wrapper):
+    """A training wrapper that turns the learner's action into the env's by ``self._act(obs, action)`` on the
+    last observation (the residual and the handover); ``self._new_episode(obs)`` runs after every reset."""
+
+    _obs: Any = None
+
+    def _new_episode(self, obs) -> None:
+        raise NotImplementedError
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = obs
+        self._new_episode(obs)
+        return obs, info
+
+    def step(self, action):
+        if self._obs is None:
+            raise RuntimeError(f"{type(self).__name__}.step before reset: call env.reset() first")
+        a = np.asarray(action)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        obs, reward, terminated, truncated, info = self.env.step(self._act(self._obs, a))
+        self._obs = obs
+        return obs, reward, terminated, truncated, info
+
+
 class _Residual:
     """What the wrapper and the agent share: the prior, the scale and the fade on the observed distance."""
 
@@ -136,7 +162,7 @@ class _Residual:
         return residual_action(prior, residual, self.scale * weight)
 
 
-class GreedyResidual(gym.Wrapper, _Residual):
+class GreedyResidual(_PriorWrapper, _Residual):
     """The env with the learner's action read as a residual on a prior (module docstring).
 
     Args:
@@ -158,21 +184,8 @@ class GreedyResidual(gym.Wrapper, _Residual):
         self._setup(env, scale, prior, fade_radius)
         self._obs: Any = None
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self._obs = obs
+    def _new_episode(self, obs) -> None:
         self.prior.predict(obs, episode_start=np.array([True]))  # the prior reads the new task's model
-        return obs, info
-
-    def step(self, action):
-        if self._obs is None:
-            raise RuntimeError("GreedyResidual.step before reset: call env.reset() first")
-        a = np.asarray(action)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
-        obs, reward, terminated, truncated, info = self.env.step(self._act(self._obs, a))
-        self._obs = obs
-        return obs, reward, terminated, truncated, info
 
 
 class ResidualAgent(_Residual):
@@ -285,7 +298,7 @@ class _Handover:
         return handover_action(prior, action, w)
 
 
-class PriorHandover(gym.Wrapper, _Handover):
+class PriorHandover(_PriorWrapper, _Handover):
     """The env with the learner's action handed over to a prior near the grasp point (module docstring).
 
     Args:
@@ -300,21 +313,8 @@ class PriorHandover(gym.Wrapper, _Handover):
         self._setup(env, radius, prior)
         self._obs: Any = None
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self._obs = obs
+    def _new_episode(self, obs) -> None:
         self._start()
-        return obs, info
-
-    def step(self, action):
-        if self._obs is None:
-            raise RuntimeError("PriorHandover.step before reset: call env.reset() first")
-        a = np.asarray(action)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
-        obs, reward, terminated, truncated, info = self.env.step(self._act(self._obs, a))
-        self._obs = obs
-        return obs, reward, terminated, truncated, info
 
 
 class HandoverAgent(_Handover):
