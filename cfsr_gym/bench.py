@@ -228,6 +228,10 @@ def _breakdown(lines: list[str], n_steps: int) -> None:
         total = _run_env(env, n_steps, warmup=0)
     if compiled:
         sim._fast = sim._fast._obj
+        # the floor of the compiled call: Pinocchio's own calls of one agent step (per inner step 4 ABA on
+        # the plant for RK4, CRBA and 2 RNEA on the nominal model for the controller), nothing else
+        reps = 2000
+        acc["floor"] = sim._fast.time_calls(sim.q, sim.v, reps) / reps * sim.n_inner * n_steps
 
     def us(key: str) -> str:
         return f"{acc.get(key, 0.0) / n_steps * 1e6:,.0f}"
@@ -236,6 +240,10 @@ def _breakdown(lines: list[str], n_steps: int) -> None:
     rows = [
         (f"closed loop `ClosedLoop.step` ({path})", us("sim")),
         ("&nbsp;&nbsp;of which the compiled call `FastLoop.step`", us("compiled")),
+        (
+            "&nbsp;&nbsp;&nbsp;&nbsp;of which Pinocchio's calls alone (per inner step 4 ABA + CRBA + 2 RNEA)",
+            us("floor") if compiled else "—",
+        ),
         ("geometry `_update_geometry` (FK, EE Jacobian, fcl scene)", us("geometry")),
         ("&nbsp;&nbsp;of which collision check", us("check")),
         ("&nbsp;&nbsp;of which body-object distances", us("distances")),
