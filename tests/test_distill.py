@@ -339,10 +339,17 @@ def test_cli_handover_run_is_recorded_and_resumed_alike(tmp_path):
     assert "radius: 0.2" in (out / "best" / "config.yml").read_text()
     res = _cli(*args)
     assert res.returncode == 2 and "holds a run with --handover 0.2; resume it so" in res.stderr
+    res = _cli(*args, "--handover", "0.2")  # the same run resumes (nothing left to do)
+    assert res.returncode == 0, res.stderr[-3000:]
     folder = bundle_distilled(out, "distilled-" + ENV.split("/")[1], root=tmp_path / "bundles")
     rec = yaml.safe_load((folder / "record.yml").read_text())
     assert rec["handover_radius"] == 0.2 and rec["handover_prior"] == "greedy"
     assert type(load_model(folder / "model.zip", env=gym.make(ENV))).__name__ == "HandoverAgent"
+    # re-bundled as a plain student into the same folder, no handover config may stay behind
+    (out / "best" / "config.yml").unlink()
+    folder = bundle_distilled(out, "distilled-" + ENV.split("/")[1], root=tmp_path / "bundles")
+    assert not (folder / "config.yml").exists()
+    assert type(load_model(folder / "model.zip")).__name__ == "SB3Agent"
 
 
 def test_cli_bad_arguments_say_what_is_wrong(tmp_path):

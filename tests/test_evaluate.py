@@ -11,7 +11,9 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from conftest import assert_png_drawn, read_csv
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 import cfsr_gym  # noqa: F401
 from training import evaluate as ev
@@ -249,6 +251,41 @@ def test_sb3_agent_short_path_equals_sb3_predict(name, env_id):
     s1, _ = agent.predict(obs, deterministic=False)
     assert not np.array_equal(s1, agent.predict(obs)[0])  # sampled, not the mean
     env.close()
+
+
+class _TanhFeatures(BaseFeaturesExtractor):
+    """A feature extractor of its own (not Flatten), so the short path takes its general branch."""
+
+    def __init__(self, space):
+        super().__init__(space, features_dim=space.shape[0])
+
+    def forward(self, x):
+        return torch.tanh(x)
+
+
+def test_sb3_agent_short_path_only_where_it_is_sb3s_own_computation():
+    """Models whose action is computed another way fall back to SB3's predict (a recurrent policy, SAC); a
+    PPO with its own (unshared) feature extractors takes the general short path, still equal to SB3."""
+    from sb3_contrib import RecurrentPPO
+    from stable_baselines3 import PPO, SAC
+
+    from training.agents import SB3Agent
+
+    env = gym.make("Pendulum-v1")
+    obs, _ = env.reset(seed=0)
+    kw = {"device": "cpu", "seed": 0}
+    for model in (RecurrentPPO("MlpLstmPolicy", env, n_steps=8, **kw), SAC("MlpPolicy", env, **kw)):
+        agent = SB3Agent(model)
+        assert agent._actor is None
+        a, _ = agent.predict(obs)
+        assert a.shape == (1,)
+    pk = {"share_features_extractor": False, "net_arch": [16], "features_extractor_class": _TanhFeatures}
+    ppo = PPO("MlpPolicy", env, policy_kwargs=pk, **kw)
+    agent = SB3Agent(ppo)
+    assert agent._actor is not None and not isinstance(agent._actor, torch.nn.Module)  # the general branch
+    for k in range(5):
+        o = env.observation_space.sample() * (k + 1)
+        assert np.array_equal(agent.predict(o)[0], ppo.predict(o, deterministic=True)[0])
 
 
 def test_bundled_family_is_chosen_per_task():

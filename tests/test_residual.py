@@ -213,17 +213,21 @@ def test_handover_agent_and_wrapper_compose_alike():
 
     res = np.linspace(-0.3, 0.3, 12).astype(np.float32)
     env = gym.make(ENV)
-    log = run_episode(env, HandoverAgent(_Const(res), env, 0.6), 20_005, max_steps=60)
-    wrapped = PriorHandover(gym.make(ENV), radius=0.6)
+    # the navigation prior reads each task's obstacles at its reset, so a stale one would steer differently
+    wrapped = PriorHandover(gym.make(ENV), radius=0.6, prior="navigation")
     sl = env.unwrapped.layout.slices["distance"]
-    for _ in range(2):  # a second episode: the prior re-reads the task
-        obs, _ = wrapped.reset(seed=20_005)
+    agent = HandoverAgent(_Const(res), env, 0.6, "navigation")  # one agent over both episodes
+    for seed in (20_005, 20_007):  # a second task: both must make the prior re-read it
+        log = run_episode(env, agent, seed, max_steps=60)
+        fresh = run_episode(env, HandoverAgent(_Const(res), env, 0.6, "navigation"), seed, max_steps=60)
+        assert np.array_equal(log.obs, fresh.obs)
+        obs, _ = wrapped.reset(seed=seed)
         d = [float(obs[sl][0])]
         for _ in range(log.n_steps):
             obs, *_ = wrapped.step(res)
             d.append(float(obs[sl][0]))
         assert np.array_equal(obs, log.obs)
-    assert min(d) < 0.3 < max(d)  # the blend and the prior alone were both flown
+        assert min(d) < 0.3 < max(d)  # the blend and the prior alone were both flown
 
 
 def test_handover_bad_input_and_config():
@@ -232,9 +236,11 @@ def test_handover_bad_input_and_config():
     with pytest.raises(ValueError, match="handover radius must be a finite distance > 0"):
         PriorHandover(gym.make(ENV), radius=0.0)
     assert handover_config(None) is None and handover_config("training.residual.GreedyResidual") is None
-    entry = {"training.residual.PriorHandover": {"radius": 0.2, "prior": "navigation"}}
-    assert handover_config([entry]) == HandoverConfig(0.2, "navigation")
-    with pytest.raises(ValueError, match="needs its radius"):
-        handover_config({"training.residual.PriorHandover": {}})
-    with pytest.raises(ValueError, match="needs its radius"):
-        handover_config("training.residual.PriorHandover")
+    entry = {"training.residual.PriorHandover": {"radius": 0.3, "prior": "navigation"}}
+    assert handover_config([entry]) == HandoverConfig(0.3, "navigation")
+    # the wrapper's own defaults where the YAML gives none, so whatever trains through it also loads
+    w = PriorHandover(gym.make(ENV))
+    assert handover_config("training.residual.PriorHandover") == HandoverConfig(w.radius, w.prior_name)
+    assert handover_config({"training.residual.PriorHandover": {"prior": "navigation"}}).radius == w.radius
+    with pytest.raises(ValueError, match="handover radius must be a finite distance > 0"):
+        handover_config({"training.residual.PriorHandover": {"radius": -1}})

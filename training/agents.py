@@ -61,38 +61,46 @@ def deterministic_actor(model: Any) -> Any:
     """The deterministic action of an on-policy SB3 model as one torch function of a normalised observation
     batch, the same numbers SB3's ``predict(..., deterministic=True)`` gives before its clip (the Gaussian's
     mean: features, actor MLP, action layer), without its per-call checks, reshapes and distribution
-    object (about 0.2 ms of a 0.25-0.3 ms call); None where SB3's own ``predict`` must run: not an
-    ``ActorCriticPolicy`` with a diagonal Gaussian over a Box, a squashed output, or dict observations."""
+    object (about 0.2 ms of a 0.25-0.3 ms call); None where SB3's own ``predict`` must run: a policy that
+    computes its action another way (one overriding ``get_distribution``/``_predict``, a recurrent one, a
+    custom ``mlp_extractor``), not a diagonal Gaussian over a Box, a squashed output, dict observations, or
+    a model off the CPU."""
     from gymnasium import spaces
     from stable_baselines3.common.distributions import DiagGaussianDistribution
-    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.policies import ActorCriticPolicy, BasePolicy
+    from stable_baselines3.common.torch_layers import FlattenExtractor, MlpExtractor
 
     policy = getattr(model, "policy", None)
     if not isinstance(policy, ActorCriticPolicy) or not isinstance(policy.action_space, spaces.Box):
+        return None
+    cls = type(policy)
+    if (
+        cls.get_distribution is not ActorCriticPolicy.get_distribution
+        or cls._predict is not ActorCriticPolicy._predict
+    ):
+        return None  # e.g. sb3_contrib's recurrent policies: their action is not features -> MLP -> mean
+    if type(policy.mlp_extractor) is not MlpExtractor or policy.device.type != "cpu":
         return None
     if not isinstance(policy.action_dist, DiagGaussianDistribution) or policy.squash_output:
         return None
     if not isinstance(policy.observation_space, spaces.Box):
         return None
     policy.set_training_mode(False)
-    from stable_baselines3.common.torch_layers import FlattenExtractor
-
-    hidden = policy.mlp_extractor.policy_net
     if (
         isinstance(policy.pi_features_extractor, FlattenExtractor)
         and len(policy.observation_space.shape) == 1
         and np.dtype(policy.observation_space.dtype) == np.float32
     ):
         # a float32 (B, D) batch is its own features (preprocess_obs's float() and Flatten are identities)
-        layers = [*hidden, policy.action_net]
+        layers = [*policy.mlp_extractor.policy_net, policy.action_net]
         if len(layers) == 1:
             return policy.action_net
         import torch
 
         return torch.nn.Sequential(*layers)
 
-    def actor(x):
-        features = policy.extract_features(x, policy.pi_features_extractor)
+    def actor(x):  # what ActorCriticPolicy.get_distribution computes before the distribution
+        features = BasePolicy.extract_features(policy, x, policy.pi_features_extractor)
         return policy.action_net(policy.mlp_extractor.forward_actor(features))
 
     return actor

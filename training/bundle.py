@@ -247,6 +247,8 @@ def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | Non
         shutil.copy(best / f, out / f)
     if (best / "config.yml").is_file():  # a residual or handover student loads with its prior
         shutil.copy(best / "config.yml", out / "config.yml")
+    else:  # a plain student: no earlier bundle's wrapper may stay behind
+        (out / "config.yml").unlink(missing_ok=True)
     command = portable_command(info["command"])
     student = yaml.safe_load((best / "args.yml").read_text())
     student["command"] = command

@@ -655,9 +655,12 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
         from training.agents import model_env_wrapper
         from training.residual import handover_config
 
-        ho = handover_config(model_env_wrapper(last / "model.zip"))
+        try:
+            ho = handover_config(model_env_wrapper(last / "model.zip"))
+        except ValueError as exc:
+            raise CLIError(f"{last / 'config.yml'}: {exc}") from None
         if (ho.radius if ho else None) != cfg.handover:
-            flag = f"--handover {ho.radius}" if ho else "no --handover"
+            flag = f"--handover {ho.radius}" if ho else "no --handover (a plain or residual student)"
             raise CLIError(f"{out} holds a run with {flag}; resume it so or pick another -o")
         model = model.load(last / "model.zip", env=None, device="cpu")
     next_seed = DISTILL_SEED_BASE + (max(data.seeds()) - DISTILL_SEED_BASE + 1 if len(data) else 0)
@@ -687,6 +690,11 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
                 data.add(r)
             data.save(ds_path)
         acting = acting_mask(data, env, cfg.handover)
+        if not acting.any():
+            raise CLIError(
+                f"no sample of {ds_path} lies farther than --handover/2 = {0.5 * cfg.handover} m from the "
+                "grasp point, where the student acts: use a smaller --handover or label more episodes"
+            )
         fit_data = data if acting.all() else data.subset(acting)
         mean, var = obs_statistics(fit_data.obs)
         targets = bc_targets(fit_data, cfg.residual_scale)

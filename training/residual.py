@@ -250,6 +250,8 @@ def residual_config(env_wrapper: Any) -> ResidualConfig | None:
 # --------------------------------------------------------------------------------------------------
 #: The handover wrapper's import path, as a zoo YAML (or a distilled student's config.yml) names it.
 HANDOVER_PATH = "training.residual.PriorHandover"
+#: Handover radius (m) when the YAML gives none (the distilled ReachBlocked-v0 bundle's, docs/choices.md).
+DEFAULT_HANDOVER_RADIUS = 0.2
 
 
 def handover_weight(distance: float, radius: float) -> float:
@@ -308,7 +310,9 @@ class PriorHandover(_PriorWrapper, _Handover):
         prior: the prior that finishes (a key of :data:`PRIORS`).
     """
 
-    def __init__(self, env: gym.Env, radius: float = 0.2, prior: str = DEFAULT_PRIOR) -> None:
+    def __init__(
+        self, env: gym.Env, radius: float = DEFAULT_HANDOVER_RADIUS, prior: str = DEFAULT_PRIOR
+    ) -> None:
         super().__init__(env)
         self._setup(env, radius, prior)
         self._obs: Any = None
@@ -350,15 +354,15 @@ class HandoverConfig(NamedTuple):
 
 
 def handover_config(env_wrapper: Any) -> HandoverConfig | None:
-    """The :class:`HandoverConfig` that a zoo ``env_wrapper`` entry (a ``{name: kwargs}`` dict or a list of
-    them) gives :class:`PriorHandover`, or None when it does not name it."""
+    """The :class:`HandoverConfig` that a zoo ``env_wrapper`` entry (a name, a ``{name: kwargs}`` dict or a
+    list of them) gives :class:`PriorHandover` (its defaults where a key is missing, as the wrapper takes
+    them), or None when it does not name it."""
     entries = env_wrapper if isinstance(env_wrapper, list) else [env_wrapper]
     for entry in entries:
         if entry == HANDOVER_PATH:
-            raise ValueError(f"{HANDOVER_PATH} needs its radius: {{{HANDOVER_PATH}: {{radius: 0.2}}}}")
+            return HandoverConfig(DEFAULT_HANDOVER_RADIUS, DEFAULT_PRIOR)
         if isinstance(entry, dict) and HANDOVER_PATH in entry:
             kwargs = entry[HANDOVER_PATH] or {}
-            if "radius" not in kwargs:
-                raise ValueError(f"{HANDOVER_PATH} needs its radius (m), got {kwargs}")
-            return HandoverConfig(_check_radius(kwargs["radius"]), str(kwargs.get("prior", DEFAULT_PRIOR)))
+            radius = _check_radius(kwargs.get("radius", DEFAULT_HANDOVER_RADIUS))
+            return HandoverConfig(radius, str(kwargs.get("prior", DEFAULT_PRIOR)))
     return None
