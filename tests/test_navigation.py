@@ -77,6 +77,8 @@ def test_bad_parameters_are_clear_errors():
         NavigationReachAgent(env, influence=0.05).predict(obs, episode_start=np.array([True]))
     with pytest.raises(ValueError, match="unknown residual prior 'potential'"):
         make_prior("potential", env)
+    with pytest.raises(ValueError, match=r"observation must have last dimension 82, got shape \(81,\)"):
+        NavigationReachAgent(env).predict(obs[:-1], episode_start=np.array([True]))
     assert isinstance(make_agent("navigation", env), NavigationReachAgent)
 
 

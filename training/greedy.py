@@ -74,8 +74,12 @@ class GreedyReachAgent:
         if isinstance(observation, dict):
             observation = observation["observation"]
         obs = np.asarray(observation, dtype=np.float64)
-        f = self.layout.decode(obs.reshape(-1, obs.shape[-1])[0])
-        a = self._action(f["q"], f["goal_vec"])
+        if obs.shape[-1] != self.layout.size:
+            raise ValueError(
+                f"observation must have last dimension {self.layout.size}, got shape {obs.shape}"
+            )
+        flat, sl = obs.reshape(-1, obs.shape[-1])[0], self.layout.slices  # the two fields it reads
+        a = self._action(flat[sl["q"]], flat[sl["goal_vec"]])
         return (a[None] if obs.ndim == 2 else a), state
 
     def _aim(self, r_d: np.ndarray) -> np.ndarray:
