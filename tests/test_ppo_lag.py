@@ -124,6 +124,28 @@ def test_cost_advantages_are_sb3s_gae_of_the_cost():
     np.testing.assert_allclose(model.cost_returns, ref.returns, rtol=1e-5, atol=1e-5)
 
 
+def test_cost_critic_learns_each_states_own_return():
+    """The cost critic is fitted on (state, that state's cost return) pairs. The policy update re-lays the
+    rollout buffer env-major in place before the critic is trained; a return that is a function of the
+    state is still learnt (paired with another step's state, it could not be: one state, many targets)."""
+    from stable_baselines3.common.callbacks import CallbackList
+
+    model = _model(PPOLag, cost_limit=COST_LIMIT)
+    model.learn(256)
+    cb = CallbackList([])
+    cb.init_callback(model)
+    model.collect_rollouts(model.env, cb, model.rollout_buffer, model.n_steps)
+    obs = model.rollout_buffer.observations.reshape(-1, 1).copy()  # step-major, as collected
+    model.cost_returns = (10.0 * model.rollout_buffer.observations[..., 0]).astype(np.float32)
+    model.train()  # the policy update (re-lays the buffer), then the critic
+    for _ in range(40):
+        model._train_cost_critic()
+    with torch.no_grad():
+        pred = model.policy.predict_cost_values(torch.as_tensor(obs)).numpy().ravel()
+    target = 10.0 * obs.ravel()
+    assert np.mean((pred - target) ** 2) < 0.02 * np.var(target)
+
+
 def test_save_load_round_trip(trained, tmp_path):
     _, lag = trained
     lag.save(tmp_path / "lag.zip")

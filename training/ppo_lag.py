@@ -189,6 +189,10 @@ class PPOLag(PPO):
             adv[t] = last_gae
         self._cost_rewards = costs  # (with the truncation bootstrap; tests compare SB3's GAE on them)
         self.cost_returns = (adv + values).astype(np.float32)
+        # The critic's training pairs, flattened here in one (step-major) order: SB3's first
+        # RolloutBuffer.get() of the policy update re-lays buf.observations env-major in place, so reading
+        # them after train() and pairing them with these returns would give each state another's return.
+        self._cost_obs = obs.copy()
         self.cost_advantages = adv
         lam = self.lagrange_multiplier
         buf.advantages = combine_advantages(buf.advantages, adv, lam)
@@ -209,8 +213,7 @@ class PPOLag(PPO):
     def _train_cost_critic(self) -> None:
         """MSE of V_c against the cost returns, ``n_epochs`` passes in minibatches of ``batch_size``."""
         coef = self.vf_coef if self.cost_vf_coef is None else float(self.cost_vf_coef)
-        buf = self.rollout_buffer
-        obs = th.as_tensor(buf.observations.reshape(-1, *buf.obs_shape), device=self.device)
+        obs = th.as_tensor(self._cost_obs, device=self.device)
         ret = th.as_tensor(self.cost_returns.reshape(-1), device=self.device)
         n = len(ret)
         losses = []
@@ -238,6 +241,7 @@ class PPOLag(PPO):
             "cost_returns",
             "cost_advantages",
             "_cost_rewards",
+            "_cost_obs",
         ]
 
 
