@@ -76,8 +76,12 @@ def _check_distilled(name: str, folder, rec: dict) -> None:
     if handover is None:
         assert "handover_radius" not in rec and type(agent).__name__ == "SB3Agent"
     else:  # the record says what the shipped config.yml does
-        assert (rec["handover_radius"], rec["handover_prior"]) == tuple(handover)
-        assert (agent.radius, agent.prior_name) == tuple(handover)
+        assert (rec["handover_radius"], rec["handover_prior"]) == tuple(handover[:2])
+        assert (agent.radius, agent.prior_name) == tuple(handover[:2])
+        shield = rec.get("shield")  # a shield added at bundling: the record and the loaded agent agree
+        assert (shield or {}).get("prior") == handover.shield == agent.shield_name
+        if shield:
+            assert tuple(shield["band_m"]) == handover.shield_band == agent.shield_band
 
 
 def _short_distill(command: str, out: str) -> list[str]:
@@ -155,3 +159,36 @@ def test_re_recording_a_bundle_changes_nothing(tmp_path):
     before = yaml.safe_load((dst / "record.yml").read_text())
     assert write_record(dst, before["notes"]) == before
     assert (dst / "command.txt").read_text() == (src / "command.txt").read_text()
+
+
+def test_add_shield_to_a_handover_bundle(tmp_path):
+    """add_shield writes the shield into a handover bundle's config.yml and record.yml (the student loads
+    with it), refuses a bundle without a handover, and the CLI says what a lone --shield-band lacks."""
+    import shutil
+
+    import gymnasium as gym
+
+    from training.agents import load_model
+    from training.bundle import add_shield, main
+
+    src = baselines_dir() / "distilled-ReachBlocked-v0"
+    dst = tmp_path / src.name
+    shutil.copytree(src, dst)
+    (dst / "config.yml").write_text(
+        "algo: ppo\nenv_wrapper:\n  training.residual.PriorHandover:\n    radius: 0.2\n    prior: greedy\n"
+    )
+    add_shield(dst, "navigation", (0.12, 0.15), "python -m training.bundle x y --shield navigation")
+    rec = yaml.safe_load((dst / "record.yml").read_text())
+    assert rec["shield"]["prior"] == "navigation" and rec["shield"]["band_m"] == [0.12, 0.15]
+    agent = load_model(dst / "model.zip", env=gym.make("CFSR/ReachBlocked-v0"))
+    assert (agent.radius, agent.shield_name, agent.shield_band) == (0.2, "navigation", (0.12, 0.15))
+    plain = tmp_path / "plain"
+    shutil.copytree(baselines_dir() / "distilled-RandomReachObstacle-v0", plain)
+    with pytest.raises(ValueError, match="not a handover bundle"):
+        add_shield(plain, "navigation", (0.11, 0.14))
+    with pytest.raises(ValueError, match="unknown shield"):
+        add_shield(dst, "planner", (0.11, 0.14))
+    with pytest.raises(ValueError, match="0 <= lo < hi"):
+        add_shield(dst, "navigation", (0.2, 0.1))
+    with pytest.raises(SystemExit):
+        main([str(dst), dst.name, "--shield-band", "0.1", "0.2"])

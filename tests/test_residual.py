@@ -244,3 +244,87 @@ def test_handover_bad_input_and_config():
     assert handover_config({"training.residual.PriorHandover": {"prior": "navigation"}}).radius == w.radius
     with pytest.raises(ValueError, match="handover radius must be a finite distance > 0"):
         handover_config({"training.residual.PriorHandover": {"radius": -1}})
+
+
+# -------------------------------------------------------------------------------------------- shield
+def test_shield_weight_and_band_checks():
+    from training.residual import HandoverConfig, handover_config, shield_weight
+
+    assert shield_weight(0.20, (0.11, 0.14)) == 1.0 and shield_weight(0.14, (0.11, 0.14)) == 1.0
+    assert shield_weight(0.125, (0.11, 0.14)) == pytest.approx(0.5)
+    assert shield_weight(0.11, (0.11, 0.14)) == 0.0 and shield_weight(0.0, (0.11, 0.14)) == 0.0
+    entry = {
+        "training.residual.PriorHandover": {"radius": 0.2, "shield": "navigation", "shield_band": [0.1, 0.2]}
+    }
+    assert handover_config(entry) == HandoverConfig(0.2, "greedy", "navigation", (0.1, 0.2))
+    assert handover_config({"training.residual.PriorHandover": {}}).shield is None  # off unless named
+    for band, msg in (([0.2, 0.1], "0 <= lo < hi"), ([0.1], "two clearances"), ([0.1, np.inf], "finite")):
+        with pytest.raises(ValueError, match=msg):
+            handover_config(
+                {"training.residual.PriorHandover": {"shield": "navigation", "shield_band": band}}
+            )
+
+
+def test_shield_takes_over_near_an_obstacle_only():
+    """Clear of every obstacle (smallest body clearance >= hi) the policy's action is sent and the shield is
+    not evaluated; inside ``lo`` the action is the shield's own; between, the blend. Inside radius/2 of the
+    grasp point the finishing prior alone flies, so the shield is not asked there either."""
+    from training.residual import HandoverAgent, handover_action, shield_weight
+
+    res = np.linspace(-0.6, 0.6, 12).astype(np.float32)
+    env = gym.make(ENV)
+    band = (0.11, 0.14)
+    agent = HandoverAgent(_Const(res), env, 0.2, "greedy", "navigation", band)
+    agent.shield = counting = _Counting(env)
+    obs, _ = env.reset(seed=20_004)
+    lay = env.unwrapped.layout.slices
+    ref = GreedyReachAgent(env)
+    ref.predict(obs, episode_start=np.array([True]))
+    for k, c in enumerate((0.5, 0.14, 0.125, 0.05)):
+        o = obs.copy()
+        o[lay["distance"]] = 0.5
+        o[lay["clearance"]] = np.maximum(o[lay["clearance"]], 0.5)
+        o[lay["clearance"].start + 3] = c  # one body near an obstacle
+        a, _ = agent.predict(o, episode_start=np.array([k == 0]))
+        w = shield_weight(c, band)
+        if w == 1.0:
+            assert np.array_equal(a, res) and counting.calls == 0
+        else:
+            g, _ = ref.predict(o)
+            np.testing.assert_allclose(a, handover_action(g, res, w), atol=1e-6)
+    assert counting.calls == 2 and counting.starts == 1
+    o[lay["distance"]] = 0.05  # the finishing prior's zone
+    agent.predict(o)
+    assert counting.calls == 2
+
+
+def test_shielded_handover_loads_from_config(tmp_path):
+    """A student whose config.yml names a shield loads as a HandoverAgent with it; the wrapper flies the
+    same actions as the agent."""
+    import yaml
+
+    from training.residual import HandoverAgent, PriorHandover
+
+    env = gym.make(ENV)
+    # a band wide enough that the shield flies some of these 40 steps
+    kw = {"radius": 0.3, "prior": "greedy", "shield": "navigation", "shield_band": [0.4, 0.8]}
+    res = np.linspace(-0.3, 0.3, 12).astype(np.float32)
+    agent = HandoverAgent(_Const(res), env, 0.3, "greedy", "navigation", (0.4, 0.8))
+    log = run_episode(env, agent, 20_005, max_steps=40)
+    bare = run_episode(env, HandoverAgent(_Const(res), env, 0.3, "greedy"), 20_005, max_steps=40)
+    assert not np.array_equal(bare.obs, log.obs)
+    wrapped = PriorHandover(gym.make(ENV), **kw)
+    obs, _ = wrapped.reset(seed=20_005)
+    for _ in range(log.n_steps):
+        obs, *_ = wrapped.step(res)
+    assert np.array_equal(obs, log.obs)
+    from stable_baselines3 import PPO
+
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, device="cpu", seed=0)
+    model.save(tmp_path / "model.zip")
+    (tmp_path / "config.yml").write_text(
+        yaml.safe_dump({"env_wrapper": {"training.residual.PriorHandover": kw}})
+    )
+    loaded = load_model(tmp_path / "model.zip", env=env)
+    assert isinstance(loaded, HandoverAgent)
+    assert loaded.shield_name == "navigation" and loaded.shield_band == (0.4, 0.8)

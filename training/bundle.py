@@ -9,6 +9,9 @@ Copies the policy :class:`~training.callbacks.ReachCurveCallback` kept as best o
 zoo's resolved ``config.yml``, ``args.yml`` and ``command.txt``, the run's ``reach_curve.csv`` and the
 learning curves of every seed given with ``--curves`` (and their plot), so the bundle says exactly how it was
 trained and how to train it again. :func:`training.agents.load_model` reads the result.
+
+``--shield navigation [--shield-band LO HI]`` gives a handover student the obstacle shield
+(:func:`add_shield`), from its ``cfsr-distill`` run or in place on its bundle (RUN_DIR = the bundle).
 """
 
 from __future__ import annotations
@@ -284,6 +287,46 @@ def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | Non
     return out
 
 
+def add_shield(bundle_dir: Path, shield: str, band: tuple[float, float], command: str = "") -> Path:
+    """Give a handover bundle (a ``config.yml`` naming ``training.residual.PriorHandover``) the shield
+    ``shield`` over the clearance ``band`` (``training.residual``'s module docstring): its ``config.yml``
+    gains ``shield`` / ``shield_band``, its ``record.yml`` says so and that the student's weights are
+    unchanged. The student loads with it from then on (:func:`training.agents.load_model`)."""
+    from training.residual import HANDOVER_PATH, PRIORS, _check_band, handover_config
+
+    bundle_dir = Path(bundle_dir)
+    cfg_path = bundle_dir / "config.yml"
+    cfg = yaml.safe_load(cfg_path.read_text()) if cfg_path.is_file() else None
+    wrapper = (cfg or {}).get("env_wrapper")
+    if handover_config(wrapper) is None:
+        raise ValueError(
+            f"{bundle_dir} is not a handover bundle (its config.yml names no {HANDOVER_PATH}): the shield "
+            "guards a student that hands over (cfsr-distill --handover R)"
+        )
+    if shield not in PRIORS:
+        raise ValueError(f"unknown shield {shield!r}: choose one of {sorted(PRIORS)}")
+    lo, hi = _check_band(band)
+    entries = wrapper if isinstance(wrapper, list) else [wrapper]
+    for k, entry in enumerate(entries):
+        if entry == HANDOVER_PATH:
+            entries[k] = entry = {HANDOVER_PATH: {}}
+        if isinstance(entry, dict) and HANDOVER_PATH in entry:
+            kwargs = entry[HANDOVER_PATH] = dict(entry[HANDOVER_PATH] or {})
+            kwargs.update(shield=shield, shield_band=[lo, hi])
+    cfg["env_wrapper"] = entries if isinstance(wrapper, list) else entries[0]
+    cfg_path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    rec_path = bundle_dir / "record.yml"
+    record = yaml.safe_load(rec_path.read_text()) if rec_path.is_file() else {}
+    record["shield"] = {
+        "prior": shield,
+        "band_m": [lo, hi],
+        "added": "at bundling (the student's weights are as distilled)",
+        **({"command": command} if command else {}),
+    }
+    rec_path.write_text(yaml.safe_dump(record, sort_keys=False))
+    return bundle_dir
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m training.bundle", description=__doc__.splitlines()[0])
     p.add_argument(
@@ -296,12 +339,44 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--final", action="store_true", help="zoo's final model instead of the curve's best")
     p.add_argument("--at", type=int, default=None, help="the curve point at this many steps (reach_points/)")
     p.add_argument("--notes", default="", help="what the record should say besides the command (free text)")
+    p.add_argument(
+        "--shield",
+        default=None,
+        help="for a handover student (cfsr-distill --handover): the prior that takes over near an obstacle "
+        "(navigation); RUN_DIR may then be the bundle itself, to add the shield in place",
+    )
+    p.add_argument(
+        "--shield-band",
+        nargs=2,
+        type=float,
+        default=None,
+        metavar=("LO", "HI"),
+        help="the shield's clearance band (m): it starts to take over below HI and has taken over below LO "
+        "(default: training.residual.DEFAULT_SHIELD_BAND)",
+    )
     args = p.parse_args(argv)
+    if args.shield_band is not None and args.shield is None:
+        p.error("--shield-band needs --shield (the prior that takes over)")
     try:
-        if (args.run_dir / "distill.yml").is_file():
-            print(bundle_distilled(args.run_dir, args.name, notes=args.notes))
+        target = (baselines_dir() / args.name).resolve()
+        if args.shield is not None and args.run_dir.resolve() == target:
+            out = target  # a shield added to a shipped bundle in place
+        elif (args.run_dir / "distill.yml").is_file():
+            out = bundle_distilled(args.run_dir, args.name, notes=args.notes)
+        elif args.shield is not None:
+            raise ValueError("--shield is for a cfsr-distill run or its bundle, not a zoo run")
         else:
-            print(bundle(args.run_dir, args.name, args.curves, args.final, notes=args.notes, at=args.at))
+            out = bundle(args.run_dir, args.name, args.curves, args.final, notes=args.notes, at=args.at)
+        if args.shield is not None:
+            from training.residual import DEFAULT_SHIELD_BAND
+
+            band = tuple(args.shield_band) if args.shield_band is not None else DEFAULT_SHIELD_BAND
+            argv_ = sys.argv[1:] if argv is None else list(argv)
+            command = "python -m training.bundle " + " ".join(
+                shlex.quote(portable_path(a) if Path(a).is_absolute() else a) for a in argv_
+            )
+            add_shield(out, args.shield, band, command)
+        print(out)
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
     return 0

@@ -40,6 +40,18 @@ short, or its arm touches the target face), while the greedy reach ends from the
 touching it; docs/choices.md has the numbers. :class:`PriorHandover` (training, a zoo ``env_wrapper``) and
 :class:`HandoverAgent` (evaluation) share :func:`handover_action`; a student saved with a handover records it
 in its ``config.yml``, so :func:`training.agents.load_model` rebuilds it.
+
+**Shield** (optional, on the handover: ``shield: navigation``, ``shield_band: [lo, hi]``): where the policy
+flies (``w > 0``), a second prior takes its share over near an obstacle, on the smallest body clearance ``c``
+read from the observation (its ``clearance`` field)::
+
+    a_policy' = (1 − w_s) a_shield(obs) + w_s clip(a_policy, -1, 1),   w_s = clip((c − lo) / (hi − lo), 0, 1)
+
+then the handover above on ``a_policy'``; the shield is evaluated only where ``w_s < 1``. It is shielding in
+the sense of Alshiekh et al. 2018 (*Safe RL via shielding*), with a reactive avoider for the backup. Why: the
+distilled ReachBlocked-v0 student rides the planner's keep-out boundary (observed clearance 0.100 m) and dips
+inside it between observations (to 52-96 mm on 5 of 40 validation tasks); the navigation prior takes it out
+at the default band (0.11, 0.14) m, 40 of 40 safe there (docs/choices.md).
 """
 
 from __future__ import annotations
@@ -66,6 +78,7 @@ __all__ = [
     "make_prior",
     "residual_action",
     "residual_config",
+    "shield_weight",
 ]
 
 #: The wrapper's import path, as a zoo YAML names it (``env_wrapper``).
@@ -252,6 +265,8 @@ def residual_config(env_wrapper: Any) -> ResidualConfig | None:
 HANDOVER_PATH = "training.residual.PriorHandover"
 #: Handover radius (m) when the YAML gives none (the distilled ReachBlocked-v0 bundle's, docs/choices.md).
 DEFAULT_HANDOVER_RADIUS = 0.2
+#: The shield's clearance band (m) when the config gives none (docs/choices.md).
+DEFAULT_SHIELD_BAND = (0.11, 0.14)
 
 
 def handover_weight(distance: float, radius: float) -> float:
@@ -269,6 +284,23 @@ def handover_action(prior: np.ndarray | None, action: np.ndarray, weight: float)
     return ((1.0 - weight) * np.asarray(prior, dtype=np.float64) + weight * a).astype(np.float32)
 
 
+def shield_weight(clearance: float, band: tuple[float, float]) -> float:
+    """The policy's weight under the shield, ``clip((c − lo) / (hi − lo), 0, 1)``: 1 while every body keeps
+    ``hi`` from every obstacle (``c`` the smallest observed clearance), 0 inside ``lo``."""
+    lo, hi = band
+    return float(min(1.0, max(0.0, (float(clearance) - lo) / (hi - lo))))
+
+
+def _check_band(band: Any) -> tuple[float, float]:
+    try:
+        lo, hi = (float(b) for b in band)
+    except (TypeError, ValueError):
+        raise ValueError(f"shield_band must be two clearances [lo, hi] (m), got {band!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo < hi):
+        raise ValueError(f"shield_band must be finite clearances 0 <= lo < hi (m), got [{lo}, {hi}]")
+    return lo, hi
+
+
 def _check_radius(radius: float) -> float:
     r = float(radius)
     if not np.isfinite(r) or r <= 0.0:
@@ -280,19 +312,38 @@ class _Handover:
     """What the wrapper and the agent share: the prior (called only inside ``radius``, told of a new episode
     at its first call after one) and the weight read from the observed distance."""
 
-    def _setup(self, env: gym.Env, radius: float, prior: str) -> None:
+    def _setup(
+        self,
+        env: gym.Env,
+        radius: float,
+        prior: str,
+        shield: str | None = None,
+        shield_band: tuple[float, float] = DEFAULT_SHIELD_BAND,
+    ) -> None:
         self.radius = _check_radius(radius)
         self.prior_name = prior
         self.prior = make_prior(prior, env)
-        self._d_slice = env.unwrapped.layout.slices["distance"]
+        layout = env.unwrapped.layout
+        self._d_slice = layout.slices["distance"]
+        self._c_slice = layout.slices["clearance"]
+        self.shield_name = shield
+        self.shield = None if shield is None else make_prior(shield, env)
+        self.shield_band = _check_band(shield_band)
         self._fresh = True  # the prior has not seen this episode yet
+        self._shield_fresh = True  # nor the shield
 
     def _start(self) -> None:
-        self._fresh = True
+        self._fresh = self._shield_fresh = True
 
     def _act(self, obs, action) -> np.ndarray:
-        flat = obs["observation"] if isinstance(obs, dict) else obs
-        w = handover_weight(float(np.asarray(flat).reshape(-1)[self._d_slice][0]), self.radius)
+        flat = np.asarray(obs["observation"] if isinstance(obs, dict) else obs).reshape(-1)
+        w = handover_weight(float(flat[self._d_slice][0]), self.radius)
+        if w > 0.0 and self.shield is not None:
+            w_s = shield_weight(float(np.min(flat[self._c_slice])), self.shield_band)
+            if w_s < 1.0:
+                guard, _ = self.shield.predict(obs, episode_start=np.array([self._shield_fresh]))
+                self._shield_fresh = False
+                action = handover_action(guard, action, w_s)
         prior = None
         if w < 1.0:
             prior, _ = self.prior.predict(obs, episode_start=np.array([self._fresh]))
@@ -308,13 +359,22 @@ class PriorHandover(_PriorWrapper, _Handover):
         radius: the EE-to-grasp-point distance (m) inside which the prior takes over (fully inside
             ``radius / 2``).
         prior: the prior that finishes (a key of :data:`PRIORS`).
+        shield: the prior that takes over near an obstacle (a key of :data:`PRIORS`; module docstring), or
+            None (no shield).
+        shield_band: the smallest body clearance (m) below which the shield starts to take over (``hi``) and
+            has taken over (``lo``).
     """
 
     def __init__(
-        self, env: gym.Env, radius: float = DEFAULT_HANDOVER_RADIUS, prior: str = DEFAULT_PRIOR
+        self,
+        env: gym.Env,
+        radius: float = DEFAULT_HANDOVER_RADIUS,
+        prior: str = DEFAULT_PRIOR,
+        shield: str | None = None,
+        shield_band: tuple[float, float] = DEFAULT_SHIELD_BAND,
     ) -> None:
         super().__init__(env)
-        self._setup(env, radius, prior)
+        self._setup(env, radius, prior, shield, shield_band)
         self._obs: Any = None
 
     def _new_episode(self, obs) -> None:
@@ -330,12 +390,22 @@ class HandoverAgent(_Handover):
         env: the env the episode runs in (the prior reads its nominal model).
         radius: the handover radius it was trained or distilled with (m).
         prior: the prior that finishes (a key of :data:`PRIORS`).
+        shield: the prior that takes over near an obstacle (a key of :data:`PRIORS`), or None.
+        shield_band: its clearance band [lo, hi] (m).
     """
 
-    def __init__(self, policy: Any, env: Any, radius: float, prior: str = DEFAULT_PRIOR) -> None:
+    def __init__(
+        self,
+        policy: Any,
+        env: Any,
+        radius: float,
+        prior: str = DEFAULT_PRIOR,
+        shield: str | None = None,
+        shield_band: tuple[float, float] = DEFAULT_SHIELD_BAND,
+    ) -> None:
         self.policy = policy
         self.model = getattr(policy, "model", None)  # spaces, for the agent checks
-        self._setup(env, radius, prior)
+        self._setup(env, radius, prior, shield, shield_band)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         if episode_start is not None and bool(np.any(episode_start)):
@@ -351,6 +421,8 @@ class HandoverConfig(NamedTuple):
 
     radius: float
     prior: str
+    shield: str | None = None
+    shield_band: tuple[float, float] = DEFAULT_SHIELD_BAND
 
 
 def handover_config(env_wrapper: Any) -> HandoverConfig | None:
@@ -364,5 +436,11 @@ def handover_config(env_wrapper: Any) -> HandoverConfig | None:
         if isinstance(entry, dict) and HANDOVER_PATH in entry:
             kwargs = entry[HANDOVER_PATH] or {}
             radius = _check_radius(kwargs.get("radius", DEFAULT_HANDOVER_RADIUS))
-            return HandoverConfig(radius, str(kwargs.get("prior", DEFAULT_PRIOR)))
+            shield = kwargs.get("shield")
+            return HandoverConfig(
+                radius,
+                str(kwargs.get("prior", DEFAULT_PRIOR)),
+                None if shield is None else str(shield),
+                _check_band(kwargs.get("shield_band", DEFAULT_SHIELD_BAND)),
+            )
     return None

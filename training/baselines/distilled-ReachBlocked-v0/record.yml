@@ -42,3 +42,11 @@ notes: 'Linear student (--student linear, closed-form ridge) by DAgger on the pl
   m), rounds 1-2 flew the student with the handover (+40k labels each, beta 0.5 and
   0.25). Validation safe success by round 0.90, 0.95, 0.90 (the planner 1.00 on seeds
   20000-20019); picked: round 1.'
+shield:
+  prior: navigation
+  band_m:
+  - 0.11
+  - 0.14
+  added: at bundling (the student's weights are as distilled)
+  command: python -m training.bundle training/baselines/distilled-ReachBlocked-v0
+    distilled-ReachBlocked-v0 --shield navigation --shield-band 0.11 0.14
