@@ -161,34 +161,47 @@ def test_re_recording_a_bundle_changes_nothing(tmp_path):
     assert (dst / "command.txt").read_text() == (src / "command.txt").read_text()
 
 
-def test_add_shield_to_a_handover_bundle(tmp_path):
-    """add_shield writes the shield into a handover bundle's config.yml and record.yml (the student loads
-    with it), refuses a bundle without a handover, and the CLI says what a lone --shield-band lacks."""
+def test_add_guards_to_a_distilled_bundle(tmp_path):
+    """add_guards gives a plain distilled student the greedy finish and the shield (config.yml and
+    record.yml say so; it loads with both), gives a handover student the shield alone, refuses a shield
+    without a handover and a second handover, and the CLI says what a lone --shield-band lacks."""
     import shutil
 
     import gymnasium as gym
 
     from training.agents import load_model
-    from training.bundle import add_shield, main
+    from training.bundle import add_guards, main
 
-    src = baselines_dir() / "distilled-ReachBlocked-v0"
-    dst = tmp_path / src.name
-    shutil.copytree(src, dst)
-    (dst / "config.yml").write_text(
-        "algo: ppo\nenv_wrapper:\n  training.residual.PriorHandover:\n    radius: 0.2\n    prior: greedy\n"
-    )
-    add_shield(dst, "navigation", (0.12, 0.15), "python -m training.bundle x y --shield navigation")
-    rec = yaml.safe_load((dst / "record.yml").read_text())
-    assert rec["shield"]["prior"] == "navigation" and rec["shield"]["band_m"] == [0.12, 0.15]
-    agent = load_model(dst / "model.zip", env=gym.make("CFSR/ReachBlocked-v0"))
-    assert (agent.radius, agent.shield_name, agent.shield_band) == (0.2, "navigation", (0.12, 0.15))
-    plain = tmp_path / "plain"
-    shutil.copytree(baselines_dir() / "distilled-RandomReachObstacle-v0", plain)
+    plain = tmp_path / "distilled-RandomReachObstacle-v0"
+    shutil.copytree(baselines_dir() / plain.name, plain)
+    (plain / "config.yml").unlink(missing_ok=True)  # the student as distilled, before any guard
+    rec = yaml.safe_load((plain / "record.yml").read_text())
+    for key in ("handover_radius", "handover_prior", "shield", "added_at_bundling"):
+        rec.pop(key, None)
+    (plain / "record.yml").write_text(yaml.safe_dump(rec, sort_keys=False))
     with pytest.raises(ValueError, match="not a handover bundle"):
-        add_shield(plain, "navigation", (0.11, 0.14))
+        add_guards(plain, "navigation", (0.11, 0.14))
+    with pytest.raises(ValueError, match="nothing to add"):
+        add_guards(plain)
+    add_guards(plain, "navigation", (0.12, 0.15), handover=0.2, command="python -m training.bundle x y")
+    rec = yaml.safe_load((plain / "record.yml").read_text())
+    assert (rec["handover_radius"], rec["handover_prior"]) == (0.2, "greedy")
+    assert rec["shield"] == {"prior": "navigation", "band_m": [0.12, 0.15]}
+    assert rec["added_at_bundling"]["command"] == "python -m training.bundle x y"
+    agent = load_model(plain / "model.zip", env=gym.make("CFSR/RandomReachObstacle-v0"))
+    assert (agent.radius, agent.prior_name, agent.shield_name, agent.shield_band) == (
+        0.2, "greedy", "navigation", (0.12, 0.15),
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="already composes"):
+        add_guards(plain, handover=0.3)
+    ho = tmp_path / "distilled-ReachBlocked-v0"
+    shutil.copytree(baselines_dir() / ho.name, ho)
+    add_guards(ho, "navigation", (0.1, 0.2))
+    agent = load_model(ho / "model.zip", env=gym.make("CFSR/ReachBlocked-v0"))
+    assert (agent.radius, agent.shield_band) == (0.2, (0.1, 0.2))
     with pytest.raises(ValueError, match="unknown shield"):
-        add_shield(dst, "planner", (0.11, 0.14))
+        add_guards(ho, "planner", (0.11, 0.14))
     with pytest.raises(ValueError, match="0 <= lo < hi"):
-        add_shield(dst, "navigation", (0.2, 0.1))
+        add_guards(ho, "navigation", (0.2, 0.1))
     with pytest.raises(SystemExit):
-        main([str(dst), dst.name, "--shield-band", "0.1", "0.2"])
+        main([str(ho), ho.name, "--shield-band", "0.1", "0.2"])

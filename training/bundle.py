@@ -10,8 +10,9 @@ zoo's resolved ``config.yml``, ``args.yml`` and ``command.txt``, the run's ``rea
 learning curves of every seed given with ``--curves`` (and their plot), so the bundle says exactly how it was
 trained and how to train it again. :func:`training.agents.load_model` reads the result.
 
-``--shield navigation [--shield-band LO HI]`` gives a handover student the obstacle shield
-(:func:`add_shield`), from its ``cfsr-distill`` run or in place on its bundle (RUN_DIR = the bundle).
+``--handover R`` and ``--shield navigation [--shield-band LO HI]`` give a distilled student the greedy
+finish and the obstacle shield (:func:`add_guards`), from its ``cfsr-distill`` run or in place on its bundle
+(RUN_DIR = the bundle).
 """
 
 from __future__ import annotations
@@ -287,40 +288,70 @@ def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | Non
     return out
 
 
-def add_shield(bundle_dir: Path, shield: str, band: tuple[float, float], command: str = "") -> Path:
-    """Give a handover bundle (a ``config.yml`` naming ``training.residual.PriorHandover``) the shield
-    ``shield`` over the clearance ``band`` (``training.residual``'s module docstring): its ``config.yml``
-    gains ``shield`` / ``shield_band``, its ``record.yml`` says so and that the student's weights are
-    unchanged. The student loads with it from then on (:func:`training.agents.load_model`)."""
-    from training.residual import HANDOVER_PATH, PRIORS, _check_band, handover_config
+def add_guards(
+    bundle_dir: Path,
+    shield: str | None = None,
+    band: tuple[float, float] | None = None,
+    handover: float | None = None,
+    command: str = "",
+) -> Path:
+    """Give a distilled bundle, at bundling, what ``training.residual`` composes around a student (its
+    module docstring): a ``handover`` to the greedy reach at that radius (m; for a student without one) and/or
+    the ``shield`` over the clearance ``band`` (for a student that hands over, or is given a handover here).
+    Its ``config.yml`` names the ``training.residual.PriorHandover`` entry, its ``record.yml`` says what was
+    added and that the student's weights are unchanged; the student loads with them from then on
+    (:func:`training.agents.load_model`)."""
+    from training.residual import (
+        DEFAULT_PRIOR,
+        DEFAULT_SHIELD_BAND,
+        HANDOVER_PATH,
+        PRIORS,
+        _check_band,
+        _check_radius,
+        handover_config,
+        residual_config,
+    )
 
     bundle_dir = Path(bundle_dir)
-    cfg_path = bundle_dir / "config.yml"
-    cfg = yaml.safe_load(cfg_path.read_text()) if cfg_path.is_file() else None
-    wrapper = (cfg or {}).get("env_wrapper")
-    if handover_config(wrapper) is None:
-        raise ValueError(
-            f"{bundle_dir} is not a handover bundle (its config.yml names no {HANDOVER_PATH}): the shield "
-            "guards a student that hands over (cfsr-distill --handover R)"
-        )
-    if shield not in PRIORS:
-        raise ValueError(f"unknown shield {shield!r}: choose one of {sorted(PRIORS)}")
-    lo, hi = _check_band(band)
-    entries = wrapper if isinstance(wrapper, list) else [wrapper]
-    for k, entry in enumerate(entries):
-        if entry == HANDOVER_PATH:
-            entries[k] = entry = {HANDOVER_PATH: {}}
-        if isinstance(entry, dict) and HANDOVER_PATH in entry:
-            kwargs = entry[HANDOVER_PATH] = dict(entry[HANDOVER_PATH] or {})
-            kwargs.update(shield=shield, shield_band=[lo, hi])
-    cfg["env_wrapper"] = entries if isinstance(wrapper, list) else entries[0]
-    cfg_path.write_text(yaml.safe_dump(cfg, sort_keys=False))
-    rec_path = bundle_dir / "record.yml"
+    cfg_path, rec_path = bundle_dir / "config.yml", bundle_dir / "record.yml"
+    cfg = (yaml.safe_load(cfg_path.read_text()) if cfg_path.is_file() else None) or {}
+    wrapper = cfg.get("env_wrapper")
     record = yaml.safe_load(rec_path.read_text()) if rec_path.is_file() else {}
-    record["shield"] = {
-        "prior": shield,
-        "band_m": [lo, hi],
-        "added": "at bundling (the student's weights are as distilled)",
+    added = {}
+    if handover is not None:
+        radius = _check_radius(handover)
+        if handover_config(wrapper) is not None or residual_config(wrapper) is not None:
+            raise ValueError(f"{bundle_dir} already composes its student with a prior (its config.yml)")
+        cfg = {"algo": cfg.get("algo", "ppo"), "env_wrapper": {HANDOVER_PATH: {"radius": radius}}}
+        cfg["env_wrapper"][HANDOVER_PATH]["prior"] = DEFAULT_PRIOR
+        wrapper = cfg["env_wrapper"]
+        record.update(handover_radius=radius, handover_prior=DEFAULT_PRIOR)
+        added["handover"] = {"radius_m": radius, "prior": DEFAULT_PRIOR}
+    if shield is not None:
+        if handover_config(wrapper) is None:
+            raise ValueError(
+                f"{bundle_dir} is not a handover bundle (its config.yml names no {HANDOVER_PATH}): the "
+                "shield guards a student that hands over (cfsr-distill --handover R, or --handover R here)"
+            )
+        if shield not in PRIORS:
+            raise ValueError(f"unknown shield {shield!r}: choose one of {sorted(PRIORS)}")
+        lo, hi = _check_band(DEFAULT_SHIELD_BAND if band is None else band)
+        entries = wrapper if isinstance(wrapper, list) else [wrapper]
+        for k, entry in enumerate(entries):
+            if entry == HANDOVER_PATH:
+                entries[k] = entry = {HANDOVER_PATH: {}}
+            if isinstance(entry, dict) and HANDOVER_PATH in entry:
+                kwargs = entry[HANDOVER_PATH] = dict(entry[HANDOVER_PATH] or {})
+                kwargs.update(shield=shield, shield_band=[lo, hi])
+        cfg["env_wrapper"] = entries if isinstance(wrapper, list) else entries[0]
+        record["shield"] = {"prior": shield, "band_m": [lo, hi]}
+        added["shield"] = {"prior": shield, "band_m": [lo, hi]}
+    if not added:
+        raise ValueError("nothing to add: give a handover radius, a shield or both")
+    cfg_path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    record["added_at_bundling"] = {
+        **added,
+        "note": "the student's weights are as distilled",
         **({"command": command} if command else {}),
     }
     rec_path.write_text(yaml.safe_dump(record, sort_keys=False))
@@ -340,10 +371,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--at", type=int, default=None, help="the curve point at this many steps (reach_points/)")
     p.add_argument("--notes", default="", help="what the record should say besides the command (free text)")
     p.add_argument(
+        "--handover",
+        type=float,
+        default=None,
+        metavar="R",
+        help="for a distilled student without one: hand the final approach to the greedy reach at R m "
+        "(training.residual.PriorHandover); RUN_DIR may then be the bundle itself, to add it in place",
+    )
+    p.add_argument(
         "--shield",
         default=None,
-        help="for a handover student (cfsr-distill --handover): the prior that takes over near an obstacle "
-        "(navigation); RUN_DIR may then be the bundle itself, to add the shield in place",
+        help="for a handover student (cfsr-distill --handover, or --handover here): the prior that takes "
+        "over near an obstacle (navigation); RUN_DIR may then be the bundle itself, to add it in place",
     )
     p.add_argument(
         "--shield-band",
@@ -357,25 +396,26 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.shield_band is not None and args.shield is None:
         p.error("--shield-band needs --shield (the prior that takes over)")
+    guards = args.shield is not None or args.handover is not None
     try:
         target = (baselines_dir() / args.name).resolve()
-        if args.shield is not None and args.run_dir.resolve() == target:
-            out = target  # a shield added to a shipped bundle in place
+        if guards and args.run_dir.resolve() == target:
+            out = target  # added to a shipped bundle in place
         elif (args.run_dir / "distill.yml").is_file():
             out = bundle_distilled(args.run_dir, args.name, notes=args.notes)
-        elif args.shield is not None:
-            raise ValueError("--shield is for a cfsr-distill run or its bundle, not a zoo run")
+        elif guards:
+            raise ValueError(
+                "--handover and --shield are for a cfsr-distill run or its bundle, not a zoo run"
+            )
         else:
             out = bundle(args.run_dir, args.name, args.curves, args.final, notes=args.notes, at=args.at)
-        if args.shield is not None:
-            from training.residual import DEFAULT_SHIELD_BAND
-
-            band = tuple(args.shield_band) if args.shield_band is not None else DEFAULT_SHIELD_BAND
+        if guards:
             argv_ = sys.argv[1:] if argv is None else list(argv)
             command = "python -m training.bundle " + " ".join(
                 shlex.quote(portable_path(a) if Path(a).is_absolute() else a) for a in argv_
             )
-            add_shield(out, args.shield, band, command)
+            band = tuple(args.shield_band) if args.shield_band is not None else None
+            add_guards(out, args.shield, band, args.handover, command)
         print(out)
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))

@@ -38,3 +38,23 @@ notes: 'Linear student (--student linear, closed-form ridge) by DAgger on the pl
   --iterations 1 and rounds 2-3 with the recorded command (-n 120000 --iterations
   3), one worker. Rounds 0-3 here: validation safe success 0.15, 0.85, 0.80, 0.90
   (the planner 0.95 on the same seeds 20000-20019); picked: round 3.'
+handover_radius: 0.2
+handover_prior: greedy
+shield:
+  prior: navigation
+  band_m:
+  - 0.11
+  - 0.14
+added_at_bundling:
+  handover:
+    radius_m: 0.2
+    prior: greedy
+  shield:
+    prior: navigation
+    band_m:
+    - 0.11
+    - 0.14
+  note: the student's weights are as distilled
+  command: python -m training.bundle training/baselines/distilled-RandomReachObstacle-v0
+    distilled-RandomReachObstacle-v0 --handover 0.2 --shield navigation --shield-band
+    0.11 0.14

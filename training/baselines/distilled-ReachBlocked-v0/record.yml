@@ -47,6 +47,12 @@ shield:
   band_m:
   - 0.11
   - 0.14
-  added: at bundling (the student's weights are as distilled)
+added_at_bundling:
+  shield:
+    prior: navigation
+    band_m:
+    - 0.11
+    - 0.14
+  note: the student's weights are as distilled
   command: python -m training.bundle training/baselines/distilled-ReachBlocked-v0
     distilled-ReachBlocked-v0 --shield navigation --shield-band 0.11 0.14

@@ -1,0 +1,9 @@
+algo: ppo
+env_wrapper:
+  training.residual.PriorHandover:
+    radius: 0.2
+    prior: greedy
+    shield: navigation
+    shield_band:
+    - 0.11
+    - 0.14
