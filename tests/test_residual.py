@@ -165,6 +165,18 @@ class _Counting(GreedyReachAgent):
         return super().predict(observation, state, episode_start, deterministic)
 
 
+def _assert_blend(a, policy_action, w, ref, o, counting) -> None:
+    """``a`` is the policy's own action (and the counted prior was not asked) at weight 1, else the blend
+    with ``ref``'s action on ``o``."""
+    from training.residual import handover_action
+
+    if w == 1.0:
+        assert np.array_equal(a, policy_action) and counting.calls == 0
+    else:
+        p, _ = ref.predict(o)
+        np.testing.assert_allclose(a, handover_action(p, policy_action, w), atol=1e-6)
+
+
 def test_handover_weight_and_action():
     from training.residual import handover_action, handover_weight
 
@@ -183,7 +195,7 @@ def test_handover_policy_flies_far_and_prior_finishes():
     """Beyond the radius the policy's action is sent and the prior is not evaluated; inside radius/2 the
     action is the prior's own; between, the blend. The prior is told of a new episode at its first call
     after one, however late in the episode that comes."""
-    from training.residual import HandoverAgent, handover_action
+    from training.residual import HandoverAgent
 
     res = np.linspace(-0.6, 0.6, 12).astype(np.float32)
     env = gym.make(ENV)
@@ -197,11 +209,7 @@ def test_handover_policy_flies_far_and_prior_finishes():
         o = obs.copy()
         o[sl] = d
         a, _ = agent.predict(o, episode_start=np.array([k == 0]))
-        if w == 1.0:
-            assert np.array_equal(a, res) and counting.calls == 0
-        else:
-            p, _ = ref.predict(o)
-            np.testing.assert_allclose(a, handover_action(p, res, w), atol=1e-6)
+        _assert_blend(a, res, w, ref, o, counting)
     assert counting.calls == 2 and counting.starts == 1
     o[sl] = 0.05
     agent.predict(o, episode_start=np.array([True]))  # a new episode, straight inside the radius
@@ -269,7 +277,7 @@ def test_shield_takes_over_near_an_obstacle_only():
     """Clear of every obstacle (smallest body clearance >= hi) the policy's action is sent and the shield is
     not evaluated; inside ``lo`` the action is the shield's own; between, the blend. Inside radius/2 of the
     grasp point the finishing prior alone flies, so the shield is not asked there either."""
-    from training.residual import HandoverAgent, handover_action, shield_weight
+    from training.residual import HandoverAgent, shield_weight
 
     res = np.linspace(-0.6, 0.6, 12).astype(np.float32)
     env = gym.make(ENV)
@@ -286,12 +294,7 @@ def test_shield_takes_over_near_an_obstacle_only():
         o[lay["clearance"]] = np.maximum(o[lay["clearance"]], 0.5)
         o[lay["clearance"].start + 3] = c  # one body near an obstacle
         a, _ = agent.predict(o, episode_start=np.array([k == 0]))
-        w = shield_weight(c, band)
-        if w == 1.0:
-            assert np.array_equal(a, res) and counting.calls == 0
-        else:
-            g, _ = ref.predict(o)
-            np.testing.assert_allclose(a, handover_action(g, res, w), atol=1e-6)
+        _assert_blend(a, res, shield_weight(c, band), ref, o, counting)
     assert counting.calls == 2 and counting.starts == 1
     o[lay["distance"]] = 0.05  # the finishing prior's zone
     agent.predict(o)
