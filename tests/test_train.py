@@ -311,8 +311,14 @@ def test_curve_lands_in_zoo_run_folder_with_evaluation_and_checkpoints_off(tmp_p
 
     kept = sorted(p.name for p in (folder / "reach_points").iterdir())
     assert kept == ["model_65.zip", "vecnormalize_65.pkl"]
+    stale = tmp_path / "b" / "ppo-at"  # an earlier bundle of the same name, from another run
+    (stale / "curves").mkdir(parents=True)
+    (stale / "curves" / "seed9.csv").write_text("timesteps\n1\n")
+    (stale / "record.yml").write_text(yaml.safe_dump({"command_as_logged": "cfsr-train --seed 9"}))
     out = bundle(folder, "ppo-at", [], root=tmp_path / "b", at=65)
-    assert yaml.safe_load((out / "record.yml").read_text())["picked_at"]["timesteps"] == 65
+    rec = yaml.safe_load((out / "record.yml").read_text())
+    assert rec["picked_at"]["timesteps"] == 65 and not (out / "curves").exists()
+    assert "--seed 9" not in rec["command_as_logged"] and "--algo ppo" in rec["command_as_logged"]
     with pytest.raises(ValueError, match=r"no curve point at 1 steps .*kept: \[65\]"):
         bundle(folder, "ppo-at1", [], root=tmp_path / "b", at=1)
 

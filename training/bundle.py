@@ -208,6 +208,10 @@ def bundle(
         raise ValueError(f"no model {model}")
     out = (root or baselines_dir()) / name
     out.mkdir(parents=True, exist_ok=True)
+    # An earlier bundle of this name was another run: its record (whose logged command write_record would
+    # keep, as on a re-record) and its seeds' curves must not stay behind.
+    (out / "record.yml").unlink(missing_ok=True)
+    shutil.rmtree(out / "curves", ignore_errors=True)
     shutil.copy(model, out / "model.zip")
     if vec.is_file():
         shutil.copy(vec, out / "vecnormalize.pkl")
