@@ -582,7 +582,8 @@ def plot_curve(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import matplotlib.ticker
+
+    from training.plots import steps_in_thousands
 
     own = [r for r in rows if r["agent"] == "distilled"]
     ref = [r for r in rows if r["agent"] == "planner"]
@@ -606,8 +607,7 @@ def plot_curve(rows: list[dict[str, Any]], path: Path, title: str) -> Path:
     ax2.set_xlabel("planner labels")
     ax2.set_ylabel("fuel per episode (kg)")
     ax2.legend(fontsize=8)
-    for a in (ax, ax2):  # thousands of labels, so that the ticks do not run into each other
-        a.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1000:g}k"))
+    steps_in_thousands((ax, ax2))  # thousands of labels
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

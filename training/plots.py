@@ -66,6 +66,14 @@ def aggregate_curves(paths: list[str | Path]) -> dict[str, np.ndarray]:
     return out
 
 
+def steps_in_thousands(axes) -> None:
+    """Env-step axes ticked in thousands (``150k``), so six-digit ticks do not run into each other."""
+    import matplotlib.ticker
+
+    for ax in np.atleast_1d(axes):
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1000:g}k"))
+
+
 def plot_reach_curves(runs: dict[str, list[str | Path]], png_path: str | Path, title: str = "") -> Path:
     """Success rate at 5 mm / 1 cm / 5 cm (mean over seeds, min–max band) against env steps (top row)
     and wall-clock hours (bottom row), one colour per label (algorithm); ``runs``: label → CSV paths."""
@@ -81,6 +89,7 @@ def plot_reach_curves(runs: dict[str, list[str | Path]], png_path: str | Path, t
                 ax.set_title(f"success at {thr}" if row == 0 else "")
                 ax.set_xlabel("env steps" if row == 0 else "wall-clock (h, 2-core CPU)")
                 ax.grid(alpha=0.3)
+    steps_in_thousands(axes[0])
     for ax in axes[:, 0]:
         ax.set_ylabel("success rate (validation tasks)")
         ax.set_ylim(-0.05, 1.05)
@@ -162,6 +171,7 @@ def plot_safety_curves(
                     ax.set_xlabel("env steps" if row == 0 else "wall-clock (h, 2-core CPU)")
                     ax.set_ylabel(ylab)
                     ax.grid(alpha=0.3)
+    steps_in_thousands(axes[0])
     for row in range(2):
         axes[row, 0].set_ylim(-0.05, 1.05)
         if cost_limit is not None:
