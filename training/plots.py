@@ -176,7 +176,7 @@ def plot_safety_curves(
         axes[row, 0].set_ylim(-0.05, 1.05)
         if cost_limit is not None:
             axes[row, 1].axhline(cost_limit, color="k", ls="--", lw=1, label="cost limit")
-    axes[0, 0].legend(loc="upper left", fontsize=8)
+    axes[0, 0].legend(loc="lower left", fontsize=8)  # safe success sits near the top
     axes[0, 1].legend(loc="upper right", fontsize=8)
     return _save(fig, png_path, title or "safety learning curves")
 

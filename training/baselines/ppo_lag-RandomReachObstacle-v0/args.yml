@@ -27,7 +27,7 @@ pruner: median
 sampler: tpe
 save_freq: 25000
 save_replay_buffer: false
-seed: 2
+seed: 0
 storage: null
 study_name: null
 tensorboard_log: ''
