@@ -233,9 +233,10 @@ def test_bundled_policy_loads_and_acts():
 def test_sb3_agent_short_path_equals_sb3_predict(name, env_id):
     """The short deterministic path (an MLP and a linear policy) gives SB3's own predict's actions to the
     bit, unbatched along a flown trajectory and batched; stochastic actions still go through SB3."""
-    agent = load_bundled(name)
-    assert agent._actor is not None
     env = gym.make(env_id)
+    agent = load_bundled(name, env=env)
+    agent = getattr(agent, "policy", agent)  # a guarded student: the SB3 policy inside
+    assert agent._actor is not None
     obs, _ = env.reset(seed=3)
     for _ in range(30):
         a, _ = agent.predict(obs)

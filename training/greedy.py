@@ -135,6 +135,9 @@ class NavigationReachAgent(GreedyReachAgent):
         **kwargs: :class:`GreedyReachAgent`'s gains.
     """
 
+    #: Step (m) of the detour gradient's central differences.
+    _DETOUR_STEP = 1e-4
+
     def __init__(
         self,
         env: Any,
@@ -171,14 +174,16 @@ class NavigationReachAgent(GreedyReachAgent):
         names = self.scene.body_names if self.scene is not None else ()
         # arm-joint index carrying each scene body (-1: the base), as point_jacobian's ``upto`` takes it
         self.body_upto = [self.model.body_joint[n] - 2 for n in names]
+        # the detour's central-difference points about p: p, p ± h e_i (the same sums as p + h e_i, p - h e_i)
+        h = self._DETOUR_STEP
+        self._detour_offsets = np.vstack([np.zeros((1, 3)), h * np.eye(3), -(h * np.eye(3))])
 
     def _path_direction(self, p: np.ndarray, r_aim: np.ndarray) -> np.ndarray:
         """``r_aim`` turned down the detour's gradient at ``p``, with the detour's length (central
         differences of the analytic, C1 path length); ``r_aim`` itself where the straight line is clear."""
         goal = p + r_aim
-        h = 1e-4
-        pts = np.vstack([p[None], p + h * np.eye(3), p - h * np.eye(3)])
-        length = detour_length(pts, goal, self.centers, self.radii)
+        h = self._DETOUR_STEP
+        length = detour_length(p + self._detour_offsets, goal, self.centers, self.radii)
         if length[0] <= np.linalg.norm(r_aim) + 1e-9:
             return r_aim
         grad = (length[1:4] - length[4:7]) / (2.0 * h)
@@ -189,7 +194,7 @@ class NavigationReachAgent(GreedyReachAgent):
         targets: list[float] = []
         if self.scene is None:
             return rows, targets
-        self.scene.update({n: fk.body_placements[n][0] for n in self.scene.body_names})
+        self.scene.update_array(np.stack([fk.body_placements[n][0] for n in self.scene.body_names]))
         rep = self.scene.distances()
         near = rep.exact & (rep.distance < self.influence)
         if rep.target_column is not None:
