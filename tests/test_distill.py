@@ -350,11 +350,31 @@ def test_cli_handover_run_is_recorded_and_resumed_alike(tmp_path):
     folder = bundle_distilled(out, "distilled-" + ENV.split("/")[1], root=tmp_path / "bundles")
     assert not (folder / "config.yml").exists()
     assert type(load_model(folder / "model.zip")).__name__ == "SB3Agent"
+    # with the shield: the pilot's student and the bundle carry it, a resume must ask for the same
+    out = tmp_path / "shielded"
+    args[-1] = str(out)
+    shield = ["--handover", "0.2", "--shield", "navigation", "--shield-band", "0.1", "0.2"]
+    res = _cli(*args, *shield)
+    assert res.returncode == 0, res.stderr[-3000:]
+    res = _cli(*args, "--handover", "0.2")
+    assert res.returncode == 2 and "holds a run with --shield navigation --shield-band 0.1 0.2" in res.stderr
+    folder = bundle_distilled(out, "distilled-" + ENV.split("/")[1], root=tmp_path / "bundles2")
+    rec = yaml.safe_load((folder / "record.yml").read_text())
+    assert rec["shield"] == {"prior": "navigation", "band_m": [0.1, 0.2]}
+    agent = load_model(folder / "model.zip", env=gym.make(ENV))
+    assert (agent.shield_name, agent.shield_band) == ("navigation", (0.1, 0.2))
 
 
 def test_cli_bad_arguments_say_what_is_wrong(tmp_path):
     res = _cli("--env", "CFSR/Nope-v0", "-o", str(tmp_path))
     assert res.returncode == 2 and "unknown env id" in res.stderr
+    res = _cli("--env", ENV, "--shield", "navigation", "-o", str(tmp_path))
+    assert res.returncode == 2 and "give --handover R too" in res.stderr
+    res = _cli("--env", ENV, "--handover", "0.2", "--shield-band", "0.1", "0.2", "-o", str(tmp_path))
+    assert res.returncode == 2 and "--shield-band needs --shield" in res.stderr
+    res = _cli("--env", ENV, "--handover", "0.2", "--shield", "navigation", "--shield-band", "0.2", "0.1",
+               "-o", str(tmp_path))  # fmt: skip
+    assert res.returncode == 2 and "0 <= lo < hi" in res.stderr
     res = _cli("--env", ENV, "--beta", "2", "-o", str(tmp_path))
     assert res.returncode == 2 and "--beta must lie in [0, 1]" in res.stderr
     res = _cli("--env", ENV, "--residual-scale", "0", "-o", str(tmp_path))

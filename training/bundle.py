@@ -234,6 +234,18 @@ def bundle(
     return out
 
 
+def _shield_record(config_path: Path) -> dict:
+    """``{"shield": {"prior", "band_m"}}`` when the student's config.yml names a shield, else ``{}``."""
+    from training.residual import handover_config
+
+    if not config_path.is_file():
+        return {}
+    ho = handover_config((yaml.safe_load(config_path.read_text()) or {}).get("env_wrapper"))
+    if ho is None or ho.shield is None:
+        return {}
+    return {"shield": {"prior": ho.shield, "band_m": list(ho.shield_band)}}
+
+
 def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | None = None) -> Path:
     """Ship a ``cfsr-distill`` run folder as the bundle ``name`` (``distilled-<Task>``): its ``best/`` student
     (``model.zip``, ``vecnormalize.pkl``, ``args.yml``), the run's ``curve.csv`` and plot as
@@ -280,6 +292,7 @@ def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | Non
             if info.get("handover")
             else {}
         ),
+        **_shield_record(out / "config.yml"),
         "labels": int(student["labels"]),
         "rounds": int(info["best_round"]) + 1,
         "train_seeds": student.get("train_seeds", info["train_seeds"]),  # the picked round's, not the run's

@@ -32,7 +32,10 @@ AISTATS 2011), written here because the ``imitation`` package pins SB3 ~2.2 / gy
   hands the final approach to ``--prior`` (:class:`training.residual.PriorHandover`: fully inside R/2, a
   linear blend between); the pilot flies that composite, so DAgger visits the states the deployed policy
   does, and the student is fitted only on the samples where it acts (d > R/2; the prior's share needs no
-  labels). The student's ``config.yml`` records the handover, so it loads with its prior.
+  labels). The student's ``config.yml`` records the handover, so it loads with its prior. ``--shield
+  navigation`` (with ``--handover``) adds :mod:`training.residual`'s obstacle shield to that composite: the
+  pilot flies it and the ``config.yml`` records it (the shipped bundles got theirs at bundling instead,
+  ``python -m training.bundle --shield``).
 * **Generalisation check.** Each round also fits a fresh student on all training tasks but every fifth and
   reports its MSE on those (``heldout_mse``) beside the MSE of copying the previous action there
   (``copy_mse``): a student that does not beat copying on held-out tasks has not learnt the task.
@@ -403,12 +406,15 @@ def save_student(
     residual_scale: float | None = None,
     prior: str = DEFAULT_PRIOR,
     handover: float | None = None,
+    shield: str | None = None,
+    shield_band: list[float] | None = None,
 ) -> Path:
     """``folder/model.zip`` + ``vecnormalize.pkl`` (SB3's VecNormalize, observation statistics only) +
     ``args.yml`` (algo ppo and the record), loadable by :func:`training.agents.load_model`; a residual
     student also gets a ``config.yml`` naming the :class:`~training.residual.GreedyResidual` wrapper and its
     scale, as a zoo run trained through the wrapper has, so it loads with its prior; one with a
-    ``handover`` radius names :class:`~training.residual.PriorHandover` the same way."""
+    ``handover`` radius names :class:`~training.residual.PriorHandover` the same way, with its ``shield``
+    (and ``shield_band``) if given."""
     from stable_baselines3.common.running_mean_std import RunningMeanStd
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
@@ -425,12 +431,17 @@ def save_student(
     config = folder / "config.yml"
     if residual_scale is not None and handover is not None:
         raise ValueError("a student is either a residual on its prior or hands over to it, not both")
+    if shield is not None and handover is None:
+        raise ValueError("the shield guards a student that hands over: give a handover radius")
     if residual_scale is not None or handover is not None:
         wrapper = (
             {WRAPPER_PATH: {"scale": float(residual_scale), "prior": prior}}
             if residual_scale is not None
             else {HANDOVER_PATH: {"radius": float(handover), "prior": prior}}
         )
+        if shield is not None:
+            band = {"shield_band": [float(b) for b in shield_band]} if shield_band is not None else {}
+            wrapper[HANDOVER_PATH].update(shield=shield, **band)
         config.write_text(yaml.safe_dump({"algo": "ppo", "env_wrapper": wrapper}, sort_keys=False))
     elif config.is_file():
         config.unlink()
@@ -521,8 +532,17 @@ class DistillConfig:
     prior: str = DEFAULT_PRIOR
     student: str = "mlp"
     handover: float | None = None
+    shield: str | None = None
+    shield_band: list[float] | None = None
     ridge: float = 1e-2
     command: str = ""
+
+
+def _band(cfg: DistillConfig) -> tuple[float, float]:
+    """The shield band the run's students carry (the default when --shield-band is not given)."""
+    from training.residual import DEFAULT_SHIELD_BAND
+
+    return tuple(cfg.shield_band) if cfg.shield_band is not None else DEFAULT_SHIELD_BAND
 
 
 def _evaluate(cfg: DistillConfig, agent: str) -> dict[str, Any]:
@@ -662,6 +682,10 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
         if (ho.radius if ho else None) != cfg.handover:
             flag = f"--handover {ho.radius}" if ho else "no --handover (a plain or residual student)"
             raise CLIError(f"{out} holds a run with {flag}; resume it so or pick another -o")
+        if ho is not None and (ho.shield, ho.shield_band) != (cfg.shield, _band(cfg)):
+            lo, hi = ho.shield_band
+            flag = f"--shield {ho.shield} --shield-band {lo} {hi}" if ho.shield else "no --shield"
+            raise CLIError(f"{out} holds a run with {flag}; resume it so or pick another -o")
         model = model.load(last / "model.zip", env=None, device="cpu")
     next_seed = DISTILL_SEED_BASE + (max(data.seeds()) - DISTILL_SEED_BASE + 1 if len(data) else 0)
     for rnd in range(cfg.iterations + 1):
@@ -704,8 +728,9 @@ def distill(cfg: DistillConfig, progress: bool = True) -> dict[str, Any]:
                   "train_seeds": f"{min(data.seeds())}-{max(data.seeds())}", "bc_loss": loss,
                   "student": cfg.student, "prior": cfg.prior, "command": cfg.command}  # fmt: skip
         path = save_student(
-            model, env, mean, var, out / f"round_{rnd}", record, cfg.residual_scale, cfg.prior, cfg.handover
-        )
+            model, env, mean, var, out / f"round_{rnd}", record, cfg.residual_scale, cfg.prior, cfg.handover,
+            cfg.shield, cfg.shield_band,
+        )  # fmt: skip
         row = {"round": rnd, "agent": "distilled", "beta": beta, "labels": len(data),
                "episodes": len(data.seeds()), **_evaluate(cfg, str(path)), "bc_loss": f"{loss:.3g}",
                "heldout_mse": f"{check['heldout_mse']:.3g}", "copy_mse": f"{check['copy_mse']:.3g}",
@@ -785,6 +810,21 @@ def build_parser() -> argparse.ArgumentParser:
         "R/2; training.residual.PriorHandover) and is fitted where it acts (d > R/2); default: no handover",
     )
     p.add_argument(
+        "--shield",
+        default=None,
+        choices=sorted(PRIORS),
+        help="with --handover: the prior that takes the student's share over near an obstacle (navigation; "
+        "training.residual's shield), flown by DAgger's pilot and recorded in the student's config.yml",
+    )
+    p.add_argument(
+        "--shield-band",
+        nargs=2,
+        type=float,
+        default=None,
+        metavar=("LO", "HI"),
+        help="with --shield: the clearance band (m) over which it takes over (default 0.11 0.14)",
+    )
+    p.add_argument(
         "--student",
         default="mlp",
         choices=STUDENTS,
@@ -814,6 +854,17 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
             raise CLIError(f"--handover must be a finite distance > 0 (m), got {args.handover}")
         if args.residual_scale is not None:
             raise CLIError("--handover and --residual-scale are two ways to use the prior: give one")
+    if args.shield is not None and args.handover is None:
+        raise CLIError("--shield guards a student that hands over: give --handover R too")
+    if args.shield_band is not None:
+        if args.shield is None:
+            raise CLIError("--shield-band needs --shield (the prior that takes over)")
+        from training.residual import _check_band
+
+        try:
+            _check_band(args.shield_band)
+        except ValueError as exc:
+            raise CLIError(f"--shield-band: {exc}") from None
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
     if not (math.isfinite(args.ridge) and args.ridge > 0):
@@ -843,6 +894,8 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> DistillConfig
         student=args.student,
         ridge=args.ridge,
         handover=args.handover,
+        shield=args.shield,
+        shield_band=None if args.shield_band is None else [float(b) for b in args.shield_band],
         command="cfsr-distill " + " ".join(argv),
     )
 
