@@ -395,20 +395,12 @@ def main(argv: list[str] | None = None) -> int:
         help="for a distilled student without one: hand the final approach to the greedy reach at R m "
         "(training.residual.PriorHandover); RUN_DIR may then be the bundle itself, to add it in place",
     )
-    p.add_argument(
-        "--shield",
-        default=None,
-        help="for a handover student (cfsr-distill --handover, or --handover here): the prior that takes "
-        "over near an obstacle (navigation); RUN_DIR may then be the bundle itself, to add it in place",
-    )
-    p.add_argument(
-        "--shield-band",
-        nargs=2,
-        type=float,
-        default=None,
-        metavar=("LO", "HI"),
-        help="the shield's clearance band (m): it starts to take over below HI and has taken over below LO "
-        "(default: training.residual.DEFAULT_SHIELD_BAND)",
+    from training.residual import add_shield_arguments
+
+    add_shield_arguments(
+        p,
+        "for a handover student (cfsr-distill --handover, or --handover here): the prior that takes over "
+        "near an obstacle (navigation); RUN_DIR may then be the bundle itself, to add it in place",
     )
     args = p.parse_args(argv)
     if args.shield_band is not None and args.shield is None:

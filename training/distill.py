@@ -71,7 +71,7 @@ import numpy as np
 import yaml
 
 from training.cli import CLIError, check_env_id, parse_key_values
-from training.residual import DEFAULT_PRIOR, PRIORS
+from training.residual import DEFAULT_PRIOR, PRIORS, add_shield_arguments
 
 #: First training seed (a development sub-range, see the module docstring).
 DISTILL_SEED_BASE = 100_000
@@ -809,20 +809,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="the student hands the final approach to --prior inside R m of the grasp point (fully inside "
         "R/2; training.residual.PriorHandover) and is fitted where it acts (d > R/2); default: no handover",
     )
-    p.add_argument(
-        "--shield",
-        default=None,
-        choices=sorted(PRIORS),
-        help="with --handover: the prior that takes the student's share over near an obstacle (navigation; "
+    add_shield_arguments(
+        p,
+        "with --handover: the prior that takes the student's share over near an obstacle (navigation; "
         "training.residual's shield), flown by DAgger's pilot and recorded in the student's config.yml",
-    )
-    p.add_argument(
-        "--shield-band",
-        nargs=2,
-        type=float,
-        default=None,
-        metavar=("LO", "HI"),
-        help="with --shield: the clearance band (m) over which it takes over (default 0.11 0.14)",
     )
     p.add_argument(
         "--student",

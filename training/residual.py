@@ -65,6 +65,7 @@ from training.greedy import GreedyReachAgent, NavigationReachAgent
 
 __all__ = [
     "PRIORS",
+    "add_shield_arguments",
     "GreedyResidual",
     "HandoverAgent",
     "HandoverConfig",
@@ -299,6 +300,21 @@ def _check_band(band: Any) -> tuple[float, float]:
     if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 <= lo < hi):
         raise ValueError(f"shield_band must be finite clearances 0 <= lo < hi (m), got [{lo}, {hi}]")
     return lo, hi
+
+
+def add_shield_arguments(parser: Any, shield_help: str) -> None:
+    """``--shield PRIOR`` and ``--shield-band LO HI``, as ``cfsr-distill`` and ``python -m training.bundle``
+    take them (``shield_help``: what ``--shield`` does in that command)."""
+    parser.add_argument("--shield", default=None, choices=sorted(PRIORS), help=shield_help)
+    parser.add_argument(
+        "--shield-band",
+        nargs=2,
+        type=float,
+        default=None,
+        metavar=("LO", "HI"),
+        help="with --shield: the clearance band (m); it starts to take over below HI and has taken over "
+        f"below LO (unset: {DEFAULT_SHIELD_BAND[0]} {DEFAULT_SHIELD_BAND[1]})",
+    )
 
 
 def _check_radius(radius: float) -> float:
