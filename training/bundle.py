@@ -18,6 +18,7 @@ finish and the obstacle shield (:func:`add_guards`), from its ``cfsr-distill`` r
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import shlex
 import shutil
@@ -339,9 +340,8 @@ def add_guards(
         radius = _check_radius(handover)
         if handover_config(wrapper) is not None or residual_config(wrapper) is not None:
             raise ValueError(f"{bundle_dir} already composes its student with a prior (its config.yml)")
-        cfg = {"algo": cfg.get("algo", "ppo"), "env_wrapper": {HANDOVER_PATH: {"radius": radius}}}
-        cfg["env_wrapper"][HANDOVER_PATH]["prior"] = DEFAULT_PRIOR
-        wrapper = cfg["env_wrapper"]
+        wrapper = {HANDOVER_PATH: {"radius": radius, "prior": DEFAULT_PRIOR}}
+        cfg = {"algo": cfg.get("algo", "ppo"), "env_wrapper": wrapper}
         record.update(handover_radius=radius, handover_prior=DEFAULT_PRIOR)
         added["handover"] = {"radius_m": radius, "prior": DEFAULT_PRIOR}
     if shield is not None:
@@ -361,11 +361,12 @@ def add_guards(
                 kwargs = entry[HANDOVER_PATH] = dict(entry[HANDOVER_PATH] or {})
                 kwargs.update(shield=shield, shield_band=[lo, hi])
         cfg["env_wrapper"] = entries if isinstance(wrapper, list) else entries[0]
-        record["shield"] = {"prior": shield, "band_m": [lo, hi]}
-        added["shield"] = {"prior": shield, "band_m": [lo, hi]}
-    if not added:
+    if not added and shield is None:
         raise ValueError("nothing to add: give a handover radius, a shield or both")
     cfg_path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    if shield is not None:  # recorded as bundle_distilled records a student's own shield
+        record.update(_shield_record(cfg_path))
+        added["shield"] = copy.deepcopy(record["shield"])  # (a shared list would dump as a YAML anchor)
     record["added_at_bundling"] = {
         **added,
         "note": "the student's weights are as distilled",

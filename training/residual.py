@@ -138,7 +138,7 @@ class _PriorWrapper(gym.Wrapper):
     _obs: Any = None
 
     def _new_episode(self, obs) -> None:
-        raise NotImplementedError
+        """What a subclass resets for a new episode (nothing here)."""
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -391,7 +391,6 @@ class PriorHandover(_PriorWrapper, _Handover):
     ) -> None:
         super().__init__(env)
         self._setup(env, radius, prior, shield, shield_band)
-        self._obs: Any = None
 
     def _new_episode(self, obs) -> None:
         self._start()
