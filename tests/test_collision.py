@@ -402,6 +402,34 @@ def test_pickle_and_deepcopy_round_trip(robot):
         np.testing.assert_array_equal(s.distances().distance, ref_dist.distance)
 
 
+def test_deepcopy_shares_the_bvhs_and_moves_on_its_own(robot):
+    """A deep copy stands on its source's BVHs (not rebuilt) with fcl objects of its own: moved elsewhere,
+    with meshes for every query, it answers as a freshly built scene there, the source stays where it was,
+    and it outlives its source (the geometry is kept alive by the copy's objects)."""
+    import gc
+
+    crate = BoxObstacle(center=(0.8, -0.3, 0.6), extents=(0.1, 0.1, 0.2), rotation=rot_z(0.3), name="crate")
+    s = CollisionScene.from_robot(robot, obstacles=[crate], primitive_objects=False)
+    at(s, robot, Q0)
+    before = s.distances()
+    c = copy.deepcopy(s)
+    assert all(a is b for a, b in zip(c._body_bvh + c._obj_bvh, s._body_bvh + s._obj_bvh, strict=True))
+    assert not any(a is b for a, b in zip(c._body_objs, s._body_objs, strict=True))
+    q1 = Q0.copy()
+    q1[6:] = [0.4, -0.6, 0.9, 0.2, -0.3, 0.5]
+    fresh = CollisionScene.from_robot(robot, obstacles=[crate], primitive_objects=False)
+    at(fresh, robot, q1)
+    at(c, robot, q1)
+    np.testing.assert_array_equal(s.distances().distance, before.distance)  # the source did not move
+    del s
+    gc.collect()
+    got, ref = c.distances(), fresh.distances()
+    np.testing.assert_array_equal(got.distance, ref.distance)
+    np.testing.assert_array_equal(got.nearest_points_body, ref.nearest_points_body)
+    assert c.check() == fresh.check()
+    assert not np.array_equal(got.distance, before.distance)  # q1 is another configuration
+
+
 # ------------------------------------------------------------------------------ meshes and validation
 def test_mesh_obstacle_from_file_matches_box(tmp_path):
     path = tmp_path / "crate.stl"

@@ -3,6 +3,7 @@ distance queries of :mod:`cfsr_gym.collision` (its docstring states the semantic
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
@@ -65,12 +66,18 @@ def adjacent_body_pairs(robot) -> set[tuple[str, str]]:
     return pairs
 
 
-def _fcl_object(mesh: trimesh.Trimesh) -> fcl.CollisionObject:
+def _bvh(mesh: trimesh.Trimesh) -> fcl.BVHModel:
     geom = fcl.BVHModel()
     geom.beginModel(len(mesh.vertices), len(mesh.faces))
     geom.addSubModel(np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64))
     geom.endModel()
-    return fcl.CollisionObject(geom, fcl.Transform())
+    return geom
+
+
+#: What a deep copy of a scene shares with its source: the meshes and their fcl BVHs, which nothing changes
+#: once built (python-fcl's ``CollisionObject`` keeps a reference to its geometry and never frees it, so
+#: several objects may stand on one geometry, each with its own placement).
+_SHARED = ("body_meshes", "object_meshes", "_body_tris", "_obj_tris", "_body_bvh", "_obj_bvh")
 
 
 def _fcl_primitive(kind: str, size: Sequence[float], placement: np.ndarray) -> fcl.CollisionObject:
@@ -254,8 +261,11 @@ class CollisionScene:
         )
 
     # -------------------------------------------------------------------------------- state
-    def _build_fcl(self) -> None:
-        self._body_objs = [_fcl_object(m) for m in self.body_meshes]
+    def _build_fcl(self, body_bvh: list | None = None, obj_bvh: list | None = None) -> None:
+        """The fcl objects, on the given BVHs of the body and object meshes (built here when None)."""
+        self._body_bvh = [_bvh(m) for m in self.body_meshes] if body_bvh is None else body_bvh
+        self._obj_bvh = [_bvh(m) for m in self.object_meshes] if obj_bvh is None else obj_bvh
+        self._body_objs = [fcl.CollisionObject(g, fcl.Transform()) for g in self._body_bvh]
         # A mesh body's "primitive" is its BVH (self-collision and primitive-object queries use it).
         self._body_prims = [
             self._body_objs[i] if sh.kind == "mesh" else _fcl_primitive(sh.kind, sh.size, t)
@@ -277,7 +287,7 @@ class CollisionScene:
                 _EPS,
             )
         self._obj_prims = [None if spec is None else _fcl_primitive(*spec) for spec in self._obj_prim_specs]
-        self._obj_objs = [_fcl_object(m) for m in self.object_meshes]
+        self._obj_objs = [fcl.CollisionObject(g, fcl.Transform()) for g in self._obj_bvh]
 
     def _mesh(self, i: int) -> fcl.CollisionObject:
         """BVH object of body i, moved to the current placement only when a mesh query needs it."""
@@ -304,6 +314,8 @@ class CollisionScene:
     def __getstate__(self) -> dict:
         # fcl objects do not pickle; everything else (meshes, specs, placements) does.
         drop = (
+            "_body_bvh",
+            "_obj_bvh",
             "_body_prims",
             "_body_objs",
             "_obj_prims",
@@ -318,6 +330,17 @@ class CollisionScene:
         self.__dict__.update(state)
         self._T = np.array(self._T)
         self._build_fcl()
+
+    def __deepcopy__(self, memo: dict) -> CollisionScene:
+        """A scene that moves on its own (placements, bounds and fcl objects its own) on the source's meshes
+        and BVHs (:data:`_SHARED`): a planning view's copy without rebuilding the BVHs, which were 7 of the
+        9 ms a copy took (the queries are the same; tested)."""
+        new = type(self).__new__(type(self))
+        memo[id(self)] = new
+        for k, v in self.__getstate__().items():
+            new.__dict__[k] = v if k in _SHARED else copy.deepcopy(v, memo)
+        new._build_fcl(self._body_bvh, self._obj_bvh)
+        return new
 
     @property
     def object_radius(self) -> np.ndarray:
