@@ -82,6 +82,12 @@ def _check_distilled(name: str, folder, rec: dict) -> None:
         assert (shield or {}).get("prior") == handover.shield == agent.shield_name
         if shield:
             assert tuple(shield["band_m"]) == handover.shield_band == agent.shield_band
+        fallback = rec.get("fallback")  # likewise the stall fallback
+        assert (fallback or {}).get("prior") == handover.fallback == agent.fallback_name
+        if fallback:
+            assert (fallback["window_steps"], fallback["progress_m"]) == (
+                handover.fallback_window, handover.fallback_progress
+            ) == (agent.fallback_window, agent.fallback_progress)  # fmt: skip
 
 
 def _short_distill(command: str, out: str) -> list[str]:
@@ -161,10 +167,11 @@ def test_re_recording_a_bundle_changes_nothing(tmp_path):
     assert (dst / "command.txt").read_text() == (src / "command.txt").read_text()
 
 
-def test_add_guards_to_a_distilled_bundle(tmp_path):
+def test_add_guards_to_a_distilled_bundle(tmp_path, monkeypatch):
     """add_guards gives a plain distilled student the greedy finish and the shield (config.yml and
-    record.yml say so; it loads with both), gives a handover student the shield alone, refuses a shield
-    without a handover and a second handover, and the CLI says what a lone --shield-band lacks."""
+    record.yml say so; it loads with both), gives a handover student the shield or the fallback alone,
+    refuses a shield without a handover and a second handover, and the CLI says what a lone --shield-band
+    or --fallback-window lacks."""
     import shutil
 
     import gymnasium as gym
@@ -176,7 +183,7 @@ def test_add_guards_to_a_distilled_bundle(tmp_path):
     shutil.copytree(baselines_dir() / plain.name, plain)
     (plain / "config.yml").unlink(missing_ok=True)  # the student as distilled, before any guard
     rec = yaml.safe_load((plain / "record.yml").read_text())
-    for key in ("handover_radius", "handover_prior", "shield", "added_at_bundling"):
+    for key in ("handover_radius", "handover_prior", "shield", "fallback", "added_at_bundling"):
         rec.pop(key, None)
     (plain / "record.yml").write_text(yaml.safe_dump(rec, sort_keys=False))
     with pytest.raises(ValueError, match="not a handover bundle"):
@@ -187,7 +194,7 @@ def test_add_guards_to_a_distilled_bundle(tmp_path):
     rec = yaml.safe_load((plain / "record.yml").read_text())
     assert (rec["handover_radius"], rec["handover_prior"]) == (0.2, "greedy")
     assert rec["shield"] == {"prior": "navigation", "band_m": [0.12, 0.15]}
-    assert rec["added_at_bundling"]["command"] == "python -m training.bundle x y"
+    assert [a["command"] for a in rec["added_at_bundling"]] == ["python -m training.bundle x y"]
     agent = load_model(plain / "model.zip", env=gym.make("CFSR/RandomReachObstacle-v0"))
     assert (agent.radius, agent.prior_name, agent.shield_name, agent.shield_band) == (
         0.2, "greedy", "navigation", (0.12, 0.15),
@@ -199,8 +206,26 @@ def test_add_guards_to_a_distilled_bundle(tmp_path):
     add_guards(ho, "navigation", (0.1, 0.2))
     agent = load_model(ho / "model.zip", env=gym.make("CFSR/ReachBlocked-v0"))
     assert (agent.radius, agent.shield_band) == (0.2, (0.1, 0.2))
-    with pytest.raises(ValueError, match="unknown shield"):
+    with pytest.raises(ValueError, match="unknown prior 'planner'"):
         add_guards(ho, "planner", (0.11, 0.14))
+    import training.bundle
+
+    monkeypatch.setattr(training.bundle, "baselines_dir", lambda: tmp_path)  # in place, as on a shipped one
+    assert main([str(ho), ho.name, "--fallback", "navigation", "--fallback-window", "50"]) == 0
+    rec = yaml.safe_load((ho / "record.yml").read_text())
+    assert rec["fallback"] == {"prior": "navigation", "window_steps": 50, "progress_m": 0.01}
+    *shipped, before, last = rec["added_at_bundling"]  # the earlier additions stay on record
+    own = yaml.safe_load((baselines_dir() / ho.name / "record.yml").read_text())["added_at_bundling"]
+    assert shipped == (own if isinstance(own, list) else [own]) and before["shield"]["band_m"] == [0.1, 0.2]
+    assert last["fallback"] == rec["fallback"] and "shield" not in last
+    assert last["command"].endswith("--fallback navigation --fallback-window 50")
+    agent = load_model(ho / "model.zip", env=gym.make("CFSR/ReachBlocked-v0"))
+    assert (agent.shield_band, agent.fallback_name, agent.fallback_window) == ((0.1, 0.2), "navigation", 50)
+    assert agent.fallback is agent.shield  # one navigation law serves both
+    with pytest.raises(ValueError, match="whole number of steps >= 1"):
+        add_guards(ho, fallback="navigation", fallback_window=0)
+    with pytest.raises(SystemExit):
+        main([str(ho), ho.name, "--fallback-window", "50"])
     with pytest.raises(ValueError, match="0 <= lo < hi"):
         add_guards(ho, "navigation", (0.2, 0.1))
     with pytest.raises(SystemExit):

@@ -331,3 +331,89 @@ def test_shielded_handover_loads_from_config(tmp_path):
     loaded = load_model(tmp_path / "model.zip", env=env)
     assert isinstance(loaded, HandoverAgent)
     assert loaded.shield_name == "navigation" and loaded.shield_band == (0.4, 0.8)
+
+
+# ------------------------------------------------------------------------------------------ fallback
+def test_fallback_takes_a_stalled_policy_over_for_the_rest_of_the_episode():
+    """The stall test on its formula: with the observed distance falling 3 mm a step (15 mm a 5-step window)
+    the policy flies on; held at a plateau from step 20, the best distance 5 steps back is 9 mm above the
+    best now at step 21 (12 mm at step 20), so the fallback takes over at step 21 exactly, and from then on
+    every action is the fallback's own, also where the distance falls again and inside the radius; a new
+    episode gives the policy back and tells the fallback of it."""
+    from training.residual import HandoverAgent
+
+    res = np.linspace(-0.6, 0.6, 12).astype(np.float32)
+    env = gym.make(ENV)
+    agent = HandoverAgent(_Const(res), env, 0.2, fallback="greedy", fallback_window=5, fallback_progress=0.01)
+    agent.fallback = counting = _Counting(env)
+    obs, _ = env.reset(seed=20_004)
+    sl = env.unwrapped.layout.slices["distance"]
+    ref = GreedyReachAgent(env)
+    ref.predict(obs, episode_start=np.array([True]))
+    path = [0.6 - 0.003 * k for k in range(20)] + [0.543] * 5 + [0.4, 0.05]
+    for k, d in enumerate(path):
+        o = obs.copy()
+        o[sl] = d
+        a, _ = agent.predict(o, episode_start=np.array([k == 0]))
+        assert agent.fallen_back == (k >= 21), k
+        if k < 21:
+            assert np.array_equal(a, res) and counting.calls == 0
+        else:
+            assert np.array_equal(a, ref.predict(o)[0])
+    assert counting.calls == len(path) - 21 and counting.starts == 1
+    o[sl] = 0.6
+    a, _ = agent.predict(o, episode_start=np.array([True]))
+    assert not agent.fallen_back and np.array_equal(a, res)
+    o[sl] = 0.05  # a stall inside the radius is the finishing prior's, never the fallback's
+    for _ in range(10):
+        agent.predict(o)
+    assert not agent.fallen_back and counting.calls == len(path) - 21
+
+
+def test_fallback_config_loads_and_bad_values_are_clear_errors(tmp_path):
+    """A config.yml naming a fallback loads as a HandoverAgent with it (sharing the shield's instance when it
+    is the same law); the wrapper flies the same actions; bad windows and progress are clear errors."""
+    import yaml
+    from stable_baselines3 import PPO
+
+    from training.residual import (
+        DEFAULT_FALLBACK_PROGRESS,
+        DEFAULT_FALLBACK_WINDOW,
+        HandoverAgent,
+        HandoverConfig,
+        PriorHandover,
+        handover_config,
+    )
+
+    kw = {"radius": 0.2, "shield": "navigation", "fallback": "navigation", "fallback_window": 3}
+    entry = {"training.residual.PriorHandover": kw}
+    ho = handover_config(entry)
+    assert ho == HandoverConfig(0.2, "greedy", "navigation", (0.11, 0.14), "navigation", 3, 0.01)
+    off = handover_config({"training.residual.PriorHandover": {}})
+    assert off.fallback is None and (off.fallback_window, off.fallback_progress) == (
+        DEFAULT_FALLBACK_WINDOW,
+        DEFAULT_FALLBACK_PROGRESS,
+    )
+    for bad, msg in (
+        ({"fallback_window": 0}, ">= 1"),
+        ({"fallback_window": 2.5}, "whole number"),
+        ({"fallback_progress": -0.01}, "> 0"),
+        ({"fallback_progress": "far"}, "distance"),
+    ):
+        with pytest.raises(ValueError, match=msg):
+            handover_config({"training.residual.PriorHandover": {"fallback": "navigation", **bad}})
+    env = gym.make(ENV)
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, device="cpu", seed=0)
+    model.save(tmp_path / "model.zip")
+    (tmp_path / "config.yml").write_text(yaml.safe_dump({"env_wrapper": entry}))
+    loaded = load_model(tmp_path / "model.zip", env=env)
+    assert isinstance(loaded, HandoverAgent) and loaded.fallback is loaded.shield
+    assert (loaded.fallback_name, loaded.fallback_window) == ("navigation", 3)
+    # a constant policy stalls at once: after 3 steps the navigation law flies, in the wrapper as in the agent
+    res = np.zeros(12, dtype=np.float32)
+    log = run_episode(env, HandoverAgent(_Const(res), env, **kw), 20_005, max_steps=30)
+    wrapped = PriorHandover(gym.make(ENV), **kw)
+    obs, _ = wrapped.reset(seed=20_005)
+    for _ in range(log.n_steps):
+        obs, *_ = wrapped.step(res)
+    assert wrapped.fallen_back and np.array_equal(obs, log.obs)

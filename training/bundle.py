@@ -10,8 +10,9 @@ zoo's resolved ``config.yml``, ``args.yml`` and ``command.txt``, the run's ``rea
 learning curves of every seed given with ``--curves`` (and their plot), so the bundle says exactly how it was
 trained and how to train it again. :func:`training.agents.load_model` reads the result.
 
-``--handover R`` and ``--shield navigation [--shield-band LO HI]`` give a distilled student the greedy
-finish and the obstacle shield (:func:`add_guards`), from its ``cfsr-distill`` run or in place on its bundle
+``--handover R``, ``--shield navigation [--shield-band LO HI]`` and ``--fallback navigation
+[--fallback-window K] [--fallback-progress M]`` give a distilled student the greedy finish, the obstacle
+shield and the stall fallback (:func:`add_guards`), from its ``cfsr-distill`` run or in place on its bundle
 (RUN_DIR = the bundle).
 """
 
@@ -235,16 +236,24 @@ def bundle(
     return out
 
 
-def _shield_record(config_path: Path) -> dict:
-    """``{"shield": {"prior", "band_m"}}`` when the student's config.yml names a shield, else ``{}``."""
+def _guard_record(config_path: Path) -> dict:
+    """``{"shield": {"prior", "band_m"}}`` and ``{"fallback": {"prior", "window_steps", "progress_m"}}`` for
+    the guards the student's config.yml names (neither: ``{}``)."""
     from training.residual import handover_config
 
     if not config_path.is_file():
         return {}
     ho = handover_config((yaml.safe_load(config_path.read_text()) or {}).get("env_wrapper"))
-    if ho is None or ho.shield is None:
-        return {}
-    return {"shield": {"prior": ho.shield, "band_m": list(ho.shield_band)}}
+    out = {}
+    if ho is not None and ho.shield is not None:
+        out["shield"] = {"prior": ho.shield, "band_m": list(ho.shield_band)}
+    if ho is not None and ho.fallback is not None:
+        out["fallback"] = {
+            "prior": ho.fallback,
+            "window_steps": ho.fallback_window,
+            "progress_m": ho.fallback_progress,
+        }
+    return out
 
 
 def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | None = None) -> Path:
@@ -293,7 +302,7 @@ def bundle_distilled(run_dir: Path, name: str, notes: str = "", root: Path | Non
             if info.get("handover")
             else {}
         ),
-        **_shield_record(out / "config.yml"),
+        **_guard_record(out / "config.yml"),
         "labels": int(student["labels"]),
         "rounds": int(info["best_round"]) + 1,
         "train_seeds": student.get("train_seeds", info["train_seeds"]),  # the picked round's, not the run's
@@ -312,19 +321,27 @@ def add_guards(
     band: tuple[float, float] | None = None,
     handover: float | None = None,
     command: str = "",
+    fallback: str | None = None,
+    fallback_window: int | None = None,
+    fallback_progress: float | None = None,
 ) -> Path:
     """Give a distilled bundle, at bundling, what ``training.residual`` composes around a student (its
-    module docstring): a ``handover`` to the greedy reach at that radius (m; for a student without one) and/or
-    the ``shield`` over the clearance ``band`` (for a student that hands over, or is given a handover here).
-    Its ``config.yml`` names the ``training.residual.PriorHandover`` entry, its ``record.yml`` says what was
-    added and that the student's weights are unchanged; the student loads with them from then on
+    module docstring): a ``handover`` to the greedy reach at that radius (m; for a student without one),
+    the ``shield`` over the clearance ``band`` and the ``fallback`` on its stall test (``fallback_window``
+    steps, ``fallback_progress`` m; the defaults where None), these two for a student that hands over or is
+    given a handover here. Its ``config.yml`` names the ``training.residual.PriorHandover`` entry, its
+    ``record.yml`` lists what each call added (``added_at_bundling``, with its command) and that the
+    student's weights are unchanged; the student loads with them from then on
     (:func:`training.agents.load_model`)."""
     from training.residual import (
+        DEFAULT_FALLBACK_PROGRESS,
+        DEFAULT_FALLBACK_WINDOW,
         DEFAULT_PRIOR,
         DEFAULT_SHIELD_BAND,
         HANDOVER_PATH,
         PRIORS,
         _check_band,
+        _check_fallback,
         _check_radius,
         handover_config,
         residual_config,
@@ -344,34 +361,51 @@ def add_guards(
         cfg = {"algo": cfg.get("algo", "ppo"), "env_wrapper": wrapper}
         record.update(handover_radius=radius, handover_prior=DEFAULT_PRIOR)
         added["handover"] = {"radius_m": radius, "prior": DEFAULT_PRIOR}
+    guards = {}
     if shield is not None:
+        lo, hi = _check_band(DEFAULT_SHIELD_BAND if band is None else band)
+        guards.update(shield=shield, shield_band=[lo, hi])
+    if fallback is not None:
+        window, progress = _check_fallback(
+            DEFAULT_FALLBACK_WINDOW if fallback_window is None else fallback_window,
+            DEFAULT_FALLBACK_PROGRESS if fallback_progress is None else fallback_progress,
+        )
+        guards.update(fallback=fallback, fallback_window=window, fallback_progress=progress)
+    if guards:
         if handover_config(wrapper) is None:
             raise ValueError(
                 f"{bundle_dir} is not a handover bundle (its config.yml names no {HANDOVER_PATH}): the "
-                "shield guards a student that hands over (cfsr-distill --handover R, or --handover R here)"
+                "shield and the fallback guard a student that hands over (cfsr-distill --handover R, or "
+                "--handover R here)"
             )
-        if shield not in PRIORS:
-            raise ValueError(f"unknown shield {shield!r}: choose one of {sorted(PRIORS)}")
-        lo, hi = _check_band(DEFAULT_SHIELD_BAND if band is None else band)
+        for name in (shield, fallback):
+            if name is not None and name not in PRIORS:
+                raise ValueError(f"unknown prior {name!r}: choose one of {sorted(PRIORS)}")
         entries = wrapper if isinstance(wrapper, list) else [wrapper]
         for k, entry in enumerate(entries):
             if entry == HANDOVER_PATH:
                 entries[k] = entry = {HANDOVER_PATH: {}}
             if isinstance(entry, dict) and HANDOVER_PATH in entry:
                 kwargs = entry[HANDOVER_PATH] = dict(entry[HANDOVER_PATH] or {})
-                kwargs.update(shield=shield, shield_band=[lo, hi])
+                kwargs.update(guards)
         cfg["env_wrapper"] = entries if isinstance(wrapper, list) else entries[0]
-    if not added and shield is None:
-        raise ValueError("nothing to add: give a handover radius, a shield or both")
+    if not added and not guards:
+        raise ValueError("nothing to add: give a handover radius, a shield, a fallback or several")
     cfg_path.write_text(yaml.safe_dump(cfg, sort_keys=False))
-    if shield is not None:  # recorded as bundle_distilled records a student's own shield
-        record.update(_shield_record(cfg_path))
-        added["shield"] = copy.deepcopy(record["shield"])  # (a shared list would dump as a YAML anchor)
-    record["added_at_bundling"] = {
-        **added,
-        "note": "the student's weights are as distilled",
-        **({"command": command} if command else {}),
-    }
+    recorded = _guard_record(cfg_path)  # recorded as bundle_distilled records a student's own guards
+    for key, name in (("shield", shield), ("fallback", fallback)):
+        if name is not None:
+            record[key] = recorded[key]
+            added[key] = copy.deepcopy(recorded[key])  # (a shared list would dump as a YAML anchor)
+    earlier = record.get("added_at_bundling") or []
+    record["added_at_bundling"] = [  # every addition, in order (an earlier single one was a mapping)
+        *([earlier] if isinstance(earlier, dict) else earlier),
+        {
+            **added,
+            "note": "the student's weights are as distilled",
+            **({"command": command} if command else {}),
+        },
+    ]
     rec_path.write_text(yaml.safe_dump(record, sort_keys=False))
     return bundle_dir
 
@@ -396,17 +430,46 @@ def main(argv: list[str] | None = None) -> int:
         help="for a distilled student without one: hand the final approach to the greedy reach at R m "
         "(training.residual.PriorHandover); RUN_DIR may then be the bundle itself, to add it in place",
     )
-    from training.residual import add_shield_arguments
+    from training.residual import (
+        DEFAULT_FALLBACK_PROGRESS,
+        DEFAULT_FALLBACK_WINDOW,
+        PRIORS,
+        add_shield_arguments,
+    )
 
     add_shield_arguments(
         p,
         "for a handover student (cfsr-distill --handover, or --handover here): the prior that takes over "
         "near an obstacle (navigation); RUN_DIR may then be the bundle itself, to add it in place",
     )
+    p.add_argument(
+        "--fallback",
+        default=None,
+        choices=sorted(PRIORS),
+        help="for a handover student: the prior that flies the rest of an episode once the student stalls "
+        "(training.residual's fallback; navigation); RUN_DIR may then be the bundle itself",
+    )
+    p.add_argument(
+        "--fallback-window",
+        type=int,
+        default=None,
+        metavar="K",
+        help=f"with --fallback: the stall test's window in agent steps (unset: {DEFAULT_FALLBACK_WINDOW})",
+    )
+    p.add_argument(
+        "--fallback-progress",
+        type=float,
+        default=None,
+        metavar="M",
+        help="with --fallback: the progress (m) towards the grasp point the student must make in that "
+        f"window (unset: {DEFAULT_FALLBACK_PROGRESS})",
+    )
     args = p.parse_args(argv)
     if args.shield_band is not None and args.shield is None:
         p.error("--shield-band needs --shield (the prior that takes over)")
-    guards = args.shield is not None or args.handover is not None
+    if (args.fallback_window is not None or args.fallback_progress is not None) and args.fallback is None:
+        p.error("--fallback-window and --fallback-progress need --fallback (the prior that takes over)")
+    guards = args.shield is not None or args.handover is not None or args.fallback is not None
     try:
         target = (baselines_dir() / args.name).resolve()
         if guards and args.run_dir.resolve() == target:
@@ -415,7 +478,7 @@ def main(argv: list[str] | None = None) -> int:
             out = bundle_distilled(args.run_dir, args.name, notes=args.notes)
         elif guards:
             raise ValueError(
-                "--handover and --shield are for a cfsr-distill run or its bundle, not a zoo run"
+                "--handover, --shield and --fallback are for a cfsr-distill run or its bundle, not a zoo run"
             )
         else:
             out = bundle(args.run_dir, args.name, args.curves, args.final, notes=args.notes, at=args.at)
@@ -425,7 +488,16 @@ def main(argv: list[str] | None = None) -> int:
                 shlex.quote(portable_path(a) if Path(a).is_absolute() else a) for a in argv_
             )
             band = tuple(args.shield_band) if args.shield_band is not None else None
-            add_guards(out, args.shield, band, args.handover, command)
+            add_guards(
+                out,
+                args.shield,
+                band,
+                args.handover,
+                command,
+                args.fallback,
+                args.fallback_window,
+                args.fallback_progress,
+            )
         print(out)
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))

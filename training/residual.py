@@ -52,6 +52,20 @@ the sense of Alshiekh et al. 2018 (*Safe RL via shielding*), with a reactive avo
 distilled ReachBlocked-v0 student rides the planner's keep-out boundary (observed clearance 0.100 m) and dips
 inside it between observations (to 52-96 mm on 5 of 40 validation tasks); the navigation prior takes it out
 at the default band (0.11, 0.14) m, 40 of 40 safe there (docs/choices.md).
+
+**Fallback** (optional, on the handover: ``fallback: navigation``, ``fallback_window: K``,
+``fallback_progress: m``): a progress monitor in the sense of the Simplex architecture (Sha 2001; runtime
+assurance: a verified backup controller takes over when the fast one leaves its envelope). While the policy
+flies (``d > radius``), ``b_t`` the smallest observed distance so far::
+
+    stalled at t  ⇔  b_{t−K} − b_t < m
+
+and from the first stalled step the fallback prior alone flies the rest of the episode (the policy gets it
+back at the next reset). Why: on 200 validation tasks the guarded ReachBlocked-v0 student's failures
+included two base-link2 self-collisions after 100-200 steps stalled or wandering 0.2-0.4 m short, which
+neither the shield (it reads obstacle clearance) nor the finish (it starts at ``radius``) can reach; the
+default test (no 1 cm in 100 steps) fired on both ~100 steps before the collision, and on 2 of the 196
+safe episodes (docs/choices.md).
 """
 
 from __future__ import annotations
@@ -268,6 +282,10 @@ HANDOVER_PATH = "training.residual.PriorHandover"
 DEFAULT_HANDOVER_RADIUS = 0.2
 #: The shield's clearance band (m) when the config gives none (docs/choices.md).
 DEFAULT_SHIELD_BAND = (0.11, 0.14)
+#: The fallback's stall test when the config gives none: no 1 cm of progress in 100 agent steps (10 s on
+#: the shipped tasks; docs/choices.md).
+DEFAULT_FALLBACK_WINDOW = 100
+DEFAULT_FALLBACK_PROGRESS = 0.01
 
 
 def handover_weight(distance: float, radius: float) -> float:
@@ -302,6 +320,22 @@ def _check_band(band: Any) -> tuple[float, float]:
     return lo, hi
 
 
+def _check_fallback(window: Any, progress: Any) -> tuple[int, float]:
+    try:
+        k, m = int(window), float(progress)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"fallback_window must be a whole number of steps and fallback_progress a distance (m), got "
+            f"{window!r} and {progress!r}"
+        ) from None
+    if k != float(window) or k < 1 or not (np.isfinite(m) and m > 0.0):
+        raise ValueError(
+            f"fallback_window must be a whole number of steps >= 1 and fallback_progress a finite distance "
+            f"> 0 (m), got {window!r} and {progress!r}"
+        )
+    return k, m
+
+
 def add_shield_arguments(parser: Any, shield_help: str) -> None:
     """``--shield PRIOR`` and ``--shield-band LO HI``, as ``cfsr-distill`` and ``python -m training.bundle``
     take them (``shield_help``: what ``--shield`` does in that command)."""
@@ -325,8 +359,9 @@ def _check_radius(radius: float) -> float:
 
 
 class _Handover:
-    """What the wrapper and the agent share: the prior (called only inside ``radius``, told of a new episode
-    at its first call after one) and the weight read from the observed distance."""
+    """What the wrapper and the agent share: the priors (each told of a new episode at its first call after
+    one; the finishing prior called only inside ``radius``, the shield only in its band, the fallback only
+    once it has taken over) and the weights read from the observation."""
 
     def _setup(
         self,
@@ -335,6 +370,9 @@ class _Handover:
         prior: str,
         shield: str | None = None,
         shield_band: tuple[float, float] = DEFAULT_SHIELD_BAND,
+        fallback: str | None = None,
+        fallback_window: int = DEFAULT_FALLBACK_WINDOW,
+        fallback_progress: float = DEFAULT_FALLBACK_PROGRESS,
     ) -> None:
         self.radius = _check_radius(radius)
         self.prior_name = prior
@@ -345,26 +383,44 @@ class _Handover:
         self.shield_name = shield
         self.shield = None if shield is None else make_prior(shield, env)
         self.shield_band = _check_band(shield_band)
-        self._fresh = True  # the prior has not seen this episode yet
-        self._shield_fresh = True  # nor the shield
+        self.fallback_name = fallback
+        self.fallback_window, self.fallback_progress = _check_fallback(fallback_window, fallback_progress)
+        self.fallback = None
+        if fallback is not None:  # one instance where the shield is the same law (one reset an episode)
+            self.fallback = self.shield if fallback == shield else make_prior(fallback, env)
+        self._start()
 
     def _start(self) -> None:
-        self._fresh = self._shield_fresh = True
+        self._seen: set[int] = set()  # the priors called in this episode
+        self._best: list[float] = []  # the smallest observed distance so far, at each step
+        self.fallen_back = False
+
+    def _call(self, prior: Any, obs) -> np.ndarray:
+        action, _ = prior.predict(obs, episode_start=np.array([id(prior) not in self._seen]))
+        self._seen.add(id(prior))
+        return action
+
+    def _stalled(self, d: float) -> bool:
+        """Whether the policy has brought the end effector no ``fallback_progress`` closer than its best
+        ``fallback_window`` steps ago, while it flies (beyond ``radius``)."""
+        best = self._best
+        best.append(min(d, best[-1]) if best else d)
+        k = self.fallback_window
+        return d > self.radius and len(best) > k and best[-1 - k] - best[-1] < self.fallback_progress
 
     def _act(self, obs, action) -> np.ndarray:
         flat = np.asarray(obs["observation"] if isinstance(obs, dict) else obs).reshape(-1)
-        w = handover_weight(float(flat[self._d_slice][0]), self.radius)
+        d = float(flat[self._d_slice][0])
+        if self.fallback is not None and not self.fallen_back:
+            self.fallen_back = self._stalled(d)
+        if self.fallen_back:
+            return np.asarray(self._call(self.fallback, obs), dtype=np.float32)
+        w = handover_weight(d, self.radius)
         if w > 0.0 and self.shield is not None:
             w_s = shield_weight(float(np.min(flat[self._c_slice])), self.shield_band)
             if w_s < 1.0:
-                guard, _ = self.shield.predict(obs, episode_start=np.array([self._shield_fresh]))
-                self._shield_fresh = False
-                action = handover_action(guard, action, w_s)
-        prior = None
-        if w < 1.0:
-            prior, _ = self.prior.predict(obs, episode_start=np.array([self._fresh]))
-            self._fresh = False
-        return handover_action(prior, action, w)
+                action = handover_action(self._call(self.shield, obs), action, w_s)
+        return handover_action(self._call(self.prior, obs) if w < 1.0 else None, action, w)
 
 
 class PriorHandover(_PriorWrapper, _Handover):
@@ -379,6 +435,10 @@ class PriorHandover(_PriorWrapper, _Handover):
             None (no shield).
         shield_band: the smallest body clearance (m) below which the shield starts to take over (``hi``) and
             has taken over (``lo``).
+        fallback: the prior that flies the rest of the episode once the learner stalls (a key of
+            :data:`PRIORS`; module docstring), or None (no fallback).
+        fallback_window: the stall test's window (agent steps).
+        fallback_progress: the progress (m) the learner must make in that window.
     """
 
     def __init__(
@@ -388,9 +448,12 @@ class PriorHandover(_PriorWrapper, _Handover):
         prior: str = DEFAULT_PRIOR,
         shield: str | None = None,
         shield_band: tuple[float, float] = DEFAULT_SHIELD_BAND,
+        fallback: str | None = None,
+        fallback_window: int = DEFAULT_FALLBACK_WINDOW,
+        fallback_progress: float = DEFAULT_FALLBACK_PROGRESS,
     ) -> None:
         super().__init__(env)
-        self._setup(env, radius, prior, shield, shield_band)
+        self._setup(env, radius, prior, shield, shield_band, fallback, fallback_window, fallback_progress)
 
     def _new_episode(self, obs) -> None:
         self._start()
@@ -407,6 +470,9 @@ class HandoverAgent(_Handover):
         prior: the prior that finishes (a key of :data:`PRIORS`).
         shield: the prior that takes over near an obstacle (a key of :data:`PRIORS`), or None.
         shield_band: its clearance band [lo, hi] (m).
+        fallback: the prior that flies the rest of the episode once the policy stalls, or None.
+        fallback_window: the stall test's window (agent steps).
+        fallback_progress: the progress (m) the policy must make in that window.
     """
 
     def __init__(
@@ -417,10 +483,13 @@ class HandoverAgent(_Handover):
         prior: str = DEFAULT_PRIOR,
         shield: str | None = None,
         shield_band: tuple[float, float] = DEFAULT_SHIELD_BAND,
+        fallback: str | None = None,
+        fallback_window: int = DEFAULT_FALLBACK_WINDOW,
+        fallback_progress: float = DEFAULT_FALLBACK_PROGRESS,
     ) -> None:
         self.policy = policy
         self.model = getattr(policy, "model", None)  # spaces, for the agent checks
-        self._setup(env, radius, prior, shield, shield_band)
+        self._setup(env, radius, prior, shield, shield_band, fallback, fallback_window, fallback_progress)
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         if episode_start is not None and bool(np.any(episode_start)):
@@ -438,6 +507,9 @@ class HandoverConfig(NamedTuple):
     prior: str
     shield: str | None = None
     shield_band: tuple[float, float] = DEFAULT_SHIELD_BAND
+    fallback: str | None = None
+    fallback_window: int = DEFAULT_FALLBACK_WINDOW
+    fallback_progress: float = DEFAULT_FALLBACK_PROGRESS
 
 
 def handover_config(env_wrapper: Any) -> HandoverConfig | None:
@@ -451,11 +523,16 @@ def handover_config(env_wrapper: Any) -> HandoverConfig | None:
         if isinstance(entry, dict) and HANDOVER_PATH in entry:
             kwargs = entry[HANDOVER_PATH] or {}
             radius = _check_radius(kwargs.get("radius", DEFAULT_HANDOVER_RADIUS))
-            shield = kwargs.get("shield")
+            shield, fallback = kwargs.get("shield"), kwargs.get("fallback")
             return HandoverConfig(
                 radius,
                 str(kwargs.get("prior", DEFAULT_PRIOR)),
                 None if shield is None else str(shield),
                 _check_band(kwargs.get("shield_band", DEFAULT_SHIELD_BAND)),
+                None if fallback is None else str(fallback),
+                *_check_fallback(
+                    kwargs.get("fallback_window", DEFAULT_FALLBACK_WINDOW),
+                    kwargs.get("fallback_progress", DEFAULT_FALLBACK_PROGRESS),
+                ),
             )
     return None

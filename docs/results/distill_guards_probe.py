@@ -3,7 +3,9 @@
     python docs/results/distill_guards_probe.py ENV FIRST_SEED END_SEED [MODE]
 
 MODE: ``student`` (the student alone), ``handoverR`` (handed to the greedy reach at R m), ``handoverR+shield``
-(and the navigation shield over 0.11-0.14 m), or ``shipped`` (the bundle as it loads, the default). Each
+(and the navigation shield over 0.11-0.14 m), or ``shipped`` (the bundle as it loads, the default); a
+``+fallback`` suffix adds the navigation fallback at its default stall test (shipped bundles that carry one
+already run it). The summary counts the episodes in which the fallback took over. Each
 failure prints its first keep-out or collision step: d there, the smallest observed body clearance (the target
 counts for every body but the EE link), that body's index and the colliding pairs.
 """
@@ -22,14 +24,19 @@ from training.residual import HandoverAgent
 
 def agent_for(mode: str, env, env_id: str):
     shipped = load_bundled("distilled", env_id=env_id, env=env)
-    if mode == "shipped":
-        return shipped
+    mode, fallback = mode.removesuffix("+fallback"), mode.endswith("+fallback")
     student = shipped.policy if isinstance(shipped, HandoverAgent) else shipped
-    if mode == "student":
+    if mode == "shipped" and not fallback:
+        return shipped
+    if mode == "shipped":
+        radius, prior = shipped.radius, shipped.prior_name
+        shield, band = shipped.shield_name, shipped.shield_band
+    elif mode == "student":
         return student
-    radius = float(mode[len("handover") :].split("+")[0])
-    shield = ("navigation", (0.11, 0.14)) if mode.endswith("+shield") else (None,)
-    return HandoverAgent(student, env, radius, "greedy", *shield)
+    else:
+        radius, prior = float(mode[len("handover") :].split("+")[0]), "greedy"
+        shield, band = ("navigation", (0.11, 0.14)) if mode.endswith("+shield") else (None, (0.11, 0.14))
+    return HandoverAgent(student, env, radius, prior, shield, band, "navigation" if fallback else None)
 
 
 def main() -> None:
@@ -37,7 +44,7 @@ def main() -> None:
     mode = sys.argv[4] if len(sys.argv) > 4 else "shipped"
     env = gym.make(env_id)
     lay = env.unwrapped.layout.slices
-    n_safe, ms = 0, []
+    n_safe, ms, n_fallback = 0, [], 0
     for seed in range(first_seed, end_seed):
         obs, info = env.reset(seed=seed)
         agent = agent_for(mode, env, env_id)
@@ -63,18 +70,32 @@ def main() -> None:
                 break
         safe = bool(info["is_success"]) and not breach and not bool(info["is_collision"])
         n_safe += safe
+        took_over = bool(getattr(agent, "fallen_back", False))
+        n_fallback += took_over
         ms.append(1e3 * wall / n)
         if not safe:
             row = {
                 "seed": seed,
                 "succ": bool(info["is_success"]),
                 "d_final": round(info["d"], 4),
+                "fallback": took_over,
                 "first": first,
             }
             print(json.dumps(row), flush=True)
     n_tasks = end_seed - first_seed
     print(
-        "SUMMARY", env_id, mode, "safe", n_safe, "/", n_tasks, "ms", round(float(np.mean(ms)), 3), flush=True
+        "SUMMARY",
+        env_id,
+        mode,
+        "safe",
+        n_safe,
+        "/",
+        n_tasks,
+        "fallback",
+        n_fallback,
+        "ms",
+        round(float(np.mean(ms)), 3),
+        flush=True,
     )
 
 

@@ -7,3 +7,6 @@ env_wrapper:
     shield_band:
     - 0.11
     - 0.14
+    fallback: navigation
+    fallback_window: 100
+    fallback_progress: 0.01

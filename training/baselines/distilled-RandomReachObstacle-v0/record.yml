@@ -46,7 +46,7 @@ shield:
   - 0.11
   - 0.14
 added_at_bundling:
-  handover:
+- handover:
     radius_m: 0.2
     prior: greedy
   shield:
@@ -58,3 +58,14 @@ added_at_bundling:
   command: python -m training.bundle training/baselines/distilled-RandomReachObstacle-v0
     distilled-RandomReachObstacle-v0 --handover 0.2 --shield navigation --shield-band
     0.11 0.14
+- fallback:
+    prior: navigation
+    window_steps: 100
+    progress_m: 0.01
+  note: the student's weights are as distilled
+  command: python -m training.bundle training/baselines/distilled-RandomReachObstacle-v0
+    distilled-RandomReachObstacle-v0 --fallback navigation
+fallback:
+  prior: navigation
+  window_steps: 100
+  progress_m: 0.01

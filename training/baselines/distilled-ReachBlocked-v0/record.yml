@@ -48,7 +48,7 @@ shield:
   - 0.11
   - 0.14
 added_at_bundling:
-  shield:
+- shield:
     prior: navigation
     band_m:
     - 0.11
@@ -56,3 +56,14 @@ added_at_bundling:
   note: the student's weights are as distilled
   command: python -m training.bundle training/baselines/distilled-ReachBlocked-v0
     distilled-ReachBlocked-v0 --shield navigation --shield-band 0.11 0.14
+- fallback:
+    prior: navigation
+    window_steps: 100
+    progress_m: 0.01
+  note: the student's weights are as distilled
+  command: python -m training.bundle training/baselines/distilled-ReachBlocked-v0
+    distilled-ReachBlocked-v0 --fallback navigation
+fallback:
+  prior: navigation
+  window_steps: 100
+  progress_m: 0.01
