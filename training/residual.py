@@ -64,7 +64,7 @@ and from the first stalled step the fallback prior alone flies the rest of the e
 back at the next reset). Why: on 200 validation tasks the guarded ReachBlocked-v0 student's failures
 included two base-link2 self-collisions after 100-200 steps stalled or wandering 0.2-0.4 m short, which
 neither the shield (it reads obstacle clearance) nor the finish (it starts at ``radius``) can reach; the
-default test (no 1 cm in 100 steps) fired on both ~100 steps before the collision, and on 2 of the 196
+default test (no 1 cm in 100 steps) fired on both, 108 and 190 steps before the collision, and on 2 of the 196
 safe episodes (docs/choices.md).
 """
 

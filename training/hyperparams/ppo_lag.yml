@@ -34,9 +34,9 @@ CFSR/RandomReach-v0: &lag
 # The avoidance tasks: a residual on the navigation prior (training/residual.py, training.greedy.
 # NavigationReachAgent: the greedy reach round the keep-out zones; the evaluation adds the same prior when it
 # loads the model), so what is learnt is a correction of a reactive avoider; curve on 20 validation tasks
-# every 25k steps (safe success decides the best point). The previous round's bundle
-# ppo_lag-RandomReachObstacle-v0 was trained on the greedy prior (this block without `prior`; its config.yml
-# says so): the greedy prior drives straight into the blocking obstacle of ReachBlocked-v0, where its residual
+# every 25k steps (safe success decides the best point). Both shipped ppo_lag bundles were trained on these
+# blocks; an earlier round's ppo_lag-RandomReachObstacle-v0 sat on the obstacle-blind greedy prior (the blocks
+# without `prior`), which drives straight into the blocking obstacle of ReachBlocked-v0, where its residual
 # learners stayed at 0-5 % safe success (RESULTS.md).
 CFSR/RandomReachObstacle-v0: &avoid
   <<: *lag
