@@ -15,6 +15,7 @@ import sys
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
+from copy import deepcopy
 
 import numpy as np
 
@@ -68,7 +69,8 @@ def bench_core(lines: list[str]) -> None:
         fk = bk.forward(qs)
         bk.ee_jacobian(qs, fk)
 
-    scene = CollisionScene.from_robot(robot, obstacles=[SphereObstacle((0.56, 0.13, 0.6), 0.02, "obstacle0")])
+    obs, build = [SphereObstacle((0.56, 0.13, 0.6), 0.02, "obstacle0")], CollisionScene.from_robot
+    scene = CollisionScene.from_robot(robot, obstacles=obs)
     scene.update(robot.body_placements(q))
     rows = [
         ("Pinocchio FK + EE Jacobian (single)", _per_call(fk_jac)),
@@ -82,6 +84,8 @@ def bench_core(lines: list[str]) -> None:
             _per_call(scene.distances),
         ),
         ("Scene update from placements", _per_call(lambda: scene.update(robot.body_placements(q)))),
+        ("Scene deep copy (a planning view's; meshes and BVHs shared)", _per_call(lambda: deepcopy(scene))),
+        ("Scene built anew (meshes and BVHs)", _per_call(lambda: build(robot, obstacles=obs))),
     ]
     lines += ["## Core per-call cost", "", "| operation | time per call |", "|---|---|"]
     lines += [f"| {name} | {_fmt_us(t)} |" for name, t in rows]

@@ -167,7 +167,7 @@ def test_re_recording_a_bundle_changes_nothing(tmp_path):
     assert (dst / "command.txt").read_text() == (src / "command.txt").read_text()
 
 
-def test_add_guards_to_a_distilled_bundle(tmp_path, monkeypatch):
+def test_add_guards_to_a_distilled_bundle(tmp_path, monkeypatch, capsys):
     """add_guards gives a plain distilled student the greedy finish and the shield (config.yml and
     record.yml say so; it loads with both), gives a handover student the shield or the fallback alone,
     refuses a shield without a handover and a second handover, and the CLI says what a lone --shield-band
@@ -224,9 +224,14 @@ def test_add_guards_to_a_distilled_bundle(tmp_path, monkeypatch):
     assert agent.fallback is agent.shield  # one navigation law serves both
     with pytest.raises(ValueError, match="whole number of steps >= 1"):
         add_guards(ho, fallback="navigation", fallback_window=0)
+    with pytest.raises(ValueError, match="fallback_window and fallback_progress need a fallback"):
+        add_guards(ho, fallback_window=50)
+    capsys.readouterr()
     with pytest.raises(SystemExit):
         main([str(ho), ho.name, "--fallback-window", "50"])
+    assert "--fallback-window and --fallback-progress need --fallback" in capsys.readouterr().err
     with pytest.raises(ValueError, match="0 <= lo < hi"):
         add_guards(ho, "navigation", (0.2, 0.1))
     with pytest.raises(SystemExit):
         main([str(ho), ho.name, "--shield-band", "0.1", "0.2"])
+    assert "--shield-band needs --shield" in capsys.readouterr().err

@@ -405,7 +405,7 @@ def test_pickle_and_deepcopy_round_trip(robot):
 def test_deepcopy_shares_the_bvhs_and_moves_on_its_own(robot):
     """A deep copy stands on its source's BVHs (not rebuilt) with fcl objects of its own: moved elsewhere,
     with meshes for every query, it answers as a freshly built scene there, the source stays where it was,
-    and it outlives its source (the geometry is kept alive by the copy's objects)."""
+    and the copy keeps answering once its source is gone."""
     import gc
 
     crate = BoxObstacle(center=(0.8, -0.3, 0.6), extents=(0.1, 0.1, 0.2), rotation=rot_z(0.3), name="crate")

@@ -152,6 +152,18 @@ def test_saved_residual_model_loads_with_its_prior(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------ handover
+class _CountingConst(_Const):
+    """A constant policy that counts its calls."""
+
+    def __init__(self, a):
+        super().__init__(a)
+        self.calls = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        self.calls += 1
+        return super().predict(observation, state, episode_start, deterministic)
+
+
 class _Counting(GreedyReachAgent):
     """The greedy prior, counting its calls and the episode starts it was told of."""
 
@@ -344,7 +356,8 @@ def test_fallback_takes_a_stalled_policy_over_for_the_rest_of_the_episode():
 
     res = np.linspace(-0.6, 0.6, 12).astype(np.float32)
     env = gym.make(ENV)
-    agent = HandoverAgent(_Const(res), env, 0.2, fallback="greedy", fallback_window=5, fallback_progress=0.01)
+    policy = _CountingConst(res)
+    agent = HandoverAgent(policy, env, 0.2, fallback="greedy", fallback_window=5, fallback_progress=0.01)
     agent.fallback = counting = _Counting(env)
     obs, _ = env.reset(seed=20_004)
     sl = env.unwrapped.layout.slices["distance"]
@@ -361,6 +374,7 @@ def test_fallback_takes_a_stalled_policy_over_for_the_rest_of_the_episode():
         else:
             assert np.array_equal(a, ref.predict(o)[0])
     assert counting.calls == len(path) - 21 and counting.starts == 1
+    assert policy.calls == 22  # asked up to the step that found the stall, not once the fallback flies
     o[sl] = 0.6
     a, _ = agent.predict(o, episode_start=np.array([True]))
     assert not agent.fallen_back and np.array_equal(a, res)
@@ -368,6 +382,10 @@ def test_fallback_takes_a_stalled_policy_over_for_the_rest_of_the_episode():
     for _ in range(10):
         agent.predict(o)
     assert not agent.fallen_back and counting.calls == len(path) - 21
+    o[sl] = 0.6  # a third episode that stalls from its start: the fallback is told it is a new one
+    for k in range(7):
+        agent.predict(o, episode_start=np.array([k == 0]))
+    assert agent.fallen_back and counting.calls == len(path) - 21 + 2 and counting.starts == 2
 
 
 def test_fallback_config_loads_and_bad_values_are_clear_errors(tmp_path):
@@ -397,11 +415,16 @@ def test_fallback_config_loads_and_bad_values_are_clear_errors(tmp_path):
     for bad, msg in (
         ({"fallback_window": 0}, ">= 1"),
         ({"fallback_window": 2.5}, "whole number"),
+        ({"fallback_window": float("inf")}, ">= 1"),
+        ({"fallback_window": True}, "whole number"),
+        ({"fallback_window": "100"}, "whole number"),
         ({"fallback_progress": -0.01}, "> 0"),
         ({"fallback_progress": "far"}, "distance"),
     ):
         with pytest.raises(ValueError, match=msg):
             handover_config({"training.residual.PriorHandover": {"fallback": "navigation", **bad}})
+    with pytest.raises(ValueError, match="need a fallback"):
+        handover_config({"training.residual.PriorHandover": {"fallback_window": 50}})
     env = gym.make(ENV)
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, device="cpu", seed=0)
     model.save(tmp_path / "model.zip")
@@ -417,3 +440,24 @@ def test_fallback_config_loads_and_bad_values_are_clear_errors(tmp_path):
     for _ in range(log.n_steps):
         obs, *_ = wrapped.step(res)
     assert wrapped.fallen_back and np.array_equal(obs, log.obs)
+    wrapped.reset(seed=20_007)  # a new episode gives the policy back
+    assert not wrapped.fallen_back
+
+
+def test_a_shared_shield_and_fallback_hear_of_the_episode_once():
+    """Where the shield and the fallback are one navigation instance, it is told of a new episode at its
+    first call only, whichever role makes it."""
+    from training.residual import HandoverAgent
+
+    env = gym.make(ENV)
+    agent = HandoverAgent(_Const(np.zeros(12)), env, 0.2, "greedy", "navigation", (0.11, 0.14),
+                          "navigation", fallback_window=2)  # fmt: skip
+    agent.shield = agent.fallback = counting = _Counting(env)
+    obs, _ = env.reset(seed=20_004)
+    lay = env.unwrapped.layout.slices
+    o = obs.copy()
+    o[lay["distance"]] = 0.5
+    o[lay["clearance"]] = 0.05  # inside the band: the shield flies, then the stall hands it on
+    for k in range(5):
+        agent.predict(o, episode_start=np.array([k == 0]))
+    assert agent.fallen_back and counting.calls == 5 and counting.starts == 1

@@ -361,6 +361,11 @@ def add_guards(
         cfg = {"algo": cfg.get("algo", "ppo"), "env_wrapper": wrapper}
         record.update(handover_radius=radius, handover_prior=DEFAULT_PRIOR)
         added["handover"] = {"radius_m": radius, "prior": DEFAULT_PRIOR}
+    if fallback is None and (fallback_window is not None or fallback_progress is not None):
+        raise ValueError(
+            "fallback_window and fallback_progress need a fallback (the prior that takes over, e.g. "
+            "navigation)"
+        )
     guards = {}
     if shield is not None:
         lo, hi = _check_band(DEFAULT_SHIELD_BAND if band is None else band)
@@ -447,7 +452,8 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         choices=sorted(PRIORS),
         help="for a handover student: the prior that flies the rest of an episode once the student stalls "
-        "(training.residual's fallback; navigation); RUN_DIR may then be the bundle itself",
+        "(training.residual's fallback), alone, unshielded: an avoider (navigation) where there are "
+        "obstacles; RUN_DIR may then be the bundle itself",
     )
     p.add_argument(
         "--fallback-window",

@@ -70,6 +70,7 @@ safe episodes (docs/choices.md).
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -321,19 +322,22 @@ def _check_band(band: Any) -> tuple[float, float]:
 
 
 def _check_fallback(window: Any, progress: Any) -> tuple[int, float]:
-    try:
-        k, m = int(window), float(progress)
-    except (TypeError, ValueError):
+    def number(x: Any) -> bool:
+        return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+
+    if not (number(window) and number(progress)):
         raise ValueError(
             f"fallback_window must be a whole number of steps and fallback_progress a distance (m), got "
             f"{window!r} and {progress!r}"
-        ) from None
-    if k != float(window) or k < 1 or not (np.isfinite(m) and m > 0.0):
+        )
+    if not (np.isfinite(window) and float(window).is_integer() and window >= 1) or not (
+        np.isfinite(progress) and progress > 0.0
+    ):
         raise ValueError(
             f"fallback_window must be a whole number of steps >= 1 and fallback_progress a finite distance "
             f"> 0 (m), got {window!r} and {progress!r}"
         )
-    return k, m
+    return int(window), float(progress)
 
 
 def add_shield_arguments(parser: Any, shield_help: str) -> None:
@@ -392,7 +396,8 @@ class _Handover:
 
     def _start(self) -> None:
         self._seen: set[int] = set()  # the priors called in this episode
-        self._best: list[float] = []  # the smallest observed distance so far, at each step
+        # the smallest observed distance so far, at each of the last fallback_window + 1 steps
+        self._best: deque[float] = deque(maxlen=self.fallback_window + 1)
         self.fallen_back = False
 
     def _call(self, prior: Any, obs) -> np.ndarray:
@@ -405,8 +410,7 @@ class _Handover:
         ``fallback_window`` steps ago, while it flies (beyond ``radius``)."""
         best = self._best
         best.append(min(d, best[-1]) if best else d)
-        k = self.fallback_window
-        return d > self.radius and len(best) > k and best[-1 - k] - best[-1] < self.fallback_progress
+        return d > self.radius and len(best) == best.maxlen and best[0] - best[-1] < self.fallback_progress
 
     def _act(self, obs, action) -> np.ndarray:
         flat = np.asarray(obs["observation"] if isinstance(obs, dict) else obs).reshape(-1)
@@ -436,7 +440,9 @@ class PriorHandover(_PriorWrapper, _Handover):
         shield_band: the smallest body clearance (m) below which the shield starts to take over (``hi``) and
             has taken over (``lo``).
         fallback: the prior that flies the rest of the episode once the learner stalls (a key of
-            :data:`PRIORS`; module docstring), or None (no fallback).
+            :data:`PRIORS`; module docstring), or None (no fallback). It flies alone, without the shield
+            or the finish, so it should avoid obstacles itself (``navigation``). For RL training through
+            this wrapper note that the learner's actions after a takeover are not the ones executed.
         fallback_window: the stall test's window (agent steps).
         fallback_progress: the progress (m) the learner must make in that window.
     """
@@ -494,6 +500,8 @@ class HandoverAgent(_Handover):
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         if episode_start is not None and bool(np.any(episode_start)):
             self._start()
+        if self.fallen_back:  # the fallback flies the rest of the episode: the policy is not asked
+            return self._act(observation, None), state
         action, state = self.policy.predict(
             observation, state=state, episode_start=episode_start, deterministic=deterministic
         )
@@ -524,6 +532,11 @@ def handover_config(env_wrapper: Any) -> HandoverConfig | None:
             kwargs = entry[HANDOVER_PATH] or {}
             radius = _check_radius(kwargs.get("radius", DEFAULT_HANDOVER_RADIUS))
             shield, fallback = kwargs.get("shield"), kwargs.get("fallback")
+            if fallback is None and ("fallback_window" in kwargs or "fallback_progress" in kwargs):
+                raise ValueError(
+                    "fallback_window and fallback_progress need a fallback (the prior that takes over): "
+                    "add 'fallback: navigation' to the PriorHandover entry, or drop them"
+                )
             return HandoverConfig(
                 radius,
                 str(kwargs.get("prior", DEFAULT_PRIOR)),

@@ -19,7 +19,7 @@ res = []
 for s in seeds:
     obs, info = env.reset(seed=s)
     base = load_bundled("distilled", env_id="CFSR/ReachBlocked-v0", env=env)
-    # the student and its handover as shipped; the shield (lo, hi), or none when hi = 0
+    # the student and its handover as shipped then (no fallback yet); the shield (lo, hi), or none at hi = 0
     shield = ("navigation", (lo, hi)) if hi > 0 else (None,)
     agent = HandoverAgent(base.policy, env, base.radius, base.prior_name, *shield)
     start = True
