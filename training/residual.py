@@ -55,7 +55,7 @@ at the default band (0.11, 0.14) m, 40 of 40 safe there (docs/choices.md).
 
 **Fallback** (optional, on the handover: ``fallback: navigation``, ``fallback_window: K``,
 ``fallback_progress: m``): a progress monitor in the sense of the Simplex architecture (Sha 2001; runtime
-assurance: a verified backup controller takes over when the fast one leaves its envelope). While the policy
+assurance: a trusted backup controller takes over when the fast one leaves its envelope). While the policy
 flies (``d > radius``), ``b_t`` the smallest observed distance so far::
 
     stalled at t  ⇔  b_{t−K} − b_t < m
