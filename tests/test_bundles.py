@@ -224,12 +224,12 @@ def test_add_guards_to_a_distilled_bundle(tmp_path, monkeypatch, capsys):
     assert agent.fallback is agent.shield  # one navigation law serves both
     with pytest.raises(ValueError, match="whole number of steps >= 1"):
         add_guards(ho, fallback="navigation", fallback_window=0)
-    with pytest.raises(ValueError, match="fallback_window and fallback_progress need a fallback"):
+    with pytest.raises(ValueError, match="need a fallback, the prior that takes over"):
         add_guards(ho, fallback_window=50)
     capsys.readouterr()
     with pytest.raises(SystemExit):
         main([str(ho), ho.name, "--fallback-window", "50"])
-    assert "--fallback-window and --fallback-progress need --fallback" in capsys.readouterr().err
+    assert "need a fallback, the prior that takes over" in capsys.readouterr().err
     with pytest.raises(ValueError, match="0 <= lo < hi"):
         add_guards(ho, "navigation", (0.2, 0.1))
     with pytest.raises(SystemExit):

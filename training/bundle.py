@@ -334,15 +334,13 @@ def add_guards(
     student's weights are unchanged; the student loads with them from then on
     (:func:`training.agents.load_model`)."""
     from training.residual import (
-        DEFAULT_FALLBACK_PROGRESS,
-        DEFAULT_FALLBACK_WINDOW,
         DEFAULT_PRIOR,
         DEFAULT_SHIELD_BAND,
         HANDOVER_PATH,
         PRIORS,
         _check_band,
-        _check_fallback,
         _check_radius,
+        fallback_settings,
         handover_config,
         residual_config,
     )
@@ -361,20 +359,12 @@ def add_guards(
         cfg = {"algo": cfg.get("algo", "ppo"), "env_wrapper": wrapper}
         record.update(handover_radius=radius, handover_prior=DEFAULT_PRIOR)
         added["handover"] = {"radius_m": radius, "prior": DEFAULT_PRIOR}
-    if fallback is None and (fallback_window is not None or fallback_progress is not None):
-        raise ValueError(
-            "fallback_window and fallback_progress need a fallback (the prior that takes over, e.g. "
-            "navigation)"
-        )
+    window, progress = fallback_settings(fallback, fallback_window, fallback_progress)
     guards = {}
     if shield is not None:
         lo, hi = _check_band(DEFAULT_SHIELD_BAND if band is None else band)
         guards.update(shield=shield, shield_band=[lo, hi])
     if fallback is not None:
-        window, progress = _check_fallback(
-            DEFAULT_FALLBACK_WINDOW if fallback_window is None else fallback_window,
-            DEFAULT_FALLBACK_PROGRESS if fallback_progress is None else fallback_progress,
-        )
         guards.update(fallback=fallback, fallback_window=window, fallback_progress=progress)
     if guards:
         if handover_config(wrapper) is None:
@@ -440,6 +430,7 @@ def main(argv: list[str] | None = None) -> int:
         DEFAULT_FALLBACK_WINDOW,
         PRIORS,
         add_shield_arguments,
+        fallback_settings,
     )
 
     add_shield_arguments(
@@ -473,8 +464,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.shield_band is not None and args.shield is None:
         p.error("--shield-band needs --shield (the prior that takes over)")
-    if (args.fallback_window is not None or args.fallback_progress is not None) and args.fallback is None:
-        p.error("--fallback-window and --fallback-progress need --fallback (the prior that takes over)")
+    try:  # before anything is written
+        fallback_settings(args.fallback, args.fallback_window, args.fallback_progress)
+    except ValueError as exc:
+        p.error(str(exc))
     guards = args.shield is not None or args.handover is not None or args.fallback is not None
     try:
         target = (baselines_dir() / args.name).resolve()

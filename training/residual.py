@@ -89,6 +89,7 @@ __all__ = [
     "ResidualConfig",
     "fade_weight",
     "handover_action",
+    "fallback_settings",
     "handover_config",
     "handover_weight",
     "make_prior",
@@ -340,6 +341,21 @@ def _check_fallback(window: Any, progress: Any) -> tuple[int, float]:
     return int(window), float(progress)
 
 
+def fallback_settings(fallback: str | None, window: Any = None, progress: Any = None) -> tuple[int, float]:
+    """The fallback's stall test ``(window, progress)``, checked, its defaults where None: the one check of
+    a ``PriorHandover`` entry, ``training.bundle.add_guards`` and its CLI. A window or progress without a
+    fallback is an error (it would be ignored)."""
+    if fallback is None and (window is not None or progress is not None):
+        raise ValueError(
+            "fallback_window and fallback_progress (--fallback-window, --fallback-progress) need a fallback, "
+            "the prior that takes over (fallback: navigation, --fallback navigation)"
+        )
+    return _check_fallback(
+        DEFAULT_FALLBACK_WINDOW if window is None else window,
+        DEFAULT_FALLBACK_PROGRESS if progress is None else progress,
+    )
+
+
 def add_shield_arguments(parser: Any, shield_help: str) -> None:
     """``--shield PRIOR`` and ``--shield-band LO HI``, as ``cfsr-distill`` and ``python -m training.bundle``
     take them (``shield_help``: what ``--shield`` does in that command)."""
@@ -532,20 +548,12 @@ def handover_config(env_wrapper: Any) -> HandoverConfig | None:
             kwargs = entry[HANDOVER_PATH] or {}
             radius = _check_radius(kwargs.get("radius", DEFAULT_HANDOVER_RADIUS))
             shield, fallback = kwargs.get("shield"), kwargs.get("fallback")
-            if fallback is None and ("fallback_window" in kwargs or "fallback_progress" in kwargs):
-                raise ValueError(
-                    "fallback_window and fallback_progress need a fallback (the prior that takes over): "
-                    "add 'fallback: navigation' to the PriorHandover entry, or drop them"
-                )
             return HandoverConfig(
                 radius,
                 str(kwargs.get("prior", DEFAULT_PRIOR)),
                 None if shield is None else str(shield),
                 _check_band(kwargs.get("shield_band", DEFAULT_SHIELD_BAND)),
                 None if fallback is None else str(fallback),
-                *_check_fallback(
-                    kwargs.get("fallback_window", DEFAULT_FALLBACK_WINDOW),
-                    kwargs.get("fallback_progress", DEFAULT_FALLBACK_PROGRESS),
-                ),
+                *fallback_settings(fallback, kwargs.get("fallback_window"), kwargs.get("fallback_progress")),
             )
     return None

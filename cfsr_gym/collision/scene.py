@@ -74,12 +74,13 @@ def _bvh(mesh: trimesh.Trimesh) -> fcl.BVHModel:
     return geom
 
 
-#: What a deep copy of a scene shares with its source: the meshes and their fcl BVHs, which nothing changes
-#: once built. python-fcl 0.7's ``CollisionObject`` holds a Python reference to its geometry and its
-#: dealloc frees only the object, never the geometry (the geometry's own dealloc does, at its last
-#: reference), so several objects may stand on one geometry, each with its own placement; a python-fcl that
-#: ran the C++ object's destructor instead would free a shared BVH early (the pin is <0.8).
-_SHARED = ("body_meshes", "object_meshes", "_body_tris", "_obj_tris", "_body_bvh", "_obj_bvh")
+#: What a deep copy of a scene shares with its source besides the fcl BVHs (which ``__deepcopy__`` hands to
+#: ``_build_fcl``): the meshes, which like the BVHs nothing changes once built. python-fcl 0.7's
+#: ``CollisionObject`` holds a Python reference to its geometry and its dealloc frees only the object, never
+#: the geometry (the geometry's own dealloc does, at its last reference), so several objects may stand on one
+#: geometry, each with its own placement; a python-fcl that ran the C++ object's destructor instead would
+#: free a shared BVH early (the pin is <0.8).
+_SHARED = ("body_meshes", "object_meshes", "_body_tris", "_obj_tris")
 
 
 def _fcl_primitive(kind: str, size: Sequence[float], placement: np.ndarray) -> fcl.CollisionObject:
