@@ -1,4 +1,6 @@
-"""Build of the optional compiled inner loop ``cfsr_gym._fastloop`` (cfsr_gym/_ext/fastloop.cpp).
+"""Build of the optional compiled inner loop ``cfsr_gym._fastloop`` (cfsr_gym/_ext/fastloop.cpp) and the
+compiled primitive distances ``cfsr_gym._geometry`` (cfsr_gym/_ext/geometry.cpp, on coal's headers and
+``libcoal.so`` from the ``libcoal`` wheel that ``pin`` requires).
 
 Everything else is configured in pyproject.toml. The extension compiles against the Pinocchio and Eigen
 headers of the ``pin`` and ``cmeel-eigen`` wheels (build requirements, installed by pip in the build
@@ -41,11 +43,41 @@ def _extensions() -> list[Extension]:
             file=sys.stderr,
         )
         return []
+    pyb = pybind11.get_include()
+    return [*_fastloop(pyb, pin_inc, eigen_inc, lib), *_geometry(pyb, eigen_inc)]
+
+
+def _geometry(pyb: str, eigen_inc: Path) -> list[Extension]:
+    """``cfsr_gym._geometry``: the exact distances of primitive scenes on coal (libcoal, which ``pin``
+    requires; ``import coal`` loads it before the extension, as ``import pinocchio`` does for _fastloop)."""
+    coal_inc = _cmeel_dir("include", "coal", "distance.h")
+    lib = _cmeel_dir("lib", "libcoal.so")
+    if coal_inc is None or lib is None:
+        print(
+            "cfsr-gym: coal headers not found (libcoal); building without compiled distances", file=sys.stderr
+        )
+        return []
+    return [
+        Extension(
+            "cfsr_gym._geometry",
+            sources=["cfsr_gym/_ext/geometry.cpp"],
+            include_dirs=[pyb, str(coal_inc.parent.parent), str(eigen_inc.parent)],
+            library_dirs=[str(lib.parent)],
+            libraries=["coal"],
+            define_macros=[("NDEBUG", None)],
+            extra_compile_args=["-std=c++17", "-O2", "-g0", "-fvisibility=hidden"],
+            language="c++",
+            optional=True,
+        )
+    ]
+
+
+def _fastloop(pyb: str, pin_inc: Path, eigen_inc: Path, lib: Path) -> list[Extension]:
     return [
         Extension(
             "cfsr_gym._fastloop",
             sources=["cfsr_gym/_ext/fastloop.cpp"],
-            include_dirs=[pybind11.get_include(), str(pin_inc.parent), str(eigen_inc.parent)],
+            include_dirs=[pyb, str(pin_inc.parent), str(eigen_inc.parent)],
             library_dirs=[str(lib.parent)],
             libraries=["pinocchio_default"],
             define_macros=[

@@ -8,6 +8,7 @@ import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
 
+import coal
 import fcl
 import numpy as np
 import trimesh
@@ -31,6 +32,47 @@ try:  # the compiled broad phase (cfsr_gym/_ext/fastloop.cpp); the numpy code be
     from cfsr_gym._fastloop import SceneBounds as _SceneBounds
 except ImportError:  # pragma: no cover - extension not built
     _SceneBounds = None
+try:  # the compiled exact distances of primitive scenes (cfsr_gym/_ext/geometry.cpp, on coal; the
+    # ``import coal`` above loads libcoal.so, which _geometry links)
+    from cfsr_gym._geometry import PrimitiveDistances as _PrimitiveDistances
+except ImportError:  # pragma: no cover - extension not built
+    _PrimitiveDistances = None
+
+#: Shape codes of the compiled distances (geometry.cpp ``Kind``).
+_COMPILED_KINDS = {"box": 0, "cylinder": 1, "sphere": 2}
+#: coal's GJK tolerance of every primitive-primitive distance (both paths): the 1e-9 m agreement with an
+#: independent minimisation (tests/test_geometry.py) needs it well below coal's default 1e-6.
+GJK_TOLERANCE = 1e-12
+
+
+def _coal_shape(kind: str, size: Sequence[float]):
+    """coal's primitive (box: full extents; cylinder: (radius, length) along z; sphere: (radius,))."""
+    if kind == "box":
+        return coal.Box(*(float(v) for v in size))
+    if kind == "cylinder":
+        return coal.Cylinder(float(size[0]), float(size[1]))
+    if kind == "sphere":
+        return coal.Sphere(float(size[0]))
+    return None
+
+
+def _coal_tf(t: np.ndarray):
+    return coal.Transform3s(np.ascontiguousarray(t[:3, :3]), np.ascontiguousarray(t[:3, 3]))
+
+
+def _coal_request() -> coal.DistanceRequest:
+    req = coal.DistanceRequest()  # coal always computes the nearest points
+    req.gjk_tolerance = GJK_TOLERANCE
+    req.abs_err = 0.0
+    req.rel_err = 0.0
+    return req
+
+
+#: Why primitive pairs are measured with coal and not python-fcl (docs/design.md §5): python-fcl 0.7's
+#: cylinder distances are off by up to 1e-4 m against boxes and, for nearly parallel cylinders (an arm's
+#: links), by up to 2 cm (measured against a constrained minimisation; coal agrees with it within 1e-10).
+#: python-fcl stays for the meshes (BVHs) and for the boolean collision tests.
+_COAL_REQUEST = _coal_request()
 
 #: Default radius (m) around the grasp point r_ef inside which the EE may touch the target (our choice:
 #: slightly more than the 0.04 m link radius, so a flat EE face centred on r_ef counts as a grasp).
@@ -291,6 +333,38 @@ class CollisionScene:
             )
         self._obj_prims = [None if spec is None else _fcl_primitive(*spec) for spec in self._obj_prim_specs]
         self._obj_objs = [fcl.CollisionObject(g, fcl.Transform()) for g in self._obj_bvh]
+        self._coal_bodies = [_coal_shape(sh.kind, sh.size) for sh in self.robot_shapes.values()]
+        self._coal_objs = [None if spec is None else _coal_shape(*spec[:2]) for spec in self._obj_prim_specs]
+        self._coal_obj_tf = [None if spec is None else _coal_tf(spec[2]) for spec in self._obj_prim_specs]
+        self._compiled = self._compiled_distances() if self._bounds is not None else None
+
+    def _compiled_distances(self):
+        """The compiled exact distances (coal) when every robot body is a box, cylinder or sphere; mesh
+        objects are flagged and stay on the Python path. None without the extension or with mesh bodies."""
+        kinds = [self.robot_shapes[n].kind for n in self.body_names]
+        if _PrimitiveDistances is None or any(k not in _COMPILED_KINDS for k in kinds):
+            return None
+        size = np.zeros((len(kinds), 3))
+        for i, n in enumerate(self.body_names):
+            sz = self.robot_shapes[n].size
+            size[i, : len(sz)] = sz
+        no = len(self.object_names)
+        obj_kind, obj_size, obj_T = [3] * no, np.zeros((no, 3)), np.tile(np.eye(4).ravel(), (no, 1))
+        for k, spec in enumerate(self._obj_prim_specs):
+            if spec is not None:
+                obj_kind[k] = _COMPILED_KINDS[spec[0]]
+                obj_size[k, : len(spec[1])] = spec[1]
+                obj_T[k] = np.asarray(spec[2], dtype=float).ravel()
+        return _PrimitiveDistances(
+            [_COMPILED_KINDS[k] for k in kinds],
+            size,
+            obj_kind,
+            obj_size,
+            obj_T,
+            self._self_pairs.astype(np.int64).reshape(-1, 2),
+            self.margin,
+            GJK_TOLERANCE,
+        )
 
     def _mesh(self, i: int) -> fcl.CollisionObject:
         """BVH object of body i, moved to the current placement only when a mesh query needs it."""
@@ -326,6 +400,10 @@ class CollisionScene:
             "_mesh_dirty",
             "_prim_dirty",
             "_bounds",
+            "_compiled",
+            "_coal_bodies",
+            "_coal_objs",
+            "_coal_obj_tf",
         )
         return {k: v for k, v in self.__dict__.items() if k not in drop}
 
@@ -504,7 +582,31 @@ class CollisionScene:
         box = _aabb_distance(lo[..., :, None, :], hi[..., :, None, :], self._obj_lo, self._obj_hi)
         return np.maximum(np.maximum(sphere, box), 0.0)
 
+    def _coal_pair(self, i: int, k: int) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+        """Primitive body i against primitive object k (coal; the compiled path's algorithm)."""
+        res = coal.DistanceResult()
+        d = coal.distance(
+            self._coal_bodies[i],
+            _coal_tf(self._T[i]),
+            self._coal_objs[k],
+            self._coal_obj_tf[k],
+            _COAL_REQUEST,
+            res,
+        )
+        if d <= 0:
+            return 0.0, None, None
+        return float(d), res.getNearestPoint1().copy(), res.getNearestPoint2().copy()
+
+    def _exact_distance(self, i: int, k: int) -> float:
+        """:meth:`_exact`'s distance alone, compiled where the pair is two primitives (the hot loops of
+        :meth:`obstacle_clearance_between` and :meth:`obstacle_distances_batch`)."""
+        if self._compiled is not None and self._coal_objs[k] is not None:
+            return self._compiled.pair(i, k, self._T[i].reshape(16))
+        return self._exact(i, k)[0]
+
     def _exact(self, i: int, k: int) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+        if self._coal_bodies[i] is not None and self._coal_objs[k] is not None:
+            return self._coal_pair(i, k)
         res = fcl.DistanceResult()
         req = fcl.DistanceRequest(enable_nearest_points=True)
         prim = self._obj_prims[k]
@@ -523,6 +625,15 @@ class CollisionScene:
     def distances(self) -> DistanceReport:
         """Body-object surface distances of the current placements (exact within ``margin``)."""
         nb, no = len(self.body_names), len(self.object_names)
+        if self._compiled is not None and self._pre is not None:
+            dist, p_body, p_obj, exact = self._compiled.distances(self._T.reshape(nb, 16), self._pre[1])
+            for i, k in zip(*np.nonzero(exact), strict=True):
+                if self._obj_prims[k] is None:  # a mesh object: the Python path
+                    d, pa, pb = self._exact(i, k)
+                    dist[i, k] = d
+                    if pa is not None:
+                        p_body[i, k], p_obj[i, k] = pa, pb
+            return self._report(dist, p_body, p_obj, exact)
         if self._pre is not None:
             dist = self._pre[1].copy()
         else:
@@ -535,6 +646,9 @@ class CollisionScene:
             dist[i, k] = d
             if pa is not None:
                 p_body[i, k], p_obj[i, k] = pa, pb
+        return self._report(dist, p_body, p_obj, exact)
+
+    def _report(self, dist, p_body, p_obj, exact) -> DistanceReport:
         return DistanceReport(
             body_names=self.body_names,
             object_names=self.object_names,
@@ -554,6 +668,8 @@ class CollisionScene:
         nb = len(self.body_names)
         if not len(self._self_pairs):
             return np.full(nb, np.inf)
+        if self._compiled is not None and self._pre is not None:
+            return self._compiled.self_distances(self._T.reshape(nb, 16), self._pre[3])
         if self._pre is not None:
             d = self._pre[3].tolist()
         else:
@@ -567,13 +683,19 @@ class CollisionScene:
         req = fcl.DistanceRequest()
         margin = self.margin
         best = [math.inf] * nb
+        shapes = self._coal_bodies
         for x, (i, j) in zip(d, self._pairs_list, strict=True):
             if x < margin:
-                # fcl.distance returns the pair's own distance; the -inf result object only stops it from
-                # converting nearest points and geometries into Python objects that nobody reads here.
-                x = max(
-                    float(fcl.distance(self._prim(i), self._prim(j), req, fcl.DistanceResult(-math.inf))), 0.0
-                )
+                if shapes[i] is not None and shapes[j] is not None:  # two primitives: coal
+                    x = coal.distance(
+                        shapes[i], _coal_tf(self._T[i]), shapes[j], _coal_tf(self._T[j]), _COAL_REQUEST,
+                        coal.DistanceResult(),
+                    )  # fmt: skip
+                else:
+                    # fcl.distance returns the pair's own distance; the -inf result object only stops it
+                    # from converting nearest points and geometries into Python objects nobody reads here.
+                    x = fcl.distance(self._prim(i), self._prim(j), req, fcl.DistanceResult(-math.inf))
+                x = max(float(x), 0.0)
             if x < best[i]:  # the minimum over each body's pairs (np.minimum.at)
                 best[i] = x
             if x < best[j]:
@@ -621,7 +743,7 @@ class CollisionScene:
                     self._lo = lo[n]
                     self._hi = hi[n]
                     self._move(i)
-                    dist[n, i, kc] = self._exact(i, k)[0]
+                    dist[n, i, kc] = self._exact_distance(i, k)
             finally:
                 self._T[:], self._lo, self._hi = saved
                 for i in range(len(self.body_names)):
@@ -659,15 +781,16 @@ class CollisionScene:
             prim = self._obj_prims[k]
             for i in np.flatnonzero(lower < horizon):
                 self._move(i)
-                # Both primitives (the cube target): GJK, ~6 µs, points in W; else BVH against BVH (~110 µs;
-                # fcl gives a shape-BVH pair's points swapped).
-                res = fcl.DistanceResult()
+                # Both primitives (the cube target): coal's GJK, points in W; else BVH against BVH (fcl,
+                # ~110 µs; fcl gives a shape-BVH pair's points swapped).
                 if prim is not None and not self._is_mesh[i]:
-                    d = float(fcl.distance(self._prim(i), prim, req, res))
+                    d, pa, pb = self._coal_pair(i, k)
                 else:
+                    res = fcl.DistanceResult()
                     d = float(fcl.distance(self._mesh(i), self._obj_objs[k], req, res))
+                    pa, pb = res.nearest_points
                 if d > 0:
-                    dist[i], p_body[i], p_obj[i] = d, res.nearest_points[0], res.nearest_points[1]
+                    dist[i], p_body[i], p_obj[i] = d, pa, pb
         finally:
             self._T[:], self._lo, self._hi = saved
             for i in range(nb):
@@ -748,7 +871,7 @@ class CollisionScene:
                 self._move(i)
                 touched.add(i)
                 for c in cols:
-                    best = min(best, self._exact(i, int(c))[0])
+                    best = min(best, self._exact_distance(i, int(c)))
         finally:
             self._T[:], self._lo, self._hi = saved
             for i in touched:
