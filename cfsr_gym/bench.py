@@ -72,6 +72,8 @@ def bench_core(lines: list[str]) -> None:
     obs, build = [SphereObstacle((0.56, 0.13, 0.6), 0.02, "obstacle0")], CollisionScene.from_robot
     scene = CollisionScene.from_robot(robot, obstacles=obs)
     scene.update(robot.body_placements(q))
+    py_scene = deepcopy(scene)
+    py_scene._compiled = None  # the Python path of the same queries (coal's bindings, pair by pair)
     rows = [
         ("Pinocchio FK + EE Jacobian (single)", _per_call(fk_jac)),
         ("Batched FK + EE Jacobian, per configuration (N=1000)", _per_call(batched) / 1000),
@@ -80,9 +82,12 @@ def bench_core(lines: list[str]) -> None:
         ("One RK4 step (4 × ABA + Python)", _per_call(lambda: robot.rk4_step(q, v, tau, 0.01))),
         ("Collision query (`scene.check`, 6 bodies × target + 1 obstacle)", _per_call(scene.check)),
         (
-            "Distance query (`scene.distances`, broad phase + exact within d_sphere)",
+            "Distance query (`scene.distances`, broad phase + exact within d_sphere; compiled, coal)",
             _per_call(scene.distances),
         ),
+        ("&nbsp;&nbsp;the same, Python path (coal's bindings pair by pair)", _per_call(py_scene.distances)),
+        ("Self distances (`scene.self_distances`, 10 pairs; compiled, coal)", _per_call(scene.self_distances)),
+        ("&nbsp;&nbsp;the same, Python path", _per_call(py_scene.self_distances)),
         ("Scene update from placements", _per_call(lambda: scene.update(robot.body_placements(q)))),
         ("Scene deep copy (a planning view's; meshes and BVHs shared)", _per_call(lambda: deepcopy(scene))),
         ("Scene built anew (meshes and BVHs)", _per_call(lambda: build(robot, obstacles=obs))),
@@ -412,8 +417,9 @@ def bench_geometry(lines: list[str], n_steps: int) -> None:
     lines += [
         "## Collision geometry: primitives vs meshes",
         "",
-        '`collision_geometry="urdf"` (the default: the shipped robot\'s box and cylinders as exact fcl '
-        'primitives) against `"mesh"` (every body, the target and the obstacle tessellated, fcl BVHs), '
+        '`collision_geometry="urdf"` (the default: the shipped robot\'s box and cylinders as exact '
+        "primitives, coal's distances compiled) against `\"mesh\"` (every body, the target and the obstacle "
+        "tessellated, fcl BVHs), "
         "paper obstacle, the same configuration.",
         "",
         '| operation | `"urdf"` (primitives) | `"mesh"` |',

@@ -32,7 +32,7 @@ for _ in range(2000):
     err_c.append(d_c - want)
 err_f, err_c = np.abs(err_f), np.abs(err_c)
 print("2000 parallel side-by-side pairs, |distance - (separation - 2 r)|:")
-print(f"  python-fcl: max {err_f.max():.2e} m, median {np.median(err_f):.2e} m, > 1 mm on {np.sum(err_f > 1e-3)}")
+print(f"  python-fcl: max {err_f.max():.2e} m, median {np.median(err_f):.2e} m")
 print(f"  coal (GJK tolerance 1e-12): max {err_c.max():.2e} m, median {np.median(err_c):.2e} m")
 
 # Nearly parallel (1e-5 rad), any axial offset (end to end included): the worst against a minimisation.
