@@ -86,7 +86,7 @@ def bench_core(lines: list[str]) -> None:
             _per_call(scene.distances),
         ),
         ("&nbsp;&nbsp;the same, Python path (coal's bindings pair by pair)", _per_call(py_scene.distances)),
-        ("Self distances (`scene.self_distances`, 10 pairs; compiled, coal)", _per_call(scene.self_distances)),
+        ("Self distances (`scene.self_distances`; compiled, coal)", _per_call(scene.self_distances)),
         ("&nbsp;&nbsp;the same, Python path", _per_call(py_scene.self_distances)),
         ("Scene update from placements", _per_call(lambda: scene.update(robot.body_placements(q)))),
         ("Scene deep copy (a planning view's; meshes and BVHs shared)", _per_call(lambda: deepcopy(scene))),
@@ -418,7 +418,7 @@ def bench_geometry(lines: list[str], n_steps: int) -> None:
         "## Collision geometry: primitives vs meshes",
         "",
         '`collision_geometry="urdf"` (the default: the shipped robot\'s box and cylinders as exact '
-        "primitives, coal's distances compiled) against `\"mesh\"` (every body, the target and the obstacle "
+        'primitives, coal\'s distances compiled) against `"mesh"` (every body, the target and the obstacle '
         "tessellated, fcl BVHs), "
         "paper obstacle, the same configuration.",
         "",

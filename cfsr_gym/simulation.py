@@ -522,7 +522,7 @@ class ClosedLoop:
         out = [flat[a:b] for a, b in flat_at[:17]]
         q, v, offset, integral, scal, tau, effort, effort_max, e, s, tau_unsat = out[:11]
         q_d, qd_d, cw, cv, q0, dv = out[11:]
-        ctrl.deficit = np.vstack([flat[a:b] for a, b in flat_at[17:20]])
+        ctrl.deficit = flat[flat_at[17][0] : flat_at[19][1]].reshape(3, nq)  # the three rows, in order
         ctrl.s_tilde = flat[flat_at[20][0] : flat_at[20][1]]
         # the reference state set_command leaves (its inner-step tables come from the compiled step)
         t0 = flat_at[-1][1]

@@ -3,13 +3,15 @@
 :class:`ArrayNSGA2` runs the generation of ``pymoo.algorithms.moo.nsga2.NSGA2`` (binary tournament on
 feasibility, dominance and crowding; SBX η 15, p 0.9; polynomial mutation η 20, p 0.9; rank-and-crowding
 survival with infeasible candidates ranked by summed violation) on ``(pop, n_var)`` arrays. It calls pymoo's
-own array-level pieces (``SBX._do``, ``PM._do``, ``NonDominatedSorting``, the crowding distance,
-``randomized_argsort``) and draws its random numbers from the same ``numpy.random.Generator`` stream, in
-the same order, as ``NSGA2.setup(seed=...)`` + ``next()``, so for the same problem and seed it produces the
-same population, bit for bit (``tests/test_planner_ga.py`` checks this against ``NSGA2`` itself, and the
-planner's actions against the planner run on ``NSGA2``). What it leaves out is most of what made a planning
-step cost 30× an env step: ``Population``/``Individual`` objects, attribute look-ups per candidate and the
-``Evaluator``/``Problem`` wrappers (the measurement is in BENCHMARKS.md).
+own array-level pieces (``NonDominatedSorting``, the crowding distance, ``randomized_argsort``), runs SBX and
+PM as element-for-element transcriptions of pymoo's ``SBX._do`` and ``PM._do`` without their per-call
+parameter objects and bound tiling (a third of a planning step's operator time; checked bit for bit against
+pymoo's, generator state included), and draws its random numbers from the same ``numpy.random.Generator``
+stream, in the same order, as ``NSGA2.setup(seed=...)`` + ``next()``. So for the same problem and seed it
+produces the same population, bit for bit (``tests/test_planner_ga.py`` checks this against ``NSGA2``
+itself, and the planner's actions against the planner run on ``NSGA2``). What it leaves out is most of what
+made a planning step cost 30× an env step: ``Population``/``Individual`` objects, attribute look-ups per
+candidate and the ``Evaluator``/``Problem`` wrappers (the measurement is in BENCHMARKS.md).
 
 It is written for this configuration only (the defaults of pymoo 0.6's ``NSGA2`` with an array sampling,
 ``eliminate_duplicates=False`` and no repair); :data:`PYMOO_VERSIONS` names the pymoo releases it was
@@ -57,6 +59,70 @@ class _Bounds:
 
     def __init__(self, xl: np.ndarray, xu: np.ndarray) -> None:
         self.xl, self.xu, self.n_var = xl, xu, len(xl)
+
+
+def _sbx(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, rs: np.random.Generator, eta: float) -> np.ndarray:
+    """pymoo 0.6.2's ``SBX(eta=eta)._do`` (prob_var 0.5, prob_exch 1, prob_bin 0.5; ``cross_sbx``) on
+    ``X`` (2, n_matings, n_var): the same draws in the same order and the same arithmetic per element, without
+    the per-call parameter objects, bound tiling and repair wrappers (the offspring X, bit for bit)."""
+    _, n_matings, n_var = X.shape
+    rs.random((n_matings, 1))  # SBX._do's exchange draw; prob_exch = 1 never zeroes prob_bin
+    cross = rs.random((n_matings, n_var)) < 0.5
+    cross[np.abs(X[0] - X[1]) <= 1.0e-14] = False
+    cross[:, xl == xu] = False
+    p1, p2 = X[0][cross], X[1][cross]
+    sm = p1 < p2
+    y1, y2 = np.where(sm, p1, p2), np.where(sm, p2, p1)
+    cols = np.nonzero(cross)[1]
+    lo, hi = xl[cols], xu[cols]
+    rand = rs.random(len(p1))
+    e1, inv = eta + 1.0, 1.0 / (eta + 1.0)
+
+    def betaq(beta):
+        alpha = 2.0 - np.power(beta, -e1)
+        lim = 1.0 / alpha
+        # cross_sbx's two masked assignments onto zeros (neither mask holds where lim is NaN); the branch
+        # not taken may be NaN (a negative base), as in cross_sbx, which computes both on every element
+        with np.errstate(invalid="ignore"):
+            return np.where(
+                rand <= lim,
+                np.power(rand * alpha, inv),
+                np.where(rand > lim, np.power(1.0 / (2.0 - rand * alpha), inv), 0.0),
+            )
+
+    delta = y2 - y1
+    c1 = 0.5 * ((y1 + y2) - betaq(1.0 + (2.0 * (y1 - lo) / delta)) * delta)
+    c2 = 0.5 * ((y1 + y2) + betaq(1.0 + (2.0 * (hi - y2) / delta)) * delta)
+    child1, child2 = np.where(sm, c1, c2), np.where(sm, c2, c1)
+    b = np.bitwise_xor(rs.random(len(p1)) < 0.5, p1 > p2)
+    Q = np.copy(X)
+    Q[0, cross] = np.where(b, child2, child1)
+    Q[1, cross] = np.where(b, child1, child2)
+    return np.clip(Q, xl, xu)  # repair_clamp of each offspring row (xl <= xu)
+
+
+def _pm(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, rs: np.random.Generator, eta: float) -> np.ndarray:
+    """pymoo 0.6.2's ``PM(eta=eta)._do`` (``mut_pm``, prob_var min(0.5, 1 / n_var), not at least once) on
+    ``X`` (n, n_var): the same draws, order and element arithmetic (the mutated X, bit for bit)."""
+    n, n_var = X.shape
+    mut = rs.random((n, n_var)) < min(0.5, 1 / n_var)
+    mut[:, xl == xu] = False
+    Xp = np.array(X, dtype=float)
+    cols = np.nonzero(mut)[1]
+    lo, span = xl[cols], xu[cols] - xl[cols]
+    hi = xu[cols]
+    x = Xp[mut]
+    delta1, delta2 = (x - lo) / span, (hi - x) / span
+    mut_pow = 1.0 / (eta + 1.0)
+    rand = rs.random(x.shape)
+    with np.errstate(invalid="ignore"):
+        d1 = np.power(2.0 * rand + (1.0 - 2.0 * rand) * np.power(1.0 - delta1, eta + 1.0), mut_pow) - 1.0
+        d2 = 1.0 - np.power(
+            2.0 * (1.0 - rand) + 2.0 * (rand - 0.5) * np.power(1.0 - delta2, eta + 1.0), mut_pow
+        )
+    y = x + np.where(rand <= 0.5, d1, d2) * span
+    Xp[mut] = np.clip(y, lo, hi)
+    return np.clip(Xp, xl, xu, out=Xp)  # set_to_bounds_if_outside
 
 
 class ArrayNSGA2:
@@ -146,10 +212,10 @@ class ArrayNSGA2:
         cross = rs.random(n_matings) < 0.9
         Xp = np.copy(X)
         if np.any(cross):
-            Q = self.sbx._do(prob, X, random_state=rs)
+            Q = _sbx(X, prob.xl, prob.xu, rs, self.sbx.eta.value)
             Xp[:, cross] = Q[:, cross]
         Xp = Xp.reshape(-1, X.shape[-1])
-        Xm = self.pm._do(prob, Xp, random_state=rs)
+        Xm = _pm(Xp, prob.xl, prob.xu, rs, self.pm.eta.value)
         mut = rs.random(size=len(Xp)) <= 0.9
         Xp[mut] = Xm[mut]
         return Xp

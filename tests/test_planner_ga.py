@@ -131,3 +131,35 @@ def test_planner_config_is_the_planners_settings():
         NSGA2Planner(gym.make("CFSR/Reach-v0"), popsize=10)
     with pytest.raises(dataclasses.FrozenInstanceError):
         paper.seed = 3  # type: ignore[misc]
+
+
+def test_lean_operators_equal_pymoos_sbx_and_pm():
+    """planners.ga's SBX and PM against pymoo's SBX._do / PM._do: the same offspring bit for bit and the
+    generator left in the same state, with a fixed variable (xl == xu), parents outside the box and equal
+    parents (no crossover there)."""
+    from pymoo.operators.crossover.sbx import SBX
+    from pymoo.operators.mutation.pm import PM
+
+    from planners import ga
+
+    class Box:
+        def __init__(self, xl, xu):
+            self.xl, self.xu, self.n_var = xl, xu, len(xl)
+
+    rng = np.random.default_rng(0)
+    for trial in range(30):
+        n_var, n_mat = 12, 20
+        xl = -rng.uniform(0.1, 2.0, n_var)
+        xu = rng.uniform(0.1, 2.0, n_var)
+        xl[3] = xu[3] = 0.25
+        X = rng.uniform(1.2 * xl, 1.2 * xu, (2, n_mat, n_var))
+        X[1, :3] = X[0, :3]
+        box = Box(xl, xu)
+        pairs = (
+            ((ga._sbx, (X, xl, xu), 15), (SBX(eta=15, prob=0.9)._do, (box, X), None)),
+            ((ga._pm, (X[0], xl, xu), 20), (PM(eta=20)._do, (box, X[0]), None)),
+        )
+        for (mine, args, eta), (theirs, their_args, _) in pairs:
+            ra, rb = np.random.default_rng(trial), np.random.default_rng(trial)
+            np.testing.assert_array_equal(mine(*args, ra, eta), theirs(*their_args, random_state=rb))
+            assert ra.random() == rb.random()

@@ -42,8 +42,10 @@ class DistanceReport:
     @property
     def clearance_to_obstacles(self) -> np.ndarray:
         """(n_bodies,) distance of each body to its closest obstacle, the target excluded (m)."""
-        cols = [k for k in range(len(self.object_names)) if k != self.target_column]
-        return self.distance[:, cols].min(axis=1, initial=np.inf)
+        t, d = self.target_column, self.distance
+        if t is not None:
+            d = d[:, 1:] if t == 0 else np.delete(d, t, axis=1)
+        return d.min(axis=1, initial=np.inf)
 
     @property
     def clearance_to_target(self) -> np.ndarray:

@@ -18,6 +18,7 @@ Units: m, m/s, world frame (design §2).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,7 +133,7 @@ def measure(
         )
     goal_vec = goal - ee
     approach_vec = task_mod.approach_vector(goal_vec, np.asarray(scenario.approach_direction, float))
-    d = float(np.linalg.norm(goal_vec))
+    d = math.sqrt(float(goal_vec @ goal_vec))  # np.linalg.norm's own sqrt(dot) for one vector
     has_obstacles = scene is not None and bool(scene.obstacle_names)
     obstacle_clear = float(clearance_obstacles.min()) if has_obstacles else np.inf
     return Measurement(
@@ -146,7 +147,7 @@ def measure(
         ee_clearance=ee_clearance,
         d=d,
         approach_vec=approach_vec,
-        d_approach=float(min(np.linalg.norm(approach_vec), d_cap)),
+        d_approach=min(math.sqrt(float(approach_vec @ approach_vec)), d_cap),
         segment=task_mod.segment_of(d, obstacle_clear, scenario),
     )
 

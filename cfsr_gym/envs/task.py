@@ -198,6 +198,9 @@ def approach_vector(
     """
     r_d = np.asarray(goal_vec, dtype=float)
     e = np.asarray(e_p, dtype=float)
+    if r_d.ndim == 1:  # one vector (the env's step): the same arithmetic without the broadcasting
+        off = r_d - float(r_d @ e) * e
+        return r_d - min(standoff, standoff_gain * math.sqrt(float(off @ off))) * e
     axial = r_d @ e
     lateral = np.linalg.norm(r_d - axial[..., None] * e, axis=-1)
     return r_d - np.minimum(standoff, standoff_gain * lateral)[..., None] * e
@@ -722,7 +725,10 @@ def segment_of(d: float, obstacle_clearance: float, scenario: ScenarioParams) ->
 
 def limit_violations(q: np.ndarray, robot: RobotParams) -> int:
     """Number of joints beyond ±joint_limit plus base Euler angles beyond ±base_attitude_limit."""
-    return int(np.sum(np.abs(q[6:]) > robot.joint_limit) + np.sum(np.abs(q[3:6]) > robot.base_attitude_limit))
+    a = np.abs(q[3:])
+    return int(
+        np.count_nonzero(a[3:] > robot.joint_limit) + np.count_nonzero(a[:3] > robot.base_attitude_limit)
+    )
 
 
 def precision_term(weights: RewardWeights, d_a, d):
@@ -741,6 +747,12 @@ def goal_terms(weights: RewardWeights, goal_vec: np.ndarray, e_p: np.ndarray, th
         "precision": precision_term(weights, d_a, d),
         "success": weights.success * (d < threshold),
     }
+
+
+def _mean_square(x: np.ndarray) -> float:
+    """mean(x²) of a command vector."""
+    x = np.asarray(x, dtype=float).ravel()
+    return float(x @ x) / x.size if x.size else math.nan
 
 
 def reward_terms(
@@ -770,10 +782,8 @@ def reward_terms(
         "limits": -weights.limits * n_limits,
         "proximity": -weights.proximity * proximity,
         "keepout": -weights.keepout * keepout,
-        "joints": -weights.joints
-        * (float(np.mean(np.square(joint_action))) if joint_action is not None else 0.0),
-        "action_rate": -weights.action_rate
-        * (float(np.mean(np.square(action_change))) if action_change is not None else 0.0),
+        "joints": -weights.joints * (0.0 if joint_action is None else _mean_square(joint_action)),
+        "action_rate": -weights.action_rate * (0.0 if action_change is None else _mean_square(action_change)),
         "success": weights.success if success else 0.0,
     }
 
