@@ -161,5 +161,7 @@ def test_lean_operators_equal_pymoos_sbx_and_pm():
         )
         for (mine, args, eta), (theirs, their_args, _) in pairs:
             ra, rb = np.random.default_rng(trial), np.random.default_rng(trial)
-            np.testing.assert_array_equal(mine(*args, ra, eta), theirs(*their_args, random_state=rb))
+            with np.errstate(invalid="ignore"):  # pymoo's SBX powers negative bases it then masks out
+                want = theirs(*their_args, random_state=rb)
+            np.testing.assert_array_equal(mine(*args, ra, eta), want)
             assert ra.random() == rb.random()

@@ -13,6 +13,7 @@
 // 0. coal's GJK runs to `gjk_tolerance`; tests/test_geometry.py checks every shape pair against an
 // independent constrained minimisation within 1e-9 m.
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -126,45 +127,53 @@ public:
 
   // Body-object distances: T (nb, 16) placements, lower (nb, no) broad-phase lower bounds. Every pair with
   // lower < margin on a primitive object is computed exactly; returns (distance, nearest points on the
-  // bodies, on the objects, exact mask).
+  // bodies, on the objects, exact mask). The queries run without the GIL (the native vector env's threads
+  // overlap them); the Python arrays are made after it is taken back.
   py::tuple distances(const Eigen::Ref<const RowMat> & T, const Eigen::Ref<const RowMat> & lower) const
   {
     check_placements(T);
     if (lower.rows() != nb() || lower.cols() != no())
       throw std::invalid_argument("lower bounds must have shape (n_bodies, n_objects)");
     const double nan = std::numeric_limits<double>::quiet_NaN();
+    const long n = nb() * no();
     RowMat dist = lower;
-    py::array_t<double> pb({nb(), no(), 3L}), po({nb(), no(), 3L});
-    py::array_t<bool> exact({nb(), no()});
-    auto b = pb.mutable_unchecked<3>();
-    auto o = po.mutable_unchecked<3>();
-    auto ex = exact.mutable_unchecked<2>();
-    for (long i = 0; i < nb(); ++i)
+    std::vector<double> pb(3 * n, nan), po(3 * n, nan);
+    std::vector<char> ex(n, 0);
     {
-      const coal::Transform3s tf = transform(T.row(i).data());
-      for (long k = 0; k < no(); ++k)
+      py::gil_scoped_release release;
+      for (long i = 0; i < nb(); ++i)
       {
-        for (int j = 0; j < 3; ++j)
-          b(i, k, j) = o(i, k, j) = nan;
-        ex(i, k) = lower(i, k) < margin_;
-        if (!ex(i, k) || !body_obj_[i][k])
-          continue;
-        coal::DistanceResult res;
-        const double d = (*body_obj_[i][k])(tf, obj_tf_[k], with_points_, res);
-        if (d > 0)
+        const coal::Transform3s tf = transform(T.row(i).data());
+        for (long k = 0; k < no(); ++k)
         {
-          dist(i, k) = d;
-          for (int j = 0; j < 3; ++j)
+          const long ik = i * no() + k;
+          ex[ik] = lower(i, k) < margin_;
+          if (!ex[ik] || !body_obj_[i][k])
+            continue;
+          coal::DistanceResult res;
+          const double d = (*body_obj_[i][k])(tf, obj_tf_[k], with_points_, res);
+          if (d > 0)
           {
-            b(i, k, j) = res.nearest_points[0][j];
-            o(i, k, j) = res.nearest_points[1][j];
+            dist(i, k) = d;
+            for (int j = 0; j < 3; ++j)
+            {
+              pb[3 * ik + j] = res.nearest_points[0][j];
+              po[3 * ik + j] = res.nearest_points[1][j];
+            }
           }
+          else
+            dist(i, k) = 0.0;
         }
-        else
-          dist(i, k) = 0.0;
       }
     }
-    return py::make_tuple(dist, pb, po, exact);
+    py::array_t<double> p_body({nb(), no(), 3L}), p_obj({nb(), no(), 3L});
+    py::array_t<bool> exact({nb(), no()});
+    std::copy(pb.begin(), pb.end(), p_body.mutable_data());
+    std::copy(po.begin(), po.end(), p_obj.mutable_data());
+    bool * e = exact.mutable_data();
+    for (long ik = 0; ik < n; ++ik)
+      e[ik] = ex[ik] != 0;
+    return py::make_tuple(dist, p_body, p_obj, exact);
   }
 
   // Each body's smallest distance to its self-collision partners: exact where the pair's lower bound
@@ -175,6 +184,7 @@ public:
     if (self_lower.size() != pairs_.rows())
       throw std::invalid_argument("self lower bounds must have one entry per self pair");
     Eigen::VectorXd best = Eigen::VectorXd::Constant(nb(), std::numeric_limits<double>::infinity());
+    py::gil_scoped_release release;  // plain C++ from here on (the result converts after the return)
     std::vector<coal::Transform3s> tf(nb());
     std::vector<bool> have(nb(), false);
     for (long n = 0; n < pairs_.rows(); ++n)
