@@ -3,15 +3,16 @@
 :class:`ArrayNSGA2` runs the generation of ``pymoo.algorithms.moo.nsga2.NSGA2`` (binary tournament on
 feasibility, dominance and crowding; SBX η 15, p 0.9; polynomial mutation η 20, p 0.9; rank-and-crowding
 survival with infeasible candidates ranked by summed violation) on ``(pop, n_var)`` arrays. It calls pymoo's
-own array-level pieces (``NonDominatedSorting``, the crowding distance, ``randomized_argsort``), runs SBX and
-PM as element-for-element transcriptions of pymoo's ``SBX._do`` and ``PM._do`` without their per-call
-parameter objects and bound tiling (a third of a planning step's operator time; checked bit for bit against
-pymoo's, generator state included), and draws its random numbers from the same ``numpy.random.Generator``
-stream, in the same order, as ``NSGA2.setup(seed=...)`` + ``next()``. So for the same problem and seed it
-produces the same population, bit for bit (``tests/test_planner_ga.py`` checks this against ``NSGA2``
-itself, and the planner's actions against the planner run on ``NSGA2``). What it leaves out is most of what
-made a planning step cost 30× an env step: ``Population``/``Individual`` objects, attribute look-ups per
-candidate and the ``Evaluator``/``Problem`` wrappers (the measurement is in BENCHMARKS.md).
+own array-level pieces (``NonDominatedSorting``, ``randomized_argsort``) and runs SBX, PM, the binary
+tournament and the crowding distance as element-for-element transcriptions of pymoo's (``SBX._do``,
+``PM._do``, ``binary_tournament``, ``calc_crowding_distance``) without their per-call parameter objects,
+bound tiling and per-tournament Python (each checked bit for bit against pymoo's, generator state
+included). It draws its random numbers from the same ``numpy.random.Generator`` stream, in the same order,
+as ``NSGA2.setup(seed=...)`` + ``next()``, so for the same problem and seed it produces the same
+population, bit for bit (``tests/test_planner_ga.py`` checks this against ``NSGA2`` itself, and the
+planner's actions against the planner run on ``NSGA2``). What it leaves out is most of what made a planning
+step cost 30× an env step: ``Population``/``Individual`` objects, attribute look-ups per candidate and the
+``Evaluator``/``Problem`` wrappers (the measurement is in BENCHMARKS.md).
 
 It is written for this configuration only (the defaults of pymoo 0.6's ``NSGA2`` with an array sampling,
 ``eliminate_duplicates=False`` and no repair); :data:`PYMOO_VERSIONS` names the pymoo releases it was
@@ -26,7 +27,6 @@ from collections.abc import Callable
 import numpy as np
 from pymoo.operators.crossover.sbx import SBX
 from pymoo.operators.mutation.pm import PM
-from pymoo.operators.survival.rank_and_crowding.metrics import get_crowding_function
 from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 from pymoo.util.randomized_argsort import randomized_argsort
 
@@ -125,6 +125,31 @@ def _pm(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, rs: np.random.Generator, 
     return np.clip(Xp, xl, xu, out=Xp)  # set_to_bounds_if_outside
 
 
+def _crowding_distance(F: np.ndarray) -> np.ndarray:
+    """pymoo 0.6.2's ``get_crowding_function("cd").do(F)`` (``calc_crowding_distance`` without duplicate
+    filtering; inf for two points or fewer): the same sorts and element arithmetic, the padded differences
+    written without stacking copies of the front (the values bit for bit; tested against pymoo's)."""
+    n_points, n_obj = F.shape
+    if n_points <= 2:
+        return np.full(n_points, np.inf)
+    I = np.argsort(F, axis=0, kind="mergesort")  # noqa: E741  (pymoo's names)
+    Fs = np.take_along_axis(F, I, axis=0)
+    norm = Fs[-1] - Fs[0]  # max - min of each sorted column
+    norm[norm == 0] = np.nan
+    gap = np.empty((n_points + 1, n_obj))
+    gap[0] = Fs[0] + np.inf  # pymoo's Fs[0] - (-inf)
+    gap[-1] = np.inf - Fs[-1]
+    np.subtract(Fs[1:], Fs[:-1], out=gap[1:-1])
+    to_last, to_next = gap[:-1] / norm, gap[1:] / norm
+    to_last[np.isnan(to_last)] = 0.0
+    to_next[np.isnan(to_next)] = 0.0
+    J = np.argsort(I, axis=0)
+    return (
+        np.sum(np.take_along_axis(to_last, J, axis=0) + np.take_along_axis(to_next, J, axis=0), axis=1)
+        / n_obj
+    )
+
+
 class ArrayNSGA2:
     """NSGA-II on arrays (module docstring).
 
@@ -149,7 +174,6 @@ class ArrayNSGA2:
         self.rs = np.random.default_rng(seed)
         self.sbx, self.pm = SBX(eta=15, prob=0.9), PM(eta=20)
         self.nds = NonDominatedSorting()
-        self.crowding_fn = get_crowding_function("cd")
         self.pop: Candidates | None = None
         self.opt: Candidates | None = None
         self._x0 = np.asarray(x0, dtype=float)
@@ -179,28 +203,20 @@ class ArrayNSGA2:
         # pymoo's Dominator.get_relation: a dominates b where a is better somewhere and worse nowhere
         a_better, b_better = np.any(Fa < Fb, axis=1), np.any(Fb < Fa, axis=1)
         ca, cb = self._crowding[a], self._crowding[b]
-        S = np.empty(len(P), dtype=int)
-        # pymoo decides the tournaments in order and draws only for ties; the draws are sequential
-        for i in range(len(P)):
-            ai, bi = int(a[i]), int(b[i])
-            if cva[i] > 0.0 or cvb[i] > 0.0:
-                if cva[i] < cvb[i]:
-                    S[i] = ai
-                elif cva[i] > cvb[i]:
-                    S[i] = bi
-                else:
-                    S[i] = rs.choice([ai, bi])
-                continue
-            if a_better[i] and not b_better[i]:
-                S[i] = ai
-            elif b_better[i] and not a_better[i]:
-                S[i] = bi
-            elif ca[i] > cb[i]:
-                S[i] = ai
-            elif ca[i] < cb[i]:
-                S[i] = bi
-            else:
-                S[i] = rs.choice([ai, bi])
+        # pymoo's binary_tournament, every tournament at once: an infeasible one goes to the smaller summed
+        # violation, a feasible one to the dominating candidate, else to the larger crowding (NaN or equal:
+        # neither) ...
+        infeasible = (cva > 0.0) | (cvb > 0.0)
+        dom_a, dom_b = a_better & ~b_better, b_better & ~a_better
+        open_ = ~dom_a & ~dom_b
+        pick_a = np.where(infeasible, cva < cvb, dom_a | (open_ & (ca > cb)))
+        pick_b = np.where(infeasible, cva > cvb, dom_b | (open_ & (ca < cb)))
+        S = np.where(pick_a, a, b)
+        # ... and the ties are drawn in tournament order, as pymoo draws them: rs.choice([a, b]) is
+        # rs.integers(0, 2) indexing the pair (numpy's Generator.choice with replacement; the equality with
+        # pymoo's NSGA2 in tests/test_planner_ga.py would catch a numpy that changed it)
+        for i in np.flatnonzero(~pick_a & ~pick_b).tolist():
+            S[i] = (int(a[i]), int(b[i]))[int(rs.integers(0, 2))]
         return S.reshape(n_matings, 2)
 
     def _mate(self) -> np.ndarray:
@@ -238,20 +254,21 @@ class ArrayNSGA2:
                 idx = np.arange(len(front))
                 if len(keep) + len(idx) > n_feas:
                     n_remove = len(keep) + len(front) - n_feas
-                    cd = self.crowding_fn.do(F[front, :], n_remove=n_remove)
+                    cd = _crowding_distance(F[front, :])
                     idx = randomized_argsort(cd, order="descending", method="numpy", random_state=self.rs)
                     idx = idx[:-n_remove]
                 else:
-                    cd = self.crowding_fn.do(F[front, :], n_remove=0)
+                    cd = _crowding_distance(F[front, :])
                 keep.extend(feasible[front[idx]])
                 crowd.extend(cd[idx])
                 rank0.extend([k == 0] * len(idx))
         n_rest = n_survive - len(keep)
         rest = infeasible[:n_rest] if n_rest > 0 else infeasible[:0]
-        order = np.r_[np.asarray(keep, dtype=int), rest].astype(int)
+        order = np.concatenate([np.asarray(keep, dtype=int), rest.astype(int)])
         self.pop = pop.take(order)
-        self._crowding = np.r_[np.asarray(crowd, dtype=float), np.full(len(rest), np.nan)]
-        best = np.r_[np.asarray(rank0, dtype=bool), np.zeros(len(rest), dtype=bool)]
+        self._crowding = np.concatenate([np.asarray(crowd, dtype=float), np.full(len(rest), np.nan)])
+        best = np.zeros(len(order), dtype=bool)
+        best[: len(rank0)] = rank0
         if len(keep) == 0:
             self.opt = self.pop.take([int(np.argmin(self.pop.CV))])
         else:

@@ -165,3 +165,20 @@ def test_lean_operators_equal_pymoos_sbx_and_pm():
                 want = theirs(*their_args, random_state=rb)
             np.testing.assert_array_equal(mine(*args, ra, eta), want)
             assert ra.random() == rb.random()
+
+
+def test_lean_crowding_equals_pymoos():
+    """planners.ga's crowding distance against pymoo's "cd": fronts of 1-30 points with repeated values,
+    duplicate points and constant objectives."""
+    from pymoo.operators.survival.rank_and_crowding.metrics import get_crowding_function
+
+    from planners import ga
+
+    cd = get_crowding_function("cd")
+    rng = np.random.default_rng(3)
+    for n in list(range(1, 31)) * 3:
+        F = rng.integers(0, 4, (n, 5)).astype(float) if n % 2 else rng.normal(size=(n, 5))
+        F[:, 2] = 0.7  # a constant objective (pymoo's NaN norm)
+        if n > 3:
+            F[1] = F[0]  # a duplicate
+        np.testing.assert_array_equal(ga._crowding_distance(F), cd.do(F, n_remove=0))
