@@ -344,3 +344,27 @@ def test_sb3_subproc_vec_env() -> None:
     obs, r, done, info = venv.step(np.zeros((2, 12), dtype=np.float32))
     assert obs.shape == (2, 82) and len(info) == 2 and "d" in info[0]
     venv.close()
+
+
+def test_observation_encoding_writes_each_field_and_says_what_is_wrong():
+    """The layout's direct write equals field-by-field float32 conversion, and bad fields raise the checked
+    path's errors (missing, unknown, mis-sized)."""
+    from cfsr_gym.envs.observation import ObservationLayout
+
+    layout = ObservationLayout(max_obstacles=3)
+    rng = np.random.default_rng(0)
+    values = {}
+    for name, n in layout.fields():
+        values[name] = float(rng.normal()) if n == 1 else rng.normal(size=n) * 10.0 ** rng.uniform(-8, 3, n)
+    values["segment"] = 2
+    values["obstacles"] = values["obstacles"].reshape(3, 4)  # 2-D input is flattened
+    flat = layout.encode(**values)
+    want = np.concatenate([np.asarray(values[name], dtype=np.float32).ravel() for name, _ in layout.fields()])
+    np.testing.assert_array_equal(flat, want)
+    assert flat.dtype == np.float32 and flat.shape == (layout.size,)
+    with pytest.raises(ValueError, match=r"observation fields missing: \['fuel'\]"):
+        layout.encode(**{k: v for k, v in values.items() if k != "fuel"})
+    with pytest.raises(ValueError, match="unknown observation field 'fuels'"):
+        layout.encode(**values, fuels=1.0)
+    with pytest.raises(ValueError, match="observation field 'goal' needs 3 values, got 2"):
+        layout.encode(**{**values, "goal": np.zeros(2)})

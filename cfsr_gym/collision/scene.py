@@ -337,6 +337,7 @@ class CollisionScene:
         self._coal_objs = [None if spec is None else _coal_shape(*spec[:2]) for spec in self._obj_prim_specs]
         self._coal_obj_tf = [None if spec is None else _coal_tf(spec[2]) for spec in self._obj_prim_specs]
         self._compiled = self._compiled_distances() if self._bounds is not None else None
+        self._mesh_cols = np.array([k for k, o in enumerate(self._obj_prims) if o is None], dtype=int)
 
     def _compiled_distances(self):
         """The compiled exact distances (coal) when every robot body is a box, cylinder or sphere; mesh
@@ -404,6 +405,7 @@ class CollisionScene:
             "_coal_bodies",
             "_coal_objs",
             "_coal_obj_tf",
+            "_mesh_cols",
         )
         return {k: v for k, v in self.__dict__.items() if k not in drop}
 
@@ -565,9 +567,8 @@ class CollisionScene:
             else:
                 a, b = self._self_pairs[:, 0], self._self_pairs[:, 1]
                 ov = np.all((self._lo[a] <= self._hi[b] + eps) & (self._lo[b] <= self._hi[a] + eps), axis=1)
-            for (i, j), hit in zip(self._pairs_list, ov.tolist(), strict=True):
-                if not hit:
-                    continue
+            for n in np.flatnonzero(ov).tolist():
+                i, j = self._pairs_list[n]
                 # Convex primitives: fcl's GJK/EPA test is volumetric, nesting included.
                 if fcl.collide(self._prim(i), self._prim(j), fcl.CollisionRequest(), fcl.CollisionResult()):
                     pairs.append((self.body_names[i], self.body_names[j]))
@@ -627,12 +628,14 @@ class CollisionScene:
         nb, no = len(self.body_names), len(self.object_names)
         if self._compiled is not None and self._pre is not None:
             dist, p_body, p_obj, exact = self._compiled.distances(self._T.reshape(nb, 16), self._pre[1])
-            for i, k in zip(*np.nonzero(exact), strict=True):
-                if self._obj_prims[k] is None:  # a mesh object: the Python path
-                    d, pa, pb = self._exact(i, k)
-                    dist[i, k] = d
-                    if pa is not None:
-                        p_body[i, k], p_obj[i, k] = pa, pb
+            mesh_cols = self._mesh_cols
+            # the mesh objects' exact pairs (the compiled call left them at their bound): python-fcl
+            for i, c in zip(*np.nonzero(exact[:, mesh_cols]), strict=True) if len(mesh_cols) else ():
+                k = int(mesh_cols[c])
+                d, pa, pb = self._exact(i, k)
+                dist[i, k] = d
+                if pa is not None:
+                    p_body[i, k], p_obj[i, k] = pa, pb
             return self._report(dist, p_body, p_obj, exact)
         if self._pre is not None:
             dist = self._pre[1].copy()

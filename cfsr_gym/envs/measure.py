@@ -78,7 +78,7 @@ class Measurement:
     @property
     def ee_speed(self) -> float:
         """|r_e_dot| (m/s)."""
-        return float(np.linalg.norm(self.ee_vel))
+        return math.sqrt(float(self.ee_vel @ self.ee_vel))  # np.linalg.norm's sqrt(dot) of one vector
 
 
 def measure(

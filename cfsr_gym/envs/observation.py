@@ -155,8 +155,32 @@ class ObservationLayout:
     def size(self) -> int:
         return max(s.stop for s in self.slices.values())
 
+    @cached_property
+    def _spans(self) -> tuple[tuple[str, int, int], ...]:
+        return tuple((name, s.start, s.stop) for name, s in self.slices.items())
+
     def encode(self, **values: np.ndarray) -> np.ndarray:
         """Build the float32 vector from every field (missing or mis-sized fields raise)."""
+        spans = self._spans
+        if len(values) == len(spans):
+            # every field given once (the env's step): write each straight into the float32 vector, with
+            # the same float64 -> float32 rounding as converting it first
+            out = np.empty(self.size, dtype=np.float32)
+            try:
+                for name, a, b in spans:
+                    v = values[name]
+                    n = v.size if isinstance(v, np.ndarray) else (1 if np.isscalar(v) else -1)
+                    if n != b - a:
+                        break
+                    out[a:b] = v.ravel() if isinstance(v, np.ndarray) and v.ndim != 1 else v
+                else:
+                    return out
+            except KeyError:
+                pass
+        return self._encode_checked(values)
+
+    def _encode_checked(self, values: dict) -> np.ndarray:
+        """:meth:`encode` field by field, with the errors that say what is missing, unknown or mis-sized."""
         out = np.zeros(self.size, dtype=np.float32)
         sl = self.slices
         missing = set(sl) - set(values)

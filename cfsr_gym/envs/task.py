@@ -215,6 +215,9 @@ def approach_direction(approach_vec: np.ndarray, softening: float = APPROACH_DIR
     that stays smooth at the aim point (norm ``|v| / (|v| + softening)`` < 1). A policy reading metres
     through observation normalisation sees a 1 cm error as a tiny number; this field shows it as ~0.7."""
     v = np.asarray(approach_vec, dtype=float)
+    if v.shape == (3,):  # one vector (the env's step): norm's own sequential sum of squares, in Python
+        x, y, z = v.tolist()
+        return v / (math.sqrt(x * x + y * y + z * z) + softening)
     return v / (np.linalg.norm(v, axis=-1, keepdims=True) + softening)
 
 
