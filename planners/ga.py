@@ -25,10 +25,14 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from pymoo.operators.crossover.sbx import SBX
-from pymoo.operators.mutation.pm import PM
 from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 from pymoo.util.randomized_argsort import randomized_argsort
+
+#: NSGA2's operator settings (pymoo 0.6's defaults: ``SBX(eta=15, prob=0.9)``, ``PM(eta=20)``, applied with
+#: probability 0.9 per mating and per offspring in :meth:`ArrayNSGA2._mate`).
+SBX_ETA, PM_ETA = 15.0, 20.0
+#: pymoo's sorting (stateless; one for every loop).
+_NDS = NonDominatedSorting()
 
 #: pymoo releases whose NSGA-II generation :class:`ArrayNSGA2` reproduces (tested).
 PYMOO_VERSIONS = ("0.6.2",)
@@ -172,8 +176,7 @@ class ArrayNSGA2:
         self.problem = _Bounds(np.asarray(xl, float), np.asarray(xu, float))
         self.pop_size = len(x0)
         self.rs = np.random.default_rng(seed)
-        self.sbx, self.pm = SBX(eta=15, prob=0.9), PM(eta=20)
-        self.nds = NonDominatedSorting()
+        self.nds = _NDS
         self.pop: Candidates | None = None
         self.opt: Candidates | None = None
         self._x0 = np.asarray(x0, dtype=float)
@@ -228,10 +231,10 @@ class ArrayNSGA2:
         cross = rs.random(n_matings) < 0.9
         Xp = np.copy(X)
         if np.any(cross):
-            Q = _sbx(X, prob.xl, prob.xu, rs, self.sbx.eta.value)
+            Q = _sbx(X, prob.xl, prob.xu, rs, SBX_ETA)
             Xp[:, cross] = Q[:, cross]
         Xp = Xp.reshape(-1, X.shape[-1])
-        Xm = _pm(Xp, prob.xl, prob.xu, rs, self.pm.eta.value)
+        Xm = _pm(Xp, prob.xl, prob.xu, rs, PM_ETA)
         mut = rs.random(size=len(Xp)) <= 0.9
         Xp[mut] = Xm[mut]
         return Xp

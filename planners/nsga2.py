@@ -613,14 +613,16 @@ class NSGA2Planner:
         lam = BLEND_GRID[:, None]
         blend = np.clip(x_smooth[None] + lam * (x_sel - x_smooth)[None], problem.xl, problem.xu)
         blend[-1] = x_sel
-        ev = self.evaluator.evaluate(ctx, blend)
-        cv = np.maximum(ev.G, 0.0).sum(axis=1)
+        # each blend row and the command it becomes once sent (float32 action, rescaled), in one batch
+        actions = np.clip(blend / self.vmax, -1.0, 1.0).astype(np.float32)
+        sent = actions.astype(np.float64) * self.vmax
+        nb = len(blend)
+        ev_all = self.evaluator.evaluate(ctx, np.concatenate([blend, sent]))
+        cv = np.maximum(ev_all.G[:nb], 0.0).sum(axis=1)
         k = int(np.flatnonzero(cv <= cv[-1] + 1e-12)[0]) if self.smoothing_fallback else 0
         smoothed = k == 0
-        x_cmd = blend[k]
-        action = np.clip(x_cmd / self.vmax, -1.0, 1.0).astype(np.float32)
-        x_cmd = action.astype(np.float64) * self.vmax
-        ev_cmd = self.evaluator.evaluate(ctx, x_cmd[None])
+        action, x_cmd = actions[k], sent[k]
+        ev_cmd = ev_all.take(nb + k)
 
         state.qdot_cmd = x_cmd
         state.base_total = self.evaluator.base_total(ctx, x_cmd[None])[0]

@@ -220,6 +220,20 @@ class Evaluation:
     obstacle_distances: np.ndarray
     g_names: list[str] = field(default_factory=list)
 
+    def take(self, i: int) -> Evaluation:
+        """Candidate ``i`` alone (every array of leading size 1; the names shared)."""
+        sl = slice(i, i + 1)
+        return Evaluation(
+            F=self.F[sl],
+            G=self.G[sl],
+            q_next=self.q_next[sl],
+            ee_next=self.ee_next[sl],
+            d_next=self.d_next[sl],
+            manipulability=self.manipulability[sl],
+            obstacle_distances=self.obstacle_distances[sl],
+            g_names=self.g_names,
+        )
+
 
 class StepEvaluator:
     """Objectives f1..f6 and the segment's constraints for a population of commands (vectorised).
@@ -663,8 +677,15 @@ class StepEvaluator:
             d_next=d1,
             manipulability=manip,
             obstacle_distances=dist,
-            g_names=self.constraint_names(ctx),
+            g_names=self._names_of(ctx),
         )
+
+    def _names_of(self, ctx: StepContext) -> list[str]:
+        """:meth:`constraint_names` of ``ctx``, built once per context (a step evaluates it ~6 times)."""
+        cached = getattr(self, "_names_cache", None)
+        if cached is None or cached[0] is not ctx:
+            cached = self._names_cache = (ctx, self.constraint_names(ctx))
+        return cached[1]
 
 
 def ee_link_radius(robot: Any) -> float:

@@ -208,6 +208,22 @@ public:
     return best;
   }
 
+  // The exact distance of body i at placement t (16) to object k with the two nearest points in W:
+  // (d, p_body, p_object), or (0, None, None) on contact; the planner's target witness.
+  py::tuple pair_points(long i, long k, const Eigen::Ref<const Eigen::VectorXd> & t) const
+  {
+    if (i < 0 || i >= nb() || k < 0 || k >= no() || t.size() != 16)
+      throw std::invalid_argument("pair_points(i, k, t): body and object indices in range, t of 16 entries");
+    if (!body_obj_[i][k])
+      throw std::invalid_argument("pair_points(i, k, t): object k is a mesh (Python path)");
+    coal::DistanceResult res;
+    const double d = (*body_obj_[i][k])(transform(t.data()), obj_tf_[k], with_points_, res);
+    if (!(d > 0))
+      return py::make_tuple(0.0, py::none(), py::none());
+    return py::make_tuple(
+      d, Eigen::Vector3d(res.nearest_points[0]), Eigen::Vector3d(res.nearest_points[1]));
+  }
+
   // The exact distance of body i at placement t (16) to object k (0 on contact); for the controller-rate
   // clearance and the planner's batches.
   double pair(long i, long k, const Eigen::Ref<const Eigen::VectorXd> & t) const
@@ -236,5 +252,6 @@ PYBIND11_MODULE(_geometry, m)
       py::arg("pairs"), py::arg("margin"), py::arg("gjk_tolerance"))
     .def("distances", &PrimitiveDistances::distances)
     .def("self_distances", &PrimitiveDistances::self_distances)
-    .def("pair", &PrimitiveDistances::pair);
+    .def("pair", &PrimitiveDistances::pair)
+    .def("pair_points", &PrimitiveDistances::pair_points);
 }

@@ -584,7 +584,10 @@ class CollisionScene:
         return np.maximum(np.maximum(sphere, box), 0.0)
 
     def _coal_pair(self, i: int, k: int) -> tuple[float, np.ndarray | None, np.ndarray | None]:
-        """Primitive body i against primitive object k (coal; the compiled path's algorithm)."""
+        """Primitive body i against primitive object k (coal: compiled where built, else its bindings)."""
+        if self._compiled is not None:
+            d, pa, pb = self._compiled.pair_points(i, k, self._T[i].reshape(16))
+            return float(d), pa, pb
         res = coal.DistanceResult()
         d = coal.distance(
             self._coal_bodies[i],
