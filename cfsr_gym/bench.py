@@ -253,7 +253,7 @@ def _breakdown(lines: list[str], n_steps: int) -> None:
             "&nbsp;&nbsp;&nbsp;&nbsp;of which Pinocchio's calls alone (per inner step 4 ABA + CRBA + 2 RNEA)",
             us("floor") if compiled else "—",
         ),
-        ("geometry `_update_geometry` (FK, EE Jacobian, fcl scene)", us("geometry")),
+        ("geometry `_update_geometry` (FK, EE Jacobian, the scene's queries)", us("geometry")),
         ("&nbsp;&nbsp;of which collision check", us("check")),
         ("&nbsp;&nbsp;of which body-object distances", us("distances")),
         ("&nbsp;&nbsp;of which self distances", us("self")),
