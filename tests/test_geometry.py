@@ -110,31 +110,50 @@ def test_parallel_cylinders_match_the_closed_form():
         assert abs(sc_py.self_distances()[0] - (sep - 2 * r)) < TOL
 
 
-@pytest.mark.parametrize(
-    ("body", "obj"),
-    [("box", "sphere"), ("cylinder", "sphere"), ("box", "box"), ("cylinder", "box"), ("sphere", "box")],
-)
-def test_body_object_distances_match_a_constrained_minimisation(body, obj):
-    """Both paths of ``distances()`` against SLSQP within 1e-9 m, nearest points on the surfaces."""
-    rng = np.random.default_rng(hash((body, obj)) % (1 << 31))
-    n = 0
-    while n < 12:
-        ta = _placement(
-            Rotation.random(random_state=rng.integers(1 << 31)).as_matrix(), rng.normal(size=3) * 0.3
+def _separated(ka: str, kb: str, seed: int, n: int = 12):
+    """``n`` random placements of shapes ``ka`` and ``kb`` 1 cm to 1 m apart, with SLSQP's distance."""
+    rng = np.random.default_rng(seed)
+    found = 0
+    while found < n:
+        ta, tb = (
+            _placement(
+                Rotation.random(random_state=rng.integers(1 << 31)).as_matrix(), rng.normal(size=3) * 0.3
+            )
+            for _ in range(2)
         )
-        tb = _placement(
-            Rotation.random(random_state=rng.integers(1 << 31)).as_matrix(), rng.normal(size=3) * 0.3
-        )
-        want = _slsqp_distance(body, ta, obj, tb)
-        if not 0.01 < want < 1.0:
+        want = _slsqp_distance(ka, ta, kb, tb)
+        if 0.01 < want < 1.0:
+            found += 1
+            yield ta, tb, want
+
+
+def _both_paths(make_scene):
+    """The scene built by ``make_scene()`` on the compiled path (where built) and on the Python path."""
+    for use_compiled in (True, False):
+        sc = make_scene()
+        if not use_compiled:
+            sc._compiled = None
+        elif sc._compiled is None:
             continue
-        n += 1
-        for use_compiled in (True, False):
-            sc = _scene_of([body], [ta], obj_kind=obj, obj_t=tb)
-            if not use_compiled:
-                sc._compiled = None
-            elif sc._compiled is None:
-                continue
+        yield use_compiled, sc
+
+
+@pytest.mark.parametrize(
+    ("body", "obj", "seed"),
+    [
+        ("box", "sphere", 1),
+        ("cylinder", "sphere", 2),
+        ("box", "box", 3),
+        ("cylinder", "box", 4),
+        ("sphere", "box", 5),
+    ],
+)
+def test_body_object_distances_match_a_constrained_minimisation(body, obj, seed):
+    """Both paths of ``distances()`` against SLSQP within 1e-9 m, nearest points on the surfaces."""
+    for ta, tb, want in _separated(body, obj, seed):
+        for use_compiled, sc in _both_paths(
+            lambda ta=ta, tb=tb: _scene_of([body], [ta], obj_kind=obj, obj_t=tb)
+        ):
             rep = sc.distances()
             got = rep.distance[0, 0]
             assert abs(got - want) < TOL, (use_compiled, got, want)
@@ -144,29 +163,14 @@ def test_body_object_distances_match_a_constrained_minimisation(body, obj):
             assert _inside(obj, SHAPES[obj], tb)(pb).min() > -1e-8
 
 
-@pytest.mark.parametrize(("a", "b"), [("box", "cylinder"), ("cylinder", "cylinder"), ("sphere", "cylinder")])
-def test_self_distances_match_a_constrained_minimisation(a, b):
-    rng = np.random.default_rng(hash((a, b)) % (1 << 31))
-    n = 0
-    while n < 12:
-        ta = _placement(
-            Rotation.random(random_state=rng.integers(1 << 31)).as_matrix(), rng.normal(size=3) * 0.3
-        )
-        tb = _placement(
-            Rotation.random(random_state=rng.integers(1 << 31)).as_matrix(), rng.normal(size=3) * 0.3
-        )
-        want = _slsqp_distance(a, ta, b, tb)
-        if not 0.01 < want < 1.0:
-            continue
-        n += 1
-        for use_compiled in (True, False):
-            sc = _scene_of([a, b], [ta, tb], obj_t=_placement(np.eye(3), np.full(3, 9.0)))
-            if not use_compiled:
-                sc._compiled = None
-            elif sc._compiled is None:
-                continue
-            got = sc.self_distances()
-            np.testing.assert_allclose(got, [want, want], rtol=0, atol=TOL)
+@pytest.mark.parametrize(
+    ("a", "b", "seed"), [("box", "cylinder", 6), ("cylinder", "cylinder", 7), ("sphere", "cylinder", 8)]
+)
+def test_self_distances_match_a_constrained_minimisation(a, b, seed):
+    far = _placement(np.eye(3), np.full(3, 9.0))
+    for ta, tb, want in _separated(a, b, seed):
+        for _, sc in _both_paths(lambda ta=ta, tb=tb: _scene_of([a, b], [ta, tb], obj_t=far)):
+            np.testing.assert_allclose(sc.self_distances(), [want, want], rtol=0, atol=TOL)
 
 
 def test_overlap_reads_zero_on_both_paths():

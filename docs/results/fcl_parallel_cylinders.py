@@ -11,6 +11,23 @@ from cfsr_gym.collision.scene import _coal_request
 
 rng = np.random.default_rng(2)
 r, length = 0.04, 0.25
+
+
+def fcl_and_coal(ra, ta, rb, tb):
+    """python-fcl's and coal's distance between the two cylinders at (ra, ta) and (rb, tb)."""
+    d_f = fcl.distance(
+        fcl.CollisionObject(fcl.Cylinder(r, length), fcl.Transform(ra, ta)),
+        fcl.CollisionObject(fcl.Cylinder(r, length), fcl.Transform(rb, tb)),
+        fcl.DistanceRequest(),
+        fcl.DistanceResult(),
+    )
+    cyl = coal.Cylinder(r, length)
+    d_c = coal.distance(
+        cyl, coal.Transform3s(ra, ta), cyl, coal.Transform3s(rb, tb), _coal_request(), coal.DistanceResult()
+    )
+    return d_f, d_c
+
+
 err_f, err_c = [], []
 for _ in range(2000):
     rot = Rotation.random(random_state=rng.integers(1 << 31)).as_matrix()
@@ -18,16 +35,7 @@ for _ in range(2000):
     ta = rng.normal(size=3) * 0.2
     tb = ta + rot @ np.array([sep, 0.0, rng.uniform(-0.4, 0.4) * length])
     want = sep - 2 * r
-    d_f = fcl.distance(
-        fcl.CollisionObject(fcl.Cylinder(r, length), fcl.Transform(rot, ta)),
-        fcl.CollisionObject(fcl.Cylinder(r, length), fcl.Transform(rot, tb)),
-        fcl.DistanceRequest(),
-        fcl.DistanceResult(),
-    )
-    cyl = coal.Cylinder(r, length)
-    d_c = coal.distance(
-        cyl, coal.Transform3s(rot, ta), cyl, coal.Transform3s(rot, tb), _coal_request(), coal.DistanceResult()
-    )
+    d_f, d_c = fcl_and_coal(rot, ta, rot, tb)
     err_f.append(d_f - want)
     err_c.append(d_c - want)
 err_f, err_c = np.abs(err_f), np.abs(err_c)
@@ -68,16 +76,7 @@ for _ in range(2000):
     rb = ra @ Rotation.from_rotvec(rng.normal(size=3) * 1e-5).as_matrix()
     ta = rng.normal(size=3) * 0.2
     tb = ta + ra @ np.array([rng.uniform(0.0, 0.2), 0.0, rng.uniform(-0.5, 0.5)])
-    d_f = fcl.distance(
-        fcl.CollisionObject(fcl.Cylinder(r, length), fcl.Transform(ra, ta)),
-        fcl.CollisionObject(fcl.Cylinder(r, length), fcl.Transform(rb, tb)),
-        fcl.DistanceRequest(),
-        fcl.DistanceResult(),
-    )
-    cyl = coal.Cylinder(r, length)
-    d_c = coal.distance(
-        cyl, coal.Transform3s(ra, ta), cyl, coal.Transform3s(rb, tb), _coal_request(), coal.DistanceResult()
-    )
+    d_f, d_c = fcl_and_coal(ra, ta, rb, tb)
     if d_f > 1e-3 and d_c > 1e-3:
         cases.append((abs(d_f - d_c), d_f, d_c, ra, ta, rb, tb))
 cases.sort(key=lambda c: -c[0])
