@@ -328,6 +328,7 @@ class StepEvaluator:
         self.e_p = np.asarray(scenario.approach_direction, dtype=float)
         self.ee_body = kin.robot.ee_body
         self.ee_axis = kin.robot.ee_axis  # the tool axis in the EE body's frame (cfsr_gym.dynamics.tool_axis)
+        self._names_cache: tuple[StepContext, list[str]] | None = None  # (ctx, its constraint names)
         self.ee_radius = ee_link_radius(kin.robot)
         self.tool_tolerance = float(tool_tolerance)
         self.ceiling_floor = float(ceiling_floor)
@@ -682,7 +683,7 @@ class StepEvaluator:
 
     def _names_of(self, ctx: StepContext) -> list[str]:
         """:meth:`constraint_names` of ``ctx``, built once per context (a step evaluates it ~6 times)."""
-        cached = getattr(self, "_names_cache", None)
+        cached = self._names_cache
         if cached is None or cached[0] is not ctx:
             cached = self._names_cache = (ctx, self.constraint_names(ctx))
         return cached[1]

@@ -244,4 +244,4 @@ def test_compiled_distances_refuse_bad_shapes():
     with pytest.raises(ValueError, match="one entry per self pair"):
         comp.self_distances(np.zeros((nb, 16)), np.zeros(1))
     with pytest.raises(ValueError, match="indices in range"):
-        comp.pair(nb, 0, np.zeros(16))
+        comp.pair_points(nb, 0, np.zeros(16))

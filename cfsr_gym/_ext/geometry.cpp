@@ -4,7 +4,7 @@
 // cfsr_gym.collision.CollisionScene asks for the exact surface distance of every body-object and
 // self pair whose broad-phase lower bound (SceneBounds in fastloop.cpp) lies below the scene's margin.
 // Where the bodies and the objects are boxes, cylinders and spheres this module answers those queries in
-// one call each (distances(), self_distances()) instead of one python-fcl call per pair. Meshes stay on the
+// one call each (distances(), self_distances(); pair_points() for one pair) instead of one python-fcl call per pair. Meshes stay on the
 // Python path: an object flagged as a mesh is left to the caller (its entries come back as the lower
 // bound, `exact` false).
 //
@@ -209,7 +209,8 @@ public:
   }
 
   // The exact distance of body i at placement t (16) to object k with the two nearest points in W:
-  // (d, p_body, p_object), or (0, None, None) on contact; the planner's target witness.
+  // (d, p_body, p_object), or (0, None, None) on contact: the single pairs of the controller-rate keep-out
+  // check, the planner's batches and its target witness.
   py::tuple pair_points(long i, long k, const Eigen::Ref<const Eigen::VectorXd> & t) const
   {
     if (i < 0 || i >= nb() || k < 0 || k >= no() || t.size() != 16)
@@ -222,18 +223,6 @@ public:
       return py::make_tuple(0.0, py::none(), py::none());
     return py::make_tuple(
       d, Eigen::Vector3d(res.nearest_points[0]), Eigen::Vector3d(res.nearest_points[1]));
-  }
-
-  // The exact distance of body i at placement t (16) to object k (0 on contact); for the controller-rate
-  // clearance and the planner's batches.
-  double pair(long i, long k, const Eigen::Ref<const Eigen::VectorXd> & t) const
-  {
-    if (i < 0 || i >= nb() || k < 0 || k >= no() || t.size() != 16)
-      throw std::invalid_argument("pair(i, k, t): body and object indices in range, t of 16 entries");
-    if (!body_obj_[i][k])
-      throw std::invalid_argument("pair(i, k, t): object k is a mesh (Python path)");
-    coal::DistanceResult res;
-    return std::max((*body_obj_[i][k])(transform(t.data()), obj_tf_[k], without_points_, res), 0.0);
   }
 };
 
@@ -252,6 +241,5 @@ PYBIND11_MODULE(_geometry, m)
       py::arg("pairs"), py::arg("margin"), py::arg("gjk_tolerance"))
     .def("distances", &PrimitiveDistances::distances)
     .def("self_distances", &PrimitiveDistances::self_distances)
-    .def("pair", &PrimitiveDistances::pair)
     .def("pair_points", &PrimitiveDistances::pair_points);
 }

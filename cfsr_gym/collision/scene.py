@@ -601,13 +601,6 @@ class CollisionScene:
             return 0.0, None, None
         return float(d), res.getNearestPoint1().copy(), res.getNearestPoint2().copy()
 
-    def _exact_distance(self, i: int, k: int) -> float:
-        """:meth:`_exact`'s distance alone, compiled where the pair is two primitives (the hot loops of
-        :meth:`obstacle_clearance_between` and :meth:`obstacle_distances_batch`)."""
-        if self._compiled is not None and self._coal_objs[k] is not None:
-            return self._compiled.pair(i, k, self._T[i].reshape(16))
-        return self._exact(i, k)[0]
-
     def _exact(self, i: int, k: int) -> tuple[float, np.ndarray | None, np.ndarray | None]:
         if self._coal_bodies[i] is not None and self._coal_objs[k] is not None:
             return self._coal_pair(i, k)
@@ -689,14 +682,16 @@ class CollisionScene:
         req = fcl.DistanceRequest()
         margin = self.margin
         best = [math.inf] * nb
-        shapes = self._coal_bodies
+        shapes, tfs = self._coal_bodies, {}
         for x, (i, j) in zip(d, self._pairs_list, strict=True):
             if x < margin:
                 if shapes[i] is not None and shapes[j] is not None:  # two primitives: coal
+                    for b in (i, j):  # each body's transform once per call
+                        if b not in tfs:
+                            tfs[b] = _coal_tf(self._T[b])
                     x = coal.distance(
-                        shapes[i], _coal_tf(self._T[i]), shapes[j], _coal_tf(self._T[j]), _COAL_REQUEST,
-                        coal.DistanceResult(),
-                    )  # fmt: skip
+                        shapes[i], tfs[i], shapes[j], tfs[j], _COAL_REQUEST, coal.DistanceResult()
+                    )
                 else:
                     # fcl.distance returns the pair's own distance; the -inf result object only stops it
                     # from converting nearest points and geometries into Python objects nobody reads here.
@@ -749,7 +744,7 @@ class CollisionScene:
                     self._lo = lo[n]
                     self._hi = hi[n]
                     self._move(i)
-                    dist[n, i, kc] = self._exact_distance(i, k)
+                    dist[n, i, kc] = self._exact(i, k)[0]
             finally:
                 self._T[:], self._lo, self._hi = saved
                 for i in range(len(self.body_names)):
@@ -877,7 +872,7 @@ class CollisionScene:
                 self._move(i)
                 touched.add(i)
                 for c in cols:
-                    best = min(best, self._exact_distance(i, int(c)))
+                    best = min(best, self._exact(i, int(c))[0])
         finally:
             self._T[:], self._lo, self._hi = saved
             for i in touched:
