@@ -8,7 +8,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import cfsr_gym  # noqa: F401  (registers the ids)
-from cfsr_gym.envs.vector import CFSRVectorEnv, make_cfsr_vector_env
+from cfsr_gym.envs.vector import CFSRVectorEnv, _fold_infos, batch_infos, make_cfsr_vector_env
 
 ENV = "CFSR/RandomReach-v0"
 
@@ -31,6 +31,7 @@ def _assert_infos_equal(a: dict, b: dict, where) -> None:
                     np.testing.assert_array_equal(np.asarray(xi), np.asarray(yi), err_msg=str((where, k)))
         else:
             np.testing.assert_array_equal(x, y, err_msg=str((where, k)))
+            assert np.asarray(x).dtype == np.asarray(y).dtype, (where, k)
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
@@ -63,6 +64,24 @@ def test_same_seeds_same_trajectories_as_single_envs(mode):
     assert ends == 2 * n  # every env truncated at 20 and 40, so autoreset ran
     native.close()
     sync.close()
+
+
+def test_batched_infos_equal_gymnasiums_fold():
+    """batch_infos against VectorEnv._add_info folded one sub-env at a time: the transposed common case,
+    sub-envs that report fewer keys, final_obs/final_info, lists, ints and numpy scalars, and what it hands
+    to Gymnasium (arrays of different shapes)."""
+    a = {"x": 1.5, "n": 2, "ok": True, "v": np.arange(3.0), "pairs": [("a", "b")], "s": np.float32(0.5)}
+    b = {"x": 2.5, "n": 3, "ok": False, "v": np.ones(3), "pairs": [], "s": np.float32(1.5)}
+    final = {"final_obs": np.zeros(2, np.float32), "final_info": {"x": 0.5, "v": np.ones(3)}}
+    cases = [
+        [(0, a), (1, b), (2, dict(a))],
+        [(0, a), (2, b)],
+        [(0, {"x": 1.0}), (1, a), (2, {"n": 5, "x": 2.0})],
+        [(0, a), (1, final), (1, b), (2, final), (2, a)],
+        [(0, {"v": np.ones(3)}), (1, {"v": np.ones(1)}), (2, {"v": np.zeros(3)})],  # broadcast by the fold
+    ]
+    for k, sources in enumerate(cases):
+        _assert_infos_equal(batch_infos(3, sources), _fold_infos(3, sources), k)
 
 
 def test_next_step_autoreset_ignores_the_action_and_returns_the_reset():

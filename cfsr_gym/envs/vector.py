@@ -46,7 +46,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.vector.utils import concatenate
 
-__all__ = ["CFSRVectorEnv", "make_cfsr_vector_env"]
+__all__ = ["CFSRVectorEnv", "batch_infos", "make_cfsr_vector_env"]
 
 _MODES = {m.value: m for m in AutoresetMode}
 
@@ -172,15 +172,16 @@ class CFSRVectorEnv(SyncVectorEnv):
         if not self._was_reset:
             raise RuntimeError("CFSRVectorEnv.step before reset: call reset() first")
         results = self.step_each(actions)
-        infos: dict[str, Any] = {}
+        sources: list[tuple[int, dict]] = []
         for i, (obs, reward, terminated, truncated, info, final) in enumerate(results):
             self._env_obs[i] = obs
             self._rewards[i] = reward
             self._terminations[i] = terminated
             self._truncations[i] = truncated
             if final is not None:
-                infos = self._add_info(infos, final, i)
-            infos = self._add_info(infos, info, i)
+                sources.append((i, final))
+            sources.append((i, info))
+        infos = batch_infos(self.num_envs, sources)
         self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
         return (
             deepcopy(self._observations) if self.copy else self._observations,
@@ -195,6 +196,108 @@ class CFSRVectorEnv(SyncVectorEnv):
             self._pool.shutdown(wait=True)
             self._pool = None
         super().close_extras(**kwargs)
+
+
+def batch_infos(num_envs: int, sources: list[tuple[int, dict]]) -> dict[str, Any]:
+    """The vector info of ``sources`` (``(env index, info dict)`` in the order Gymnasium would add them):
+    what ``VectorEnv._add_info`` builds by folding them in one at a time (the same keys in the same order,
+    the same dtypes, values and ``"_" + key`` masks; ``final_obs`` an object array), built a key at a time
+    instead of a dozen Python operations per key and sub-env.
+
+    The common step (every sub-env reports the same keys in the same order) is transposed in one go;
+    anything else goes key by key, and what neither handles (one key holding a dict in one sub-env and a
+    value in another, arrays of different shapes) is folded by Gymnasium itself."""
+    if [i for i, _ in sources] == list(range(num_envs)):
+        keys = list(sources[0][1])
+        if all(list(info) == keys for _, info in sources[1:]):
+            columns = zip(*(info.values() for _, info in sources), strict=True)
+            out = _batch_columns(num_envs, keys, columns)
+            if out is not None:
+                return out
+    values: dict[str, list[tuple[int, Any]]] = {}
+    for i, info in sources:
+        for key, value in info.items():
+            values.setdefault(key, []).append((i, value))
+    out = {}
+    for key, pairs in values.items():
+        first = pairs[0][1]
+        idx = [i for i, _ in pairs]
+        if key == "final_obs" or not (isinstance(first, dict) or _numeric(first)):
+            # an object array, one element at a time (a list value stays one element)
+            array: Any = np.full(num_envs, fill_value=None, dtype=object)
+            for i, value in pairs:
+                if isinstance(value, dict) and key != "final_obs":
+                    return _fold_infos(num_envs, sources)
+                array[i] = value
+        elif isinstance(first, dict):
+            if not all(isinstance(v, dict) for _, v in pairs):
+                return _fold_infos(num_envs, sources)
+            array = batch_infos(num_envs, pairs)
+        else:
+            array = _typed(num_envs, first, [v for _, v in pairs], idx)
+            if array is None:
+                return _fold_infos(num_envs, sources)
+        mask = np.zeros(num_envs, dtype=np.bool_)
+        mask[idx] = True
+        out[key], out[f"_{key}"] = array, mask
+    return out
+
+
+def _batch_columns(num_envs: int, keys: list[str], columns) -> dict[str, Any] | None:
+    """:func:`batch_infos` of ``num_envs`` infos with the same ``keys``, given one column of values per key
+    (sub-env order); None where a column needs the general path (a nested dict, a key holding a dict in one
+    sub-env only, arrays of different shapes)."""
+    out: dict[str, Any] = {}
+    every = np.ones(num_envs, dtype=np.bool_)
+    for key, col in zip(keys, columns, strict=True):
+        first = col[0]
+        if key == "final_obs" or not (isinstance(first, dict) or _numeric(first)):
+            if any(isinstance(v, dict) for v in col) and key != "final_obs":
+                return None
+            array: Any = np.empty(num_envs, dtype=object)  # None-filled
+            for i, value in enumerate(col):
+                array[i] = value  # one element each: a list value stays one element
+        elif isinstance(first, dict):
+            return None
+        else:
+            array = _typed(num_envs, first, col, None)
+            if array is None:
+                return None
+        out[key], out[f"_{key}"] = array, every.copy()
+    return out
+
+
+def _typed(num_envs: int, first: Any, values, idx: list[int] | None) -> np.ndarray | None:
+    """The typed array ``VectorEnv._add_info`` builds from ``first``'s type (an array: its shape and dtype)
+    holding ``values`` at rows ``idx`` (None: every row); None where the arrays' shapes differ (Gymnasium
+    broadcasts each into the first's shape: its fold handles that)."""
+    if isinstance(first, np.ndarray):
+        if not all(isinstance(v, np.ndarray) and v.shape == first.shape for v in values):
+            return None
+        array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
+    else:
+        array = np.zeros(num_envs, dtype=type(first))
+    if idx is None:
+        array[:] = values
+    else:
+        array[idx] = values
+    return array
+
+
+def _numeric(value: Any) -> bool:
+    """Whether ``VectorEnv._add_info`` batches ``value`` in a typed array (else an object array)."""
+    t = type(value)
+    return t in (int, float, bool) or issubclass(t, np.number) or isinstance(value, np.ndarray)
+
+
+def _fold_infos(num_envs: int, sources: list[tuple[int, dict]]) -> dict[str, Any]:
+    """Gymnasium's own fold (``VectorEnv._add_info``), for infos :func:`batch_infos` does not batch."""
+    fold = gym.vector.VectorEnv()
+    fold.num_envs = num_envs
+    infos: dict[str, Any] = {}
+    for i, info in sources:
+        infos = fold._add_info(infos, info, i)
+    return infos
 
 
 def _make_sub_env(max_episode_steps: int | None, kwargs: dict) -> gym.Env:
