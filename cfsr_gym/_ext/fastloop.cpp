@@ -124,6 +124,15 @@ MatrixXd call_crba(const Model & m, Data & d, const RefV & q)
   return out;
 }
 
+// call_crba into a caller's matrix (fixed-size for the paper robot: no allocation).
+template <class M>
+void crba_into(const Model & m, Data & d, const RefV & q, M & out)
+{
+  pin::crba<double, 0, pin::JointCollectionDefaultTpl, RefV>(m, d, q, pin::Convention::LOCAL);
+  out = d.M;
+  out.template triangularView<Eigen::StrictlyLower>() = out.transpose().template triangularView<Eigen::StrictlyLower>();
+}
+
 // Lower Cholesky of an SPD 6x6 (false, like LAPACK's info != 0, on a non-positive or NaN pivot).
 bool cholesky(const Eigen::Matrix<double, 6, 6> & a, Eigen::Matrix<double, 6, 6> & l)
 {
@@ -399,6 +408,11 @@ private:
     // belongs to one env: calls on the same object from two threads at once are not supported.
     std::optional<py::gil_scoped_release> no_gil;
     no_gil.emplace();
+    // Fixed-size vectors and matrices for the paper robot (no heap allocation in the inner loop), dynamic
+    // ones for any other arm; the Pinocchio calls take them through Eigen::Ref without copies.
+    using VecN = Eigen::Matrix<double, NQ_T, 1>;
+    using MatN = Eigen::Matrix<double, NQ_T, NQ_T>;
+    using Vec3N = Eigen::Matrix<double, NQ_T == Eigen::Dynamic ? Eigen::Dynamic : 3 * NQ_T, 1>;
     double mhat = prm[0];
     const bool modified = prm[26] != 0.0;
     const double m0 = prm[1], lo = prm[2], hi = prm[3], gain = prm[4];
@@ -418,10 +432,10 @@ private:
     // --- reference.ReferenceGenerator.set_command: fold the finished step into the start point, then the
     // inner-step tables (ref_in = [q0, v0, v1, offset, cmd]; blend rows = t_k, sigma, sigma'/T, Sigma T)
     const double agent_dt = prm[25];
-    VectorXd q0 = ref_in.segment(0, NQ) + (agent_dt * 0.5) * (ref_in.segment(NQ, NQ) + ref_in.segment(2 * NQ, NQ));
-    q0.head<6>() += ref_in.segment(3 * NQ, 6);
-    const VectorXd v0 = ref_in.segment(2 * NQ, NQ);
-    const VectorXd dv = ref_in.segment(3 * NQ + 6, NQ) - v0;
+    VecN q0 = ref_in.segment(0, NQ) + (agent_dt * 0.5) * (ref_in.segment(NQ, NQ) + ref_in.segment(2 * NQ, NQ));
+    q0.template head<6>() += ref_in.segment(3 * NQ, 6);
+    const VecN v0 = ref_in.segment(2 * NQ, NQ);
+    const VecN dv = ref_in.segment(3 * NQ + 6, NQ) - v0;
     RowMat Qr(n + 1, NQ), Vr(n + 1, NQ), Ar(n + 1, NQ);
     for (int k = 0; k <= n; ++k)
       for (int i = 0; i < NQ; ++i)
@@ -438,13 +452,13 @@ private:
     };
     set_plant_base(plant_fuel);
 
-    VectorXd q = q_in, v = v_in;
+    VecN q = q_in, v = v_in;
     Eigen::Matrix<double, 6, 1> offset = Eigen::Matrix<double, 6, 1>::Zero();
-    VectorXd integral = integral_in;
+    VecN integral = integral_in;
     // controller.HInfController.deficit rows (e_dot, e, int e) and the per-coordinate gains
-    VectorXd xd_ed = deficit_in.segment(0, NQ), xd_ee = deficit_in.segment(NQ, NQ),
-             xd_ei = deficit_in.segment(2 * NQ, NQ), s_tilde = VectorXd::Zero(NQ);
-    VectorXd g_l1(NQ), g_l2(NQ), g_ks(NQ);
+    VecN xd_ed = deficit_in.segment(0, NQ), xd_ee = deficit_in.segment(NQ, NQ),
+         xd_ei = deficit_in.segment(2 * NQ, NQ), s_tilde = VecN::Zero(NQ);
+    VecN g_l1(NQ), g_l2(NQ), g_ks(NQ);
     for (int i = 0; i < NQ; ++i)
     {
       g_l1[i] = W(NQ + i, NQ + i);
@@ -457,24 +471,26 @@ private:
     }
     RowMat inner_q = RowMat::Constant(n, NQ, std::numeric_limits<double>::quiet_NaN());
     bool xd_any = (xd_ed.array() != 0.0).any() || (xd_ee.array() != 0.0).any() || (xd_ei.array() != 0.0).any();
-    VectorXd tau = VectorXd::Zero(NQ), tau_unsat = VectorXd::Zero(NQ), e = VectorXd::Zero(NQ),
-             s = VectorXd::Zero(NQ), effort = VectorXd::Zero(NQ), effort_max = VectorXd::Zero(NQ);
+    VecN tau = VecN::Zero(NQ), tau_unsat = VecN::Zero(NQ), e = VecN::Zero(NQ), s = VecN::Zero(NQ),
+         effort = VecN::Zero(NQ), effort_max = VecN::Zero(NQ);
     Eigen::Array<bool, NQ_T, 1> sat_mask = Eigen::Array<bool, NQ_T, 1>::Constant(NQ, false);
     bool saturated_any = false;
     int status = 0, k_done = 0;
     double ctrl_force[3] = {0.0, 0.0, 0.0}, ctrl_torque[3] = {0.0, 0.0, 0.0};
-    VectorXd x36(3 * NQ), r(3 * NQ), wgen(NQ), ttot(NQ);
-    VectorXd k1v(NQ), k2v(NQ), k3v(NQ), k4v(NQ), k2q(NQ), k3q(NQ), k4q(NQ), qq(NQ);
+    Vec3N x36(3 * NQ), r(3 * NQ);
+    VecN wgen(NQ), ttot(NQ), k1v(NQ), k2v(NQ), k3v(NQ), k4v(NQ), k2q(NQ), k3q(NQ), k4q(NQ), qq(NQ);
+    VecN vp(NQ), vm(NQ), hp(NQ);  // the velocities of the two RNEA calls, the first call's result
+    MatN D0(NQ, NQ);
 
     for (int k = 0; k < n; ++k)
     {
       // --- reference
-      VectorXd q_d = Qr.row(k).transpose();
-      q_d.head<6>() += offset;
-      VectorXd qd_d = Vr.row(k).transpose();
-      VectorXd qdd_d = Ar.row(k).transpose();
+      VecN q_d = Qr.row(k).transpose();
+      q_d.template head<6>() += offset;
+      VecN qd_d = Vr.row(k).transpose();
+      VecN qdd_d = Ar.row(k).transpose();
       // --- prepare (nominal model at the measured state)
-      const MatrixXd D0 = call_crba(nom, nd, q);
+      crba_into(nom, nd, q, D0);
       Trig tr{std::sin(q[3]), std::cos(q[3]), std::sin(q[4]), std::cos(q[4]), v[3], v[4], v[5]};
       Eigen::Matrix<double, 6, 1> off = Eigen::Matrix<double, 6, 1>::Zero();
       if (dct)
@@ -486,26 +502,28 @@ private:
           status = 1;
           break;
         }
-        qd_d.head<6>() += off;
-        qdd_d.head<6>() += acc;
+        qd_d.template head<6>() += off;
+        qdd_d.template head<6>() += acc;
       }
       // --- controller
       const bool base_actuated = !(remaining <= 0.0);
       e = q - q_d;
-      const VectorXd edot = v - qd_d;
+      const VecN edot = v - qd_d;
       x36 << edot, e, integral;
       r.noalias() = W * x36;
-      const VectorXd a = qdd_d - head_n<NQ_T>(r, NQ);
-      const VectorXd pe = segment_n<NQ_T>(r, NQ, NQ);
-      const VectorXd qd_r = qd_d - pe;
+      const VecN a = qdd_d - head_n<NQ_T>(r, NQ);
+      const VecN pe = segment_n<NQ_T>(r, NQ, NQ);
+      const VecN qd_r = qd_d - pe;
       s = edot + pe;
-      VectorXd hp = call_nle(nom, nd, q, v + qd_r);
-      VectorXd cor = (hp - call_nle(nom, nd, q, v - qd_r)) * 0.25;
+      vp = v + qd_r;
+      vm = v - qd_r;
+      hp = call_nle(nom, nd, q, vp);
+      const VecN cor = (hp - call_nle(nom, nd, q, vm)) * 0.25;
       tau.noalias() = D0 * a;
       tau += cor;
       const double dm = mhat - m0;
       // K_s = k D(m_0): the mass-dependent part acts on qddot_r (the plain law keeps k D_hat, on a)
-      const VectorXd qdd_r = qdd_d - tail_n<NQ_T>(r, NQ);
+      const VecN qdd_r = qdd_d - tail_n<NQ_T>(r, NQ);
       if (dm != 0.0)
       {
         double bt[6];
@@ -515,14 +533,14 @@ private:
       }
       if (!base_actuated)
       {
-        const MatrixXd d = mass_matrix(D0, tr, dm, c);
-        const Eigen::Matrix<double, 6, 6> dsc = d.topLeftCorner<6, 6>();
-        const Eigen::Matrix<double, 6, 1> sol = dsc.partialPivLu().solve(tau.head<6>());
+        const MatN d = mass_matrix(D0, tr, dm, c);
+        const Eigen::Matrix<double, 6, 6> dsc = d.template topLeftCorner<6, 6>();
+        const Eigen::Matrix<double, 6, 1> sol = dsc.partialPivLu().solve(tau.template head<6>());
         tail_n<NA_T>(tau, NA) -= top_right_n<NA_T>(d, NA).transpose() * sol;
-        tau.head<6>().setZero();
+        tau.template head<6>().setZero();
       }
       tau_unsat = tau;
-      VectorXd out = tau;
+      VecN out = tau;
       bool sat_base = false, sat_joint = false;
       double f0 = tau[0], f1 = tau[1], f2 = tau[2];
       if (std::abs(f0) > fmax || std::abs(f1) > fmax || std::abs(f2) > fmax)
@@ -591,7 +609,7 @@ private:
         const bool frozen = anti_windup && (sat_base || sat_joint);
         const bool active = frozen && sat_mask.any();
         // reference.ReferenceGenerator.sampling_residual
-        VectorXd rho_q(NQ), rho_v(NQ);
+        VecN rho_q(NQ), rho_v(NQ);
         const double cq = blend(3, k + 1) - blend(3, k) - dt * blend(1, k) - 0.5 * dt * dt * blend(2, k);
         const double cv = blend(1, k + 1) - blend(1, k) - dt * blend(2, k);
         for (int i = 0; i < NQ; ++i)
@@ -600,21 +618,23 @@ private:
           rho_v[i] = cv * dv[i];
         }
         const bool res = (rho_v.array() != 0.0).any();
-        const VectorXd dtau = out - tau;
+        const VecN dtau = out - tau;
         const bool moving = active || res || (dtau.array() != 0.0).any() || xd_any;
-        VectorXd sd, d;
+        VecN sd(NQ), d(NQ);
         if (moving)
         {
           sd = xd_ed + g_l1.cwiseProduct(xd_ee) + g_l2.cwiseProduct(xd_ei);
-          VectorXd rhs = dtau;
+          VecN rhs = dtau;
           if ((sd.array() != 0.0).any())
           {
-            VectorXd hq = call_nle(nom, nd, q, v + sd);
-            const VectorXd ksd = g_ks.cwiseProduct(sd);
-            rhs = dtau - (hq - call_nle(nom, nd, q, v - sd)) * 0.25 - D0 * ksd;
+            vp = v + sd;
+            vm = v - sd;
+            hp = call_nle(nom, nd, q, vp);
+            const VecN ksd = g_ks.cwiseProduct(sd);
+            rhs = dtau - (hp - call_nle(nom, nd, q, vm)) * 0.25 - D0 * ksd;
           }
-          const MatrixXd dh = mass_matrix(D0, tr, mhat - m0, c);
-          Eigen::LLT<MatrixXd> llt(dh);
+          const MatN dh = mass_matrix(D0, tr, mhat - m0, c);
+          Eigen::LLT<MatN> llt(dh);
           if (llt.info() != Eigen::Success)
           {
             status = 3;
@@ -627,8 +647,8 @@ private:
         s_tilde = s - sd;
         if (gain > 0 && base_actuated)
         {
-          const VectorXd x = moving ? VectorXd(qdd_r + d) : qdd_r;
-          const VectorXd yv = qd_r + sd;
+          const VecN x = moving ? VecN(qdd_r + d) : qdd_r;
+          const VecN yv = qd_r + sd;
           double y[6];
           base_term(tr, c, x, yv, y);
           const double ys = y[0] * s_tilde[0] + y[1] * s_tilde[1] + y[2] * s_tilde[2] + y[3] * s_tilde[3] +
@@ -638,15 +658,15 @@ private:
         }
         if (moving)
         {
-          const VectorXd cc = d - (g_l1.cwiseProduct(xd_ed) + g_l2.cwiseProduct(xd_ee));
-          VectorXd n0 = xd_ed + cc * dt;
-          VectorXd n1 = xd_ee + xd_ed * dt + cc * (0.5 * dt * dt);
+          const VecN cc = d - (g_l1.cwiseProduct(xd_ed) + g_l2.cwiseProduct(xd_ee));
+          VecN n0 = xd_ed + cc * dt;
+          VecN n1 = xd_ee + xd_ed * dt + cc * (0.5 * dt * dt);
           if (res)
           {
             n0 -= rho_v;
             n1 -= rho_q;
           }
-          VectorXd n2(NQ);
+          VecN n2(NQ);
           for (int i = 0; i < NQ; ++i)
             n2[i] = xd_ei[i] + ((active && sat_mask[i]) ? xd_ee[i] - e[i] : xd_ee[i]) * dt;
           const double mx = std::max(n0.cwiseAbs().maxCoeff(), std::max(n1.cwiseAbs().maxCoeff(), n2.cwiseAbs().maxCoeff()));
@@ -755,7 +775,7 @@ private:
       else
         ttot = tau;
       k1v = call_aba(plant, pd, q, v, ttot);
-      const VectorXd & k1q = v;
+      const VecN & k1q = v;
       k2q = v + 0.5 * dt * k1v;
       qq = q + 0.5 * dt * k1q;
       k2v = call_aba(plant, pd, qq, k2q, ttot);
@@ -765,8 +785,8 @@ private:
       k4q = v + dt * k3v;
       qq = q + dt * k3q;
       k4v = call_aba(plant, pd, qq, k4q, ttot);
-      VectorXd q_new = q + dt / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q);
-      VectorXd v_new = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+      const VecN q_new = q + dt / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q);
+      const VecN v_new = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
       q = q_new;
       v = v_new;
       inner_q.row(k) = q.transpose();
@@ -777,8 +797,8 @@ private:
     }
 
     // --- end of the agent step: plant inertia, reference and coupling outputs at the final state
-    VectorXd q_d_end = Qr.row(n).transpose();
-    VectorXd qd_d_end = Vr.row(n).transpose();
+    VecN q_d_end = Qr.row(n).transpose();
+    VecN qd_d_end = Vr.row(n).transpose();
     VectorXd cw = VectorXd::Zero(6), cv = VectorXd::Zero(6);
     if (status == 0)
     {
@@ -787,7 +807,7 @@ private:
         set_plant_base(remaining);
         plant_fuel = remaining;
       }
-      q_d_end.head<6>() += offset;
+      q_d_end.template head<6>() += offset;
       const bool finite = q.allFinite() && v.allFinite();
       if (!finite)
         status = 2;
@@ -795,23 +815,24 @@ private:
       {
         if (dct)
         {
-          const MatrixXd D0 = call_crba(nom, nd, q);
+          crba_into(nom, nd, q, D0);
           Trig tr{std::sin(q[3]), std::cos(q[3]), std::sin(q[4]), std::cos(q[4]), v[3], v[4], v[5]};
           Eigen::Matrix<double, 6, 1> vel, acc;
-          const VectorXd th = tail_n<NA_T>(qd_d_end, NA);
+          const Eigen::Matrix<double, NA_T, 1> th = tail_n<NA_T>(qd_d_end, NA);
           if (!coupling_reference<NQ_T>(D0, q, v, tr, mhat, m0, c, th, th, vel, acc))
             status = 1;
           else
-            qd_d_end.head<6>() += vel;
+            qd_d_end.template head<6>() += vel;
         }
         if (status == 0)
         {
-          const VectorXd acc = call_aba(plant, pd, q, v, tau);
-          VectorXd a = VectorXd::Zero(NQ);
+          const VecN acc = call_aba(plant, pd, q, v, tau);
+          VecN a = VecN::Zero(NQ);
           tail_n<NA_T>(a, NA) = tail_n<NA_T>(acc, NA);
-          cw = -call_rnea(plant, pd, q, v, a).head<6>();
-          const MatrixXd d = call_crba(plant, pd, q);
-          const Eigen::Matrix<double, 6, 6> dsc = d.topLeftCorner<6, 6>();
+          cw = -call_rnea(plant, pd, q, v, a).template head<6>();
+          MatN d(NQ, NQ);
+          crba_into(plant, pd, q, d);
+          const Eigen::Matrix<double, 6, 6> dsc = d.template topLeftCorner<6, 6>();
           const Eigen::Matrix<double, 6, 1> rhs =
             top_right_n<NA_T>(d, NA) * tail_n<NA_T>(v, NA);
           cv = -dsc.partialPivLu().solve(rhs);
@@ -836,7 +857,8 @@ private:
   }
 
   // controller.HInfController._base_term: D_u x + C_u y (6 base entries, unit base mass).
-  static void base_term(const Trig & t, double c, const VectorXd & x, const VectorXd & y, double out[6])
+  template <class VX, class VY>
+  static void base_term(const Trig & t, double c, const VX & x, const VY & y, double out[6])
   {
     const double sz = t.sz, cz = t.cz, sy = t.sy, cy = t.cy, wz = t.wz, wy = t.wy, vx = t.vx;
     const double xz = x[3], xy = x[4], xx = x[5];
@@ -859,36 +881,38 @@ private:
   }
 
   // controller.HInfController.mass_matrix
-  static MatrixXd mass_matrix(const MatrixXd & D0, const Trig & t, double dm, double c)
+  template <class M>
+  static M mass_matrix(const M & D0, const Trig & t, double dm, double c)
   {
-    MatrixXd d = D0;
+    M d = D0;
     if (dm != 0.0)
     {
       const Matrix3d e = euler_e(t.sz, t.cz, t.sy, t.cy);
       for (int i = 0; i < 3; ++i)
         d(i, i) += dm;
       const Matrix3d ete = e.transpose() * e;
-      d.block<3, 3>(3, 3) += (dm * c) * ete;
+      d.template block<3, 3>(3, 3) += (dm * c) * ete;
     }
     return d;
   }
 
   // controller.HInfController.coupling_reference: (K theta_dot, d/dt(K theta_dot)); false if D_sc is not
   // positive definite.
-  template <int NQ_T>
+  template <int NQ_T, class MD, class VQ, class VT, class VTT>
   bool coupling_reference(
-    const MatrixXd & D0, const VectorXd & q, const VectorXd & v, const Trig & t, double mhat, double m0,
-    double c, const VectorXd & theta_dot, const VectorXd & theta_ddot, Eigen::Matrix<double, 6, 1> & vel,
+    const MD & D0, const VQ & q, const VQ & v, const Trig & t, double mhat, double m0, double c,
+    const VT & theta_dot, const VTT & theta_ddot, Eigen::Matrix<double, 6, 1> & vel,
     Eigen::Matrix<double, 6, 1> & acc)
   {
     constexpr int NA_T = NQ_T == Eigen::Dynamic ? Eigen::Dynamic : NQ_T - 6;
     const int NA = static_cast<int>(D0.cols()) - 6;
     const double h = 1e-7;
-    Eigen::Matrix<double, 6, 6> d_sc = D0.topLeftCorner<6, 6>();
+    Eigen::Matrix<double, 6, 6> d_sc = D0.template topLeftCorner<6, 6>();
     const Eigen::Matrix<double, 6, NA_T> d_scm = top_right_n<NA_T>(D0, NA);
-    const VectorXd qh = q + h * v;
-    const MatrixXd Dh = call_crba(nom, nd, qh);
-    Eigen::Matrix<double, 6, NQ_T> ddot = (Dh.topRows<6>() - D0.topRows<6>()) * (1.0 / h);
+    const Eigen::Matrix<double, NQ_T, 1> qh = q + h * v;
+    MD Dh(D0.rows(), D0.cols());
+    crba_into(nom, nd, qh, Dh);
+    Eigen::Matrix<double, 6, NQ_T> ddot = (Dh.template topRows<6>() - D0.template topRows<6>()) * (1.0 / h);
     const double dm = mhat - m0;
     if (dm != 0.0)
     {

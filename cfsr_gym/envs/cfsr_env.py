@@ -493,7 +493,7 @@ class CFSREnv(gym.Env):
             self.sim.fuel_remaining, self.last_action, self._arm_rows,
         )  # fmt: skip
         space = self.observation_space["observation"] if self.goal_conditioned else self.observation_space
-        flat = np.clip(flat, space.low, space.high)
+        flat = np.minimum(np.maximum(flat, space.low, out=flat), space.high, out=flat)  # np.clip, unwrapped
         if self.goal_conditioned:
             return {
                 "observation": flat,

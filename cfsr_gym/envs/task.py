@@ -160,15 +160,26 @@ def alive_reward_floor(
 def self_proximity(self_clearance: np.ndarray, self_margin: float) -> float:
     """``p_self`` of the self-proximity term: 0 while every body keeps ``self_margin`` from the others,
     rising linearly to 1 at contact (module docstring)."""
-    p = np.maximum(0.0, 1.0 - np.asarray(self_clearance, dtype=float) / self_margin)
-    return float(p.max(initial=0.0))
+    return _linear_proximity(self_clearance, self_margin)
 
 
 def keepout_proximity(obstacle_clearance: np.ndarray, d_critical: float) -> float:
     """``p_keep`` of the keep-out term: 0 while every body keeps ``d_critical`` from every obstacle, rising
     linearly to 1 at contact (module docstring)."""
-    p = np.maximum(0.0, 1.0 - np.asarray(obstacle_clearance, dtype=float) / d_critical)
-    return float(p.max(initial=0.0))
+    return _linear_proximity(obstacle_clearance, d_critical)
+
+
+def _linear_proximity(clearance: np.ndarray, scale: float) -> float:
+    """max over the clearances c of max(0, 1 - c / scale) (0 without any; NaN if one is NaN): the term at
+    the smallest clearance, since 1 - c / scale falls with c (also in floating point, for scale > 0)."""
+    c = np.asarray(clearance, dtype=float)
+    if not c.size:
+        return 0.0
+    m = float(c.min())
+    if m != m:
+        return math.nan
+    p = 1.0 - m / scale
+    return p if p > 0.0 else 0.0
 
 
 def max_safe_discount(
@@ -728,10 +739,9 @@ def segment_of(d: float, obstacle_clearance: float, scenario: ScenarioParams) ->
 
 def limit_violations(q: np.ndarray, robot: RobotParams) -> int:
     """Number of joints beyond ±joint_limit plus base Euler angles beyond ±base_attitude_limit."""
-    a = np.abs(q[3:])
-    return int(
-        np.count_nonzero(a[3:] > robot.joint_limit) + np.count_nonzero(a[:3] > robot.base_attitude_limit)
-    )
+    a = np.abs(q[3:]).tolist()
+    base, limit = robot.base_attitude_limit, robot.joint_limit
+    return sum(x > base for x in a[:3]) + sum(x > limit for x in a[3:])
 
 
 def precision_term(weights: RewardWeights, d_a, d):
