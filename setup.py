@@ -1,6 +1,7 @@
-"""Build of the optional compiled inner loop ``cfsr_gym._fastloop`` (cfsr_gym/_ext/fastloop.cpp) and the
+"""Build of the optional compiled inner loop ``cfsr_gym._fastloop`` (cfsr_gym/_ext/fastloop.cpp), the
 compiled primitive distances ``cfsr_gym._geometry`` (cfsr_gym/_ext/geometry.cpp, on coal's headers and
-``libcoal.so`` from the ``libcoal`` wheel that ``pin`` requires).
+``libcoal.so`` from the ``libcoal`` wheel that ``pin`` requires) and the planner's compiled operator
+arithmetic ``planners._ga`` (planners/_ext/ga.cpp).
 
 Everything else is configured in pyproject.toml. The extension compiles against the Pinocchio and Eigen
 headers of the ``pin`` and ``cmeel-eigen`` wheels (build requirements, installed by pip in the build
@@ -33,6 +34,7 @@ def _extensions() -> list[Extension]:
     except ImportError:
         print("cfsr-gym: pybind11 missing, building without the compiled inner loop", file=sys.stderr)
         return []
+    pyb = pybind11.get_include()
     pin_inc = _cmeel_dir("include", "pinocchio")
     eigen_inc = _cmeel_dir("include", "eigen3", "Eigen")
     lib = _cmeel_dir("lib", "libpinocchio_default.so")
@@ -42,9 +44,23 @@ def _extensions() -> list[Extension]:
             "building without the compiled inner loop",
             file=sys.stderr,
         )
-        return []
-    pyb = pybind11.get_include()
-    return [*_fastloop(pyb, pin_inc, eigen_inc, lib), *_geometry(pyb, eigen_inc)]
+        return _ga(pyb)
+    return [*_fastloop(pyb, pin_inc, eigen_inc, lib), *_geometry(pyb, eigen_inc), *_ga(pyb)]
+
+
+def _ga(pyb: str) -> list[Extension]:
+    """``planners._ga``: the element arithmetic of the planner's NSGA-II operators (pybind11 only). No
+    contraction of a * b + c into FMA: the results are numpy's, bit for bit."""
+    return [
+        Extension(
+            "planners._ga",
+            sources=["planners/_ext/ga.cpp"],
+            include_dirs=[pyb],
+            extra_compile_args=["-std=c++17", "-O2", "-g0", "-fvisibility=hidden", "-ffp-contract=off"],
+            language="c++",
+            optional=True,
+        )
+    ]
 
 
 def _geometry(pyb: str, eigen_inc: Path) -> list[Extension]:

@@ -23,6 +23,7 @@ import pinocchio as pin
 
 from cfsr_gym.conventions import euler_zyx_rate_matrix, rot_zyx
 from cfsr_gym.dynamics import RobotModel, manipulability_of, tool_axis
+from cfsr_gym.util import row_norm
 
 
 def _skew(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -341,18 +342,18 @@ def primitive_distances(
         rel = c[None, :, :] - pos[:, None, :]  # (N, K, 3)
         shape = shapes[name]
         if shape.kind in ("sphere", "mesh"):  # a bounding sphere about the geometry frame (conservative)
-            out[:, b] = np.linalg.norm(rel, axis=-1) - shape.bounding_radius - r[None, :]
+            out[:, b] = row_norm(rel) - shape.bounding_radius - r[None, :]
             continue
         if shape.kind == "box":
             local = np.einsum("nji,nkj->nki", rot, rel)  # R^T rel
             half = np.asarray(shape.size, dtype=float) / 2.0
             excess = np.maximum(np.abs(local) - half, 0.0)
             inside = np.minimum(np.max(np.abs(local) - half, axis=-1), 0.0)
-            out[:, b] = np.linalg.norm(excess, axis=-1) + inside - r[None, :]
+            out[:, b] = row_norm(excess) + inside - r[None, :]
         else:
             radius, length = shape.size
             axis = rot[:, :, 2]  # (N, 3)
             along = np.clip(np.einsum("nkj,nj->nk", rel, axis), -length / 2, length / 2)
             closest = pos[:, None, :] + along[..., None] * axis[:, None, :]
-            out[:, b] = np.linalg.norm(c[None] - closest, axis=-1) - radius - r[None, :]
+            out[:, b] = row_norm(c[None] - closest) - radius - r[None, :]
     return out

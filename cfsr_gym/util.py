@@ -29,4 +29,11 @@ def jsonable(x: Any, nonfinite: Any = None) -> Any:
     return x
 
 
-__all__ = ["jsonable"]
+def row_norm(x: np.ndarray) -> np.ndarray:
+    """Euclidean norm over the last axis: ``np.linalg.norm(x, axis=-1)``'s own sum of squares and root (the
+    same bits), without its per-call argument handling (the planner's batches call it dozens of times a
+    step)."""
+    return np.sqrt(np.add.reduce(x * x, axis=-1))
+
+
+__all__ = ["jsonable", "row_norm"]

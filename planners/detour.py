@@ -33,14 +33,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from cfsr_gym.util import row_norm
+
 #: Fraction of ``|g - c|`` to which a sphere holding the goal is shrunk.
 SHRINK = 0.999
-
-
-def _norm(x: np.ndarray) -> np.ndarray:
-    """Euclidean norm over the last axis: ``np.linalg.norm(x, axis=-1)``'s own sum of squares and root (the
-    same bits), without its per-call argument handling (this runs for every planner candidate)."""
-    return np.sqrt(np.add.reduce(x * x, axis=-1))
 
 
 def detour_length(points: np.ndarray, goal: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -59,18 +55,18 @@ def detour_length(points: np.ndarray, goal: np.ndarray, centers: np.ndarray, rad
     g = np.asarray(goal, dtype=float).reshape(3)
     c = np.asarray(centers, dtype=float).reshape(-1, 3)
     r = np.asarray(radii, dtype=float).reshape(-1)
-    straight = _norm(p - g[None])
+    straight = row_norm(p - g[None])
     if len(c) == 0:
         return straight
     u = p[:, None, :] - c[None]  # (N, K, 3)
     w = g[None, :] - c  # (K, 3)
-    a = _norm(u)  # (N, K)
-    b = _norm(w)[None, :]  # (1, K)
+    a = row_norm(u)  # (N, K)
+    b = row_norm(w)[None, :]  # (1, K)
     R = np.broadcast_to(np.minimum(r[None, :], SHRINK * b), a.shape)
     # A point inside a sphere counts its way out radially, then the path from the surface point.
     a_out = np.maximum(a, R)
     p_out = c[None] + u * (a_out / np.maximum(a, 1e-12))[..., None]  # (N, K, 3)
-    straight_out = _norm(p_out - g[None, None, :])
+    straight_out = row_norm(p_out - g[None, None, :])
     cos_t = np.einsum("nkj,kj->nk", u, w) / np.maximum(a * b, 1e-12)
     theta = np.arccos(np.clip(cos_t, -1.0, 1.0))
     alpha = np.arccos(np.clip(R / np.maximum(a_out, 1e-12), -1.0, 1.0))

@@ -14,6 +14,11 @@ planner's actions against the planner run on ``NSGA2``). What it leaves out is m
 step cost 30× an env step: ``Population``/``Individual`` objects, attribute look-ups per candidate and the
 ``Evaluator``/``Problem`` wrappers (the measurement is in BENCHMARKS.md).
 
+The element arithmetic of SBX, PM, the crowding distance and the tournament's comparisons also runs
+compiled (``planners._ga``, planners/_ext/ga.cpp) where it is built: the random draws, the powers and the
+sums over objectives stay numpy's, so the compiled and numpy paths give the same populations bit for bit
+(both are checked against pymoo's); a planning step on Reach-v0 takes ~20 % less time with it.
+
 It is written for this configuration only (the defaults of pymoo 0.6's ``NSGA2`` with an array sampling,
 ``eliminate_duplicates=False`` and no repair); :data:`PYMOO_VERSIONS` names the pymoo releases it was
 checked against, and the planner falls back to pymoo's own loop on any other (``engine="pymoo"``).
@@ -27,6 +32,11 @@ from collections.abc import Callable
 import numpy as np
 from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 from pymoo.util.randomized_argsort import randomized_argsort
+
+try:  # the operators' element arithmetic compiled (planners/_ext/ga.cpp); numpy's below otherwise
+    from planners import _ga
+except ImportError:  # not built (no compiler): the numpy transcriptions, the same numbers
+    _ga = None
 
 #: NSGA2's operator settings (pymoo 0.6's defaults: ``SBX(eta=15, prob=0.9)``, ``PM(eta=20)``, applied with
 #: probability 0.9 per mating and per offspring in :meth:`ArrayNSGA2._mate`).
@@ -105,6 +115,36 @@ def _sbx(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, rs: np.random.Generator,
     return np.clip(Q, xl, xu)  # repair_clamp of each offspring row (xl <= xu)
 
 
+def _sbx_compiled(
+    X: np.ndarray, xl: np.ndarray, xu: np.ndarray, rs: np.random.Generator, eta: float
+) -> np.ndarray:
+    """:func:`_sbx` with its element arithmetic compiled (``planners._ga``): the same draws in the same
+    order, the same powers (numpy's), the same offspring bit for bit."""
+    n_matings, n_var = X.shape[1:]
+    rs.random((n_matings, 1))  # the exchange draw
+    cross, B = _ga.sbx_prepare(X, xl, xu, rs.random((n_matings, n_var)))
+    rand = rs.random(B.shape[1])
+    P = np.power(B, -(eta + 1.0))
+    U, V = _ga.sbx_bases(P, rand)
+    inv = 1.0 / (eta + 1.0)
+    with np.errstate(invalid="ignore"):  # the branch not taken may be NaN, as in _sbx
+        PU, PV = np.power(U, inv), np.power(V, inv)
+    return _ga.sbx_finish(X, xl, xu, cross, P, rand, PU, PV, rs.random(B.shape[1]))
+
+
+def _pm_compiled(
+    X: np.ndarray, xl: np.ndarray, xu: np.ndarray, rs: np.random.Generator, eta: float
+) -> np.ndarray:
+    """:func:`_pm` with its element arithmetic compiled (``planners._ga``): the same draws, powers and
+    mutated X, bit for bit."""
+    n, n_var = X.shape
+    mut, A = _ga.pm_prepare(X, xl, xu, rs.random((n, n_var)), min(0.5, 1 / n_var))
+    rand = rs.random(A.shape[1])
+    with np.errstate(invalid="ignore"):
+        PB = np.power(_ga.pm_bases(np.power(A, eta + 1.0), rand), 1.0 / (eta + 1.0))
+    return _ga.pm_finish(X, xl, xu, mut, rand, PB)
+
+
 def _pm(X: np.ndarray, xl: np.ndarray, xu: np.ndarray, rs: np.random.Generator, eta: float) -> np.ndarray:
     """pymoo 0.6.2's ``PM(eta=eta)._do`` (``mut_pm``, prob_var min(0.5, 1 / n_var), not at least once) on
     ``X`` (n, n_var): the same draws, order and element arithmetic (the mutated X, bit for bit)."""
@@ -154,6 +194,15 @@ def _crowding_distance(F: np.ndarray) -> np.ndarray:
     )
 
 
+def _crowding_compiled(F: np.ndarray) -> np.ndarray:
+    """:func:`_crowding_distance` with the sorts, gaps and scatters compiled (``planners._ga``); the sum
+    over objectives is numpy's (the same reduction order), so the values are the same bit for bit."""
+    n_points, n_obj = F.shape
+    if n_points <= 2:
+        return np.full(n_points, np.inf)
+    return np.sum(_ga.crowding_terms(F), axis=1) / n_obj
+
+
 class ArrayNSGA2:
     """NSGA-II on arrays (module docstring).
 
@@ -201,6 +250,11 @@ class ArrayNSGA2:
         P = np.concatenate([rs.permutation(n) for _ in range(math.ceil(n_random / n))])[:n_random]
         P = P.reshape(n_matings * 2, 2)
         a, b = P[:, 0], P[:, 1]
+        if _ga is not None:
+            S, tie = _ga.tournament_picks(a, b, pop.CV, pop.F, self._crowding)
+            for i in np.flatnonzero(tie).tolist():  # the ties, drawn in order (below)
+                S[i] = (int(a[i]), int(b[i]))[int(rs.integers(0, 2))]
+            return S.reshape(n_matings, 2)
         cva, cvb = pop.CV[a], pop.CV[b]
         Fa, Fb = pop.F[a], pop.F[b]
         # pymoo's Dominator.get_relation: a dominates b where a is better somewhere and worse nowhere
@@ -231,10 +285,10 @@ class ArrayNSGA2:
         cross = rs.random(n_matings) < 0.9
         Xp = np.copy(X)
         if np.any(cross):
-            Q = _sbx(X, prob.xl, prob.xu, rs, SBX_ETA)
+            Q = (_sbx_compiled if _ga is not None else _sbx)(X, prob.xl, prob.xu, rs, SBX_ETA)
             Xp[:, cross] = Q[:, cross]
         Xp = Xp.reshape(-1, X.shape[-1])
-        Xm = _pm(Xp, prob.xl, prob.xu, rs, PM_ETA)
+        Xm = (_pm_compiled if _ga is not None else _pm)(Xp, prob.xl, prob.xu, rs, PM_ETA)
         mut = rs.random(size=len(Xp)) <= 0.9
         Xp[mut] = Xm[mut]
         return Xp
@@ -253,15 +307,16 @@ class ArrayNSGA2:
             F = pop.F[feasible]
             n_feas = min(len(feasible), n_survive)
             fronts = self.nds.do(F, n_stop_if_ranked=n_feas)
+            crowding = _crowding_compiled if _ga is not None else _crowding_distance
             for k, front in enumerate(fronts):
                 idx = np.arange(len(front))
                 if len(keep) + len(idx) > n_feas:
                     n_remove = len(keep) + len(front) - n_feas
-                    cd = _crowding_distance(F[front, :])
+                    cd = crowding(F[front, :])
                     idx = randomized_argsort(cd, order="descending", method="numpy", random_state=self.rs)
                     idx = idx[:-n_remove]
                 else:
-                    cd = _crowding_distance(F[front, :])
+                    cd = crowding(F[front, :])
                 keep.extend(feasible[front[idx]])
                 crowd.extend(cd[idx])
                 rank0.extend([k == 0] * len(idx))

@@ -154,6 +154,7 @@ from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 from cfsr_gym.envs.observation import ObservationLayout
 from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_SAFETY, segment_of
 from cfsr_gym.kinematics import BatchKinematics
+from cfsr_gym.util import row_norm
 from planners.config import PlannerConfig, _checked_engine
 from planners.detour import witness_route
 from planners.ga import ArrayNSGA2
@@ -493,7 +494,7 @@ class NSGA2Planner:
         while len(self._route) > 1:
             nxt = self._route[1]
             seg = ee[None] + np.linspace(0.0, 1.0, 12)[:, None] * (nxt - ee)[None]
-            seg = seg[np.linalg.norm(seg - goal[None], axis=1) > TARGET_EXEMPT]
+            seg = seg[row_norm(seg - goal[None]) > TARGET_EXEMPT]
             if np.linalg.norm(self._route[0] - ee) < ROUTE_REACHED or (
                 len(seg) == 0 or bool(np.all(self._route_clear(seg)))
             ):

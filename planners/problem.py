@@ -110,6 +110,7 @@ from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY
 from cfsr_gym.fuel import fuel_per_velocity_change
 from cfsr_gym.kinematics import BatchKinematics, KinematicsBatch, cross3, primitive_distances
 from cfsr_gym.params import RobotParams, ScenarioParams
+from cfsr_gym.util import row_norm
 from planners.detour import detour_length
 
 SEGMENT_NAMES = {
@@ -143,7 +144,7 @@ def com_distances(fk: KinematicsBatch, centers: np.ndarray, radii: np.ndarray) -
     empty last axis.
     """
     c = np.asarray(centers, dtype=float).reshape(-1, 3)
-    d = np.linalg.norm(fk.com_pos[:, :, None, :] - c[None, None], axis=-1)
+    d = row_norm(fk.com_pos[:, :, None, :] - c[None, None])
     return d - np.asarray(radii, dtype=float).reshape(-1)[None, None, :]
 
 
@@ -416,7 +417,7 @@ class StepEvaluator:
             target = self.route[0]
             rest = float(np.linalg.norm(np.diff(self.route, axis=0), axis=1).sum())
         if self.detour_centers is None:
-            return np.linalg.norm(p - target[None], axis=1) + rest
+            return row_norm(p - target[None]) + rest
         return detour_length(p, target, self.detour_centers, self.detour_radii) + rest
 
     def target_distances(self, ctx: StepContext, fk: KinematicsBatch) -> np.ndarray:
@@ -504,7 +505,7 @@ class StepEvaluator:
         axis = tool_axis(fk.body_placements[self.ee_body], self.ee_axis)
         beta = np.arccos(np.clip(axis @ self.e_p, -1.0, 1.0))
         r_d = goal[None, :] - fk.ee_pos
-        d = np.linalg.norm(r_d, axis=1)
+        d = row_norm(r_d)
         gamma = np.arccos(np.clip((r_d @ self.e_p) / np.maximum(d, 1e-9), -1.0, 1.0))
         s = np.clip(d / d_funnel, 0.0, 1.0)
         sigma = self.scenario.approach_angle
@@ -524,7 +525,7 @@ class StepEvaluator:
         """
         normal = -self.e_p
         axis = tool_axis(fk.body_placements[self.ee_body], self.ee_axis)
-        sin_beta = np.linalg.norm(cross3(axis, normal[None, :]), axis=1)
+        sin_beta = row_norm(cross3(axis, normal[None, :]))
         return (fk.ee_pos - goal[None, :]) @ normal - self.ee_radius * sin_beta
 
     def stopping_distance(self, ctx: StepContext, dist: np.ndarray) -> np.ndarray | float:
@@ -594,15 +595,15 @@ class StepEvaluator:
         q1 = ctx.q[None, :] + v_tot * self.dt
         fk = self.kin.forward(q1)
         r_d = ctx.goal[None, :] - fk.ee_pos
-        d1 = np.linalg.norm(r_d, axis=1)
+        d1 = row_norm(r_d)
         manip = self.kin.manipulability(q1, fk)
         margin = np.clip(1.0 - np.abs(q1[:, 3:]) / self.qmax, 0.0, 1.0)
         f = [
             self.path_length(fk.ee_pos, ctx.goal) if self.detour else d1,
             1.0 / (1.0 + manip),
-            1.0 / (1.0 + np.linalg.norm(margin, axis=1)),
-            np.linalg.norm(x[:, 3:], axis=1),
-            np.linalg.norm(x[:, :3], axis=1),
+            1.0 / (1.0 + row_norm(margin)),
+            row_norm(x[:, 3:]),
+            row_norm(x[:, :3]),
         ]
         need_dist = (
             self.distance_fn is not None
@@ -612,7 +613,7 @@ class StepEvaluator:
         dist = self.distance_fn(fk) if need_dist else np.zeros((n, self._n_bodies(), 0))
         dist = dist.reshape(n, -1)
         if self.f6_active(ctx):
-            f.append(1.0 / np.linalg.norm(np.maximum(dist, MIN_DISTANCE), axis=1))
+            f.append(1.0 / row_norm(np.maximum(dist, MIN_DISTANCE)))
         if self.thrust_objective:
             f.append(np.abs(x[:, :6] - ctx.qdot_prev[None, :6]) @ self.thrust_per_dv)
 
@@ -626,7 +627,7 @@ class StepEvaluator:
         else:
             g.append((np.abs(base_tot - ctx.base_total_prev[None, :]) - sc.eps1) / sc.eps1)
             g.append((np.abs(x[:, 6:] - ctx.qdot_prev[None, 6:]) - sc.eps1) / sc.eps1)
-        r_tc = np.linalg.norm(q1[:, :3] - self.target_center[None, :], axis=1)
+        r_tc = row_norm(q1[:, :3] - self.target_center[None, :])
         g.append(((sc.d_impact - r_tc) / LENGTH_SCALE)[:, None])
         if ctx.segment == SEGMENT_FREE:
             g.append(((f[0] - ctx.progress_reference + STRICT_MARGIN) / LENGTH_SCALE)[:, None])
@@ -654,7 +655,7 @@ class StepEvaluator:
             cos_b = np.clip(np.abs(axis @ normal), 1e-3, 1.0)
             sin_b = np.sqrt(1.0 - cos_b**2)
             d_n = (fk.ee_pos - ctx.goal[None, :]) @ normal
-            lateral = np.linalg.norm(r_d - np.outer(r_d @ normal, normal), axis=1)
+            lateral = row_norm(r_d - np.outer(r_d @ normal, normal))
             # Farthest contact from r_ef if the tilted EE cylinder dips into the face plane: the rim
             # (r cos(beta) from the tip centre) plus where its lowest side line meets the plane.
             dip = np.maximum(self.ee_radius * sin_b - d_n, 0.0) / cos_b

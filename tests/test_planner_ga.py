@@ -155,10 +155,15 @@ def test_lean_operators_equal_pymoos_sbx_and_pm():
         X = rng.uniform(1.2 * xl, 1.2 * xu, (2, n_mat, n_var))
         X[1, :3] = X[0, :3]
         box = Box(xl, xu)
-        pairs = (
+        pairs = [
             ((ga._sbx, (X, xl, xu), 15), (SBX(eta=15, prob=0.9)._do, (box, X), None)),
             ((ga._pm, (X[0], xl, xu), 20), (PM(eta=20)._do, (box, X[0]), None)),
-        )
+        ]
+        if ga._ga is not None:  # the compiled element arithmetic (planners/_ext/ga.cpp), the same check
+            pairs += [
+                ((ga._sbx_compiled, (X, xl, xu), 15), pairs[0][1]),
+                ((ga._pm_compiled, (X[0], xl, xu), 20), pairs[1][1]),
+            ]
         for (mine, args, eta), (theirs, their_args, _) in pairs:
             ra, rb = np.random.default_rng(trial), np.random.default_rng(trial)
             with np.errstate(invalid="ignore"):  # pymoo's SBX powers negative bases it then masks out
@@ -182,3 +187,51 @@ def test_lean_crowding_equals_pymoos():
         if n > 3:
             F[1] = F[0]  # a duplicate
         np.testing.assert_array_equal(ga._crowding_distance(F), cd.do(F, n_remove=0))
+        if ga._ga is not None:
+            np.testing.assert_array_equal(ga._crowding_compiled(F), cd.do(F, n_remove=0))
+    if ga._ga is not None:  # infinite objectives (an inf gap over an inf range: NaN, then 0)
+        F = rng.normal(size=(9, 5))
+        F[2, 1], F[5, 3] = np.inf, -np.inf
+        with np.errstate(invalid="ignore"):
+            np.testing.assert_array_equal(ga._crowding_compiled(F), cd.do(F, n_remove=0))
+
+
+def test_compiled_operators_are_built_with_the_compiled_loop():
+    """planners._ga is built wherever the compiled inner loop is (the same compiler, pybind11 only)."""
+    from cfsr_gym.simulation import fast_path_available
+    from planners import ga
+
+    if fast_path_available():
+        assert ga._ga is not None
+
+
+@pytest.mark.skipif(__import__("planners.ga").ga._ga is None, reason="planners._ga not built (no compiler)")
+def test_compiled_tournament_equals_numpys_and_checks_sizes(monkeypatch):
+    """The tournament's compiled comparisons against its numpy transcription: the same winners and the same
+    tie draws (generator state) over populations with infeasible candidates, dominance and equal crowding;
+    wrong sizes and out-of-range parents are refused with a message."""
+    from planners import ga
+
+    rng = np.random.default_rng(5)
+    n, m = 40, 5
+    for trial in range(20):
+        algo = ArrayNSGA2(lambda X: (X[:, :5], X[:, :2]), np.zeros(8), np.ones(8), rng.random((n, 8)), trial)
+        F = rng.integers(0, 3, (n, m)).astype(float)
+        CV = np.where(rng.random(n) < 0.3, rng.integers(0, 3, n).astype(float), 0.0)
+        algo.pop = ga.Candidates(rng.random((n, 8)), F, np.zeros((n, 1)), CV)
+        algo._crowding = np.where(CV > 0, np.nan, rng.integers(0, 3, n).astype(float))
+        state = algo.rs.bit_generator.state
+        got = algo._tournament()
+        after = algo.rs.random()
+        algo.rs.bit_generator.state = state
+        monkeypatch.setattr(ga, "_ga", None)
+        np.testing.assert_array_equal(algo._tournament(), got)
+        assert algo.rs.random() == after
+        monkeypatch.undo()
+    a = np.array([0, 1])
+    with pytest.raises(ValueError, match="out of range"):
+        ga._ga.tournament_picks(a, np.array([0, 9]), np.zeros(3), np.zeros((3, 2)), np.zeros(3))
+    with pytest.raises(ValueError, match="sizes"):
+        ga._ga.tournament_picks(a, a, np.zeros(3), np.zeros((4, 2)), np.zeros(3))
+    with pytest.raises(ValueError, match="sbx_prepare"):
+        ga._ga.sbx_prepare(np.zeros((3, 2, 2)), np.zeros(2), np.ones(2), np.zeros((2, 2)))

@@ -25,6 +25,7 @@ from cfsr_gym.collision.obstacles import (
 from cfsr_gym.collision.report import CollisionReport, DistanceReport
 from cfsr_gym.collision.shapes import BodyShape, body_mesh
 from cfsr_gym.params import ScenarioParams
+from cfsr_gym.util import row_norm
 
 try:  # the compiled broad phase (cfsr_gym/_ext/fastloop.cpp); the numpy code below is the reference
     import pinocchio as _pin  # noqa: F401  (loads libpinocchio_default.so, which _fastloop links)
@@ -578,7 +579,7 @@ class CollisionScene:
     def _lower_bounds(self, T: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """Lower bound (..., n_bodies, n_objects) of the surface distances: max(sphere, AABB) distance."""
         c = T[..., :3, 3]
-        d_center = np.linalg.norm(c[..., :, None, :] - self._obj_center, axis=-1)
+        d_center = row_norm(c[..., :, None, :] - self._obj_center)
         sphere = d_center - self._body_radius[:, None] - self._obj_radius[None, :]
         box = _aabb_distance(lo[..., :, None, :], hi[..., :, None, :], self._obj_lo, self._obj_hi)
         return np.maximum(np.maximum(sphere, box), 0.0)
@@ -885,4 +886,4 @@ class CollisionScene:
         if p.ndim < 2 or p.shape[-1] != 3:
             raise ValueError(f"points must have shape (N, n_bodies, 3), got {p.shape}")
         centers = self._obj_centers[self._columns(include_target)]
-        return np.linalg.norm(p[..., :, None, :] - centers, axis=-1)
+        return row_norm(p[..., :, None, :] - centers)
