@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -199,7 +201,7 @@ def test_sb3_adapter_matches_dummy_vec_env():
 
     native, dummy = make(NativeVecEnv), make(DummyVecEnv)
     np.testing.assert_array_equal(native.reset(), dummy.reset())
-    dones = 0
+    dones, kept = 0, []
     for t, a in enumerate(_actions(32, 2, seed=1)):
         o1, r1, d1, inf1 = native.step(a)
         o2, r2, d2, inf2 = dummy.step(a)
@@ -210,8 +212,13 @@ def test_sb3_adapter_matches_dummy_vec_env():
             for info in (x, y):
                 info.get("episode", {}).pop("t", None)  # Monitor's wall-clock time
             _assert_infos_equal(x, y, t)
+        if t in (3, 14):  # (14: an episode's end) the adapter copies each info dict, not its values
+            kept.append((inf1, copy.deepcopy(inf1)))
         dones += int(d1.sum())
     assert dones == 4
+    for got, want in kept:  # ...so later steps change none of them: each step's info is new
+        for x, y in zip(got, want, strict=True):
+            _assert_infos_equal(x, y, "kept")
     for x, y in zip(native.reset_infos, dummy.reset_infos, strict=True):
         _assert_infos_equal(x, y, "reset_infos")
     assert native.env_is_wrapped(gym.wrappers.TimeLimit) == [True, True]

@@ -18,7 +18,6 @@ this class and hands zoo ``--vec-env dummy``). From your own zoo script, set
 from __future__ import annotations
 
 from collections.abc import Callable
-from copy import deepcopy
 
 import gymnasium as gym
 import numpy as np
@@ -58,7 +57,13 @@ class NativeVecEnv(DummyVecEnv):
             self.buf_dones[i] = terminated or truncated
             self.buf_infos[i] = info
             self._save_obs(i, obs)
-        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), deepcopy(self.buf_infos)
+        # DummyVecEnv deep-copies its infos, for envs that hand back one dict and mutate it step after step; a
+        # cfsr-gym step builds a new info of new values every time (tests/test_vector_env.py checks that a
+        # returned info keeps its values), so copying each dict is enough: a caller that edits one in place
+        # (VecNormalize normalises terminal_observation) edits its own copy. The deep copy cost 33 us of
+        # GIL-held time per sub-env step.
+        infos = [dict(info) for info in self.buf_infos]
+        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), infos
 
     def close(self) -> None:
         self.venv.close()
