@@ -51,6 +51,9 @@ import numpy as np
 # The segment field's values; the task owns them (re-exported for older imports).
 from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY  # noqa: F401
 
+#: Python scalar types a one-number field takes as is (numpy scalars too).
+_SCALARS = (float, int, bool)
+
 #: Field names and sizes of the paper robot (n = 6 joints, 6 bodies); -1: 4 per obstacle slot. Other
 #: robots: :meth:`ObservationLayout.fields`.
 FIELDS: tuple[tuple[str, int], ...] = (
@@ -163,18 +166,23 @@ class ObservationLayout:
         """Build the float32 vector from every field (missing or mis-sized fields raise)."""
         spans = self._spans
         if len(values) == len(spans):
-            # every field given once (the env's step): write each straight into the float32 vector, with
-            # the same float64 -> float32 rounding as converting it first
-            out = np.empty(self.size, dtype=np.float32)
+            # every field given once (the env's step): the numbers in layout order as one Python list, made
+            # a float32 vector in one conversion (the same float64 -> float32 rounding as converting each
+            # field; a quarter of the cost of writing the fields one slice at a time)
+            parts: list = []
             try:
                 for name, a, b in spans:
                     v = values[name]
-                    n = v.size if isinstance(v, np.ndarray) else (1 if np.isscalar(v) else -1)
-                    if n != b - a:
+                    if type(v) is np.ndarray:
+                        if v.size != b - a:
+                            break
+                        parts += v.ravel().tolist()
+                    elif b - a == 1 and (type(v) in _SCALARS or isinstance(v, np.number)):
+                        parts.append(v)
+                    else:
                         break
-                    out[a:b] = v.ravel() if isinstance(v, np.ndarray) and v.ndim != 1 else v
                 else:
-                    return out
+                    return np.array(parts, dtype=np.float32)
             except KeyError:
                 pass
         return self._encode_checked(values)
