@@ -34,7 +34,7 @@ from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
 from pymoo.util.randomized_argsort import randomized_argsort
 
 try:  # the operators' element arithmetic compiled (planners/_ext/ga.cpp); numpy's below otherwise
-    from planners import _ga
+    import planners._ga as _ga
 except ImportError:  # not built (no compiler): the numpy transcriptions, the same numbers
     _ga = None
 
@@ -297,40 +297,41 @@ class ArrayNSGA2:
     def _survive(self, pop: Candidates, n_survive: int) -> None:
         """``RankAndCrowding`` behind ``Survival.do``'s feasibility split; sets ``pop``, crowding, ``opt``."""
         n_survive = min(n_survive, len(pop))
-        feasible = np.where(pop.CV <= 0.0)[0]
-        infeasible = np.where(~(pop.CV <= 0.0))[0]
+        ok = pop.CV <= 0.0
+        feasible = np.nonzero(ok)[0]
+        infeasible = np.nonzero(~ok)[0]
         infeasible = infeasible[np.argsort(pop.CV[infeasible])]
-        keep: list[int] = []
-        crowd: list[float] = []
-        rank0: list[bool] = []
+        keep: list[np.ndarray] = []  # the survivors' rows and crowding, front by front
+        crowd: list[np.ndarray] = []
+        n_keep = n_rank0 = 0
         if len(feasible):
             F = pop.F[feasible]
             n_feas = min(len(feasible), n_survive)
             fronts = self.nds.do(F, n_stop_if_ranked=n_feas)
             crowding = _crowding_compiled if _ga is not None else _crowding_distance
             for k, front in enumerate(fronts):
-                idx = np.arange(len(front))
-                if len(keep) + len(idx) > n_feas:
-                    n_remove = len(keep) + len(front) - n_feas
-                    cd = crowding(F[front, :])
+                cd = crowding(F[front, :])
+                if n_keep + len(front) > n_feas:
+                    n_remove = n_keep + len(front) - n_feas
                     idx = randomized_argsort(cd, order="descending", method="numpy", random_state=self.rs)
                     idx = idx[:-n_remove]
+                    keep.append(feasible[front[idx]])
+                    crowd.append(cd[idx])
                 else:
-                    cd = crowding(F[front, :])
-                keep.extend(feasible[front[idx]])
-                crowd.extend(cd[idx])
-                rank0.extend([k == 0] * len(idx))
-        n_rest = n_survive - len(keep)
+                    keep.append(feasible[front])
+                    crowd.append(cd)
+                n_keep += len(keep[-1])
+                if k == 0:
+                    n_rank0 = n_keep
+        n_rest = n_survive - n_keep
         rest = infeasible[:n_rest] if n_rest > 0 else infeasible[:0]
-        order = np.concatenate([np.asarray(keep, dtype=int), rest.astype(int)])
+        order = np.concatenate([*keep, rest.astype(int)])
         self.pop = pop.take(order)
-        self._crowding = np.concatenate([np.asarray(crowd, dtype=float), np.full(len(rest), np.nan)])
-        best = np.zeros(len(order), dtype=bool)
-        best[: len(rank0)] = rank0
-        if len(keep) == 0:
+        self._crowding = np.concatenate([*crowd, np.full(len(rest), np.nan)])
+        if n_keep == 0:
             self.opt = self.pop.take([int(np.argmin(self.pop.CV))])
         else:
-            self.opt = self.pop.take(np.flatnonzero(best))
+            self.opt = self.pop.take(np.arange(n_rank0))
 
     # ------------------------------------------------------------------------------------- the loop
     def next(self) -> None:
