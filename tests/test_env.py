@@ -362,6 +362,11 @@ def test_observation_encoding_writes_each_field_and_says_what_is_wrong():
     want = np.concatenate([np.asarray(values[name], dtype=np.float32).ravel() for name, _ in layout.fields()])
     np.testing.assert_array_equal(flat, want)
     assert flat.dtype == np.float32 and flat.shape == (layout.size,)
+    # other dtypes (integers beyond 2**53, float32, numpy scalars) convert as field-by-field float32 does
+    odd = {**values, "last_action": np.full(12, 2**60 + 2**36 + 1, dtype=np.int64)}
+    odd["q"], odd["distance"] = values["q"].astype(np.float32), np.float64(values["distance"])
+    want = np.concatenate([np.asarray(odd[name], dtype=np.float32).ravel() for name, _ in layout.fields()])
+    np.testing.assert_array_equal(layout.encode(**odd), want)
     with pytest.raises(ValueError, match=r"observation fields missing: \['fuel'\]"):
         layout.encode(**{k: v for k, v in values.items() if k != "fuel"})
     with pytest.raises(ValueError, match="unknown observation field 'fuels'"):

@@ -232,6 +232,25 @@ def test_proximity_term_warns_before_contact():
     assert task.self_proximity(np.full(6, 0.1), 0.05) == 0.0
     assert task.keepout_proximity(np.full(6, np.inf), 0.1) == 0.0
     assert task.keepout_proximity(np.array([0.5, 0.5, 0.02, 0.5, 0.5, 0.5]), 0.1) == pytest.approx(0.8)
+    # The smallest clearance's term is the element-by-element maximum, bit for bit; other scales (an array
+    # of margins, a negative one) are taken element by element; NaN stays NaN, no clearance gives 0.
+    rng = np.random.default_rng(0)
+    for c in [rng.uniform(0, 0.2, 7) for _ in range(50)] + [np.array([np.inf, 0.01]), np.zeros(0)]:
+        for scale in (0.05, 0.1, 3):
+            want = float(np.maximum(0.0, 1.0 - c / scale).max(initial=0.0))
+            assert task.self_proximity(c, scale) == want
+    c = np.array([0.01, 0.2])
+    assert task.self_proximity(c, -0.05) == 5.0
+    assert task.self_proximity(c, np.array([0.02, 0.4])) == 0.5
+    assert np.isnan(task.keepout_proximity(np.array([0.3, np.nan]), 0.1))
+    # The limit count compares in q's own dtype: float32 q as numpy compares it, float64 as Python floats.
+    robot = task.RobotParams()
+    q = np.zeros(12)
+    q[3], q[8] = robot.base_attitude_limit * 1.01, -robot.joint_limit * 1.01
+    assert task.limit_violations(q, robot) == 2
+    q32 = np.zeros(12, np.float32)
+    q32[3] = np.float32(robot.base_attitude_limit)  # rounds up past the float64 limit: numpy counts it
+    assert task.limit_violations(q32, robot) == int(np.abs(q32[3]) > robot.base_attitude_limit)
     # Separate terms: a robot close to itself *and* inside a keep-out zone pays both (one max hid one).
     w = task.RewardWeights()
     terms = task.reward_terms(w, 0.3, 0.3, 0.0, False, 0, False, proximity=0.9, keepout=0.2)

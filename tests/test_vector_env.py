@@ -81,6 +81,8 @@ def test_batched_infos_equal_gymnasiums_fold():
         [(0, {"x": 1.0}), (1, a), (2, {"n": 5, "x": 2.0})],
         [(0, a), (1, final), (1, b), (2, final), (2, a)],
         [(0, {"v": np.ones(3)}), (1, {"v": np.ones(1)}), (2, {"v": np.zeros(3)})],  # broadcast by the fold
+        [(0, {"k": 1.0}), (1, {"k": {}}), (2, {"k": 2.0})],  # a scalar, then an empty dict: the fold
+        [(0, {"x": 1.0, "_x": 5}), (1, {"x": 2.0, "_x": 6}), (2, {"x": 3.0, "_x": 7})],  # a mask's name
     ]
     for k, sources in enumerate(cases):
         _assert_infos_equal(batch_infos(3, sources), _fold_infos(3, sources), k)

@@ -53,6 +53,8 @@ from cfsr_gym.envs.task import SEGMENT_AVOID, SEGMENT_FREE, SEGMENT_SAFETY  # no
 
 #: Python scalar types a one-number field takes as is (numpy scalars too).
 _SCALARS = (float, int, bool)
+#: Array dtypes the fast path takes (their tolist() is exact, so one rounding to float32 as before).
+_FLOATS = (np.dtype(np.float64), np.dtype(np.float32))
 
 #: Field names and sizes of the paper robot (n = 6 joints, 6 bodies); -1: 4 per obstacle slot. Other
 #: robots: :meth:`ObservationLayout.fields`.
@@ -174,7 +176,7 @@ class ObservationLayout:
                 for name, a, b in spans:
                     v = values[name]
                     if type(v) is np.ndarray:
-                        if v.size != b - a:
+                        if v.size != b - a or v.dtype not in _FLOATS:  # (ints, complex: checked path)
                             break
                         parts += v.ravel().tolist()
                     elif b - a == 1 and (type(v) in _SCALARS or isinstance(v, np.number)):

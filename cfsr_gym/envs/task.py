@@ -170,9 +170,12 @@ def keepout_proximity(obstacle_clearance: np.ndarray, d_critical: float) -> floa
 
 
 def _linear_proximity(clearance: np.ndarray, scale: float) -> float:
-    """max over the clearances c of max(0, 1 - c / scale) (0 without any; NaN if one is NaN): the term at
-    the smallest clearance, since 1 - c / scale falls with c (also in floating point, for scale > 0)."""
+    """max over the clearances c of max(0, 1 - c / scale) (0 without any; NaN if one is NaN): for a positive
+    finite scale, the term at the smallest clearance, since 1 - c / scale falls with c (also in floating
+    point); any other scale (an array of them included) element by element."""
     c = np.asarray(clearance, dtype=float)
+    if not (isinstance(scale, (float, int)) and 0.0 < scale < math.inf):  # else the term element by element
+        return float(np.maximum(0.0, 1.0 - c / scale).max(initial=0.0))
     if not c.size:
         return 0.0
     m = float(c.min())
@@ -739,7 +742,12 @@ def segment_of(d: float, obstacle_clearance: float, scenario: ScenarioParams) ->
 
 def limit_violations(q: np.ndarray, robot: RobotParams) -> int:
     """Number of joints beyond ±joint_limit plus base Euler angles beyond ±base_attitude_limit."""
-    a = np.abs(q[3:]).tolist()
+    if type(q) is not np.ndarray or q.dtype != np.float64 or q.ndim != 1:  # compared in q's own dtype
+        a = np.abs(q[3:])
+        return int(
+            np.count_nonzero(a[3:] > robot.joint_limit) + np.count_nonzero(a[:3] > robot.base_attitude_limit)
+        )
+    a = np.abs(q[3:]).tolist()  # the env's float64 state: Python floats compare the same, cheaper
     base, limit = robot.base_attitude_limit, robot.joint_limit
     return sum(x > base for x in a[:3]) + sum(x > limit for x in a[3:])
 

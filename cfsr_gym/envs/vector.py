@@ -207,6 +207,9 @@ def batch_infos(num_envs: int, sources: list[tuple[int, dict]]) -> dict[str, Any
     The common step (every sub-env reports the same keys in the same order) is transposed in one go;
     anything else goes key by key, and what neither handles (one key holding a dict in one sub-env and a
     value in another, arrays of different shapes) is folded by Gymnasium itself."""
+    names = {k for _, info in sources for k in info}
+    if any(k[:1] == "_" and k[1:] in names for k in names):
+        return _fold_infos(num_envs, sources)  # a key named like another's mask: Gymnasium's fold
     if [i for i, _ in sources] == list(range(num_envs)):
         keys = list(sources[0][1])
         if all(list(info) == keys for _, info in sources[1:]):
@@ -235,7 +238,7 @@ def batch_infos(num_envs: int, sources: list[tuple[int, dict]]) -> dict[str, Any
             array = batch_infos(num_envs, pairs)
         else:
             array = _typed(num_envs, first, [v for _, v in pairs], idx)
-            if array is None:
+            if array is None:  # (a dict under the key in another sub-env included)
                 return _fold_infos(num_envs, sources)
         mask = np.zeros(num_envs, dtype=np.bool_)
         mask[idx] = True
@@ -270,12 +273,14 @@ def _batch_columns(num_envs: int, keys: list[str], columns) -> dict[str, Any] | 
 def _typed(num_envs: int, first: Any, values, idx: list[int] | None) -> np.ndarray | None:
     """The typed array ``VectorEnv._add_info`` builds from ``first``'s type (an array: its shape and dtype)
     holding ``values`` at rows ``idx`` (None: every row); None where the arrays' shapes differ (Gymnasium
-    broadcasts each into the first's shape: its fold handles that)."""
+    broadcasts each into the first's shape) or a scalar key holds a dict elsewhere: its fold handles those."""
     if isinstance(first, np.ndarray):
         if not all(isinstance(v, np.ndarray) and v.shape == first.shape for v in values):
             return None
         array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
     else:
+        if any(isinstance(v, dict) for v in values):
+            return None  # Gymnasium recurses into the array with it
         array = np.zeros(num_envs, dtype=type(first))
     if idx is None:
         array[:] = values
