@@ -40,6 +40,16 @@ inline double clip(double x, double lo, double hi)
   return std::isnan(a) ? a : (a < hi ? a : hi);
 }
 
+// The (2, k) array of two equally long rows.
+Arr two_rows(const std::vector<double> & a, const std::vector<double> & b)
+{
+  const py::ssize_t k = static_cast<py::ssize_t>(a.size());
+  Arr out({py::ssize_t(2), k});
+  std::copy(a.begin(), a.end(), out.mutable_data());
+  std::copy(b.begin(), b.end(), out.mutable_data() + k);
+  return out;
+}
+
 // ---------------------------------------------------------------------------------------------------- SBX
 // sbx_prepare(X (2, m, n), xl, xu, r (m, n)) -> (cross (m, n), B (2, k)): the crossed entries (r < 0.5, the
 // parents more than 1e-14 apart, the variable's box not a point) and, over them in row-major order, the
@@ -68,11 +78,7 @@ py::tuple sbx_prepare(const Arr & X, const Arr & xl, const Arr & xu, const Arr &
       b1.push_back(1.0 + (2.0 * (y1 - lo[j])) / delta);
       b2.push_back(1.0 + (2.0 * (hi[j] - y2)) / delta);
     }
-  const py::ssize_t k = static_cast<py::ssize_t>(b1.size());
-  Arr B({py::ssize_t(2), k});
-  std::copy(b1.begin(), b1.end(), B.mutable_data());
-  std::copy(b2.begin(), b2.end(), B.mutable_data() + k);
-  return py::make_tuple(cross, B);
+  return py::make_tuple(cross, two_rows(b1, b2));
 }
 
 // sbx_bases(P (2, k) = B ** -(eta + 1), rand (k)) -> (U, V) (2, k): alpha = 2 - P, U = rand alpha,
@@ -168,11 +174,7 @@ py::tuple pm_prepare(const Arr & X, const Arr & xl, const Arr & xu, const Arr & 
       a1.push_back(1.0 - (x[e] - lo[j]) / span);
       a2.push_back(1.0 - (hi[j] - x[e]) / span);
     }
-  const py::ssize_t k = static_cast<py::ssize_t>(a1.size());
-  Arr A({py::ssize_t(2), k});
-  std::copy(a1.begin(), a1.end(), A.mutable_data());
-  std::copy(a2.begin(), a2.end(), A.mutable_data() + k);
-  return py::make_tuple(mut, A);
+  return py::make_tuple(mut, two_rows(a1, a2));
 }
 
 // pm_bases(PA (2, k) = A ** (eta + 1), rand (k)) -> (2, k): the outer powers' bases
