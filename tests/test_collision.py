@@ -515,9 +515,12 @@ def test_bounding_sphere_contains_asymmetric_meshes():
     assert SphereObstacle((0.0, 0.0, 1.0), 0.05).bounding_sphere()[1] == 0.05
 
 
-def test_clearance_between_states_equals_the_batch_minimum():
+@pytest.mark.parametrize("with_mesh", [True, False])
+def test_clearance_between_states_equals_the_batch_minimum(with_mesh):
     """The motion-bounded controller-rate check returns the same minimum as exact batch distances at every
-    state (a second algorithm), for a sphere, a rotated box and a mesh cone, on a path that comes close."""
+    state (a second algorithm), for a sphere, a rotated box and a mesh cone, on a path that comes close;
+    without the cone (coal's pairs only, the fcl objects moved lazily) the scene answers its own queries
+    afterwards as before the check."""
     import gymnasium as gym
 
     import cfsr_gym  # noqa: F401
@@ -532,7 +535,7 @@ def test_clearance_between_states_equals_the_batch_minimum():
         BoxObstacle(center=(0.8, 0.0, 0.85), extents=(0.05, 0.08, 0.04), rotation=np.eye(3), name="box"),
         MeshObstacle(mesh=cone, transform=tf, name="cone"),
     ]
-    env = gym.make("CFSR/Reach-v0", obstacles=obstacles).unwrapped
+    env = gym.make("CFSR/Reach-v0", obstacles=obstacles if with_mesh else obstacles[:2]).unwrapped
     assert isinstance(env.obstacles[0], SphereObstacle)
     kin = BatchKinematics(env.plant)
     rng = np.random.default_rng(3)
@@ -545,7 +548,10 @@ def test_clearance_between_states_equals_the_batch_minimum():
         end = env.scene.distances().clearance_to_obstacles
         fk = kin.forward(qs).body_placements
         T = np.stack([fk[n] for n in env.scene.body_names], axis=1)
+        before = (env.scene.check().pairs, env.scene.distances().distance.copy())
         got = env.scene.obstacle_clearance_between(T, end)
+        after = (env.scene.check().pairs, env.scene.distances().distance)
+        assert before[0] == after[0] and np.array_equal(before[1], after[1])
         want = min(float(env.scene.obstacle_distances_batch(fk).min()), float(end.min()))
         if want < env.scene.margin:  # exact there (the batch is exact within the scene margin)
             assert got == pytest.approx(want, abs=1e-9), trial

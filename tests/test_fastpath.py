@@ -314,3 +314,16 @@ def test_compiled_batch_kinematics_equals_numpy(arm, tmp_path, monkeypatch):
     np.testing.assert_allclose(fast.ee_jacobian(q[:1])[0], robot.ee_jacobian(q[0]), atol=1e-12)
     with pytest.raises(ValueError, match=r"q must have shape \(N, "):
         fast.forward(np.zeros((3, robot.nq + 1)))
+
+
+def test_env_kinematics_batch_is_the_single_call_row_by_row():
+    """FastLoop.kinematics_batch (the controller-rate keep-out check's placements of a step's inner states)
+    is kinematics(q_k, v) for every row, bit for bit; a wrong shape is refused with a message."""
+    env = gym.make("CFSR/RandomReachObstacle-v0").unwrapped
+    fast = env.sim._fast
+    q = env.sim.q + np.random.default_rng(4).uniform(-0.3, 0.3, (9, env.nq))
+    v = np.random.default_rng(5).uniform(-0.1, 0.1, env.nq)
+    want = np.stack([fast.kinematics(qk, v) for qk in q])
+    np.testing.assert_array_equal(fast.kinematics_batch(q, v), want)
+    with pytest.raises(ValueError, match=r"kinematics_batch: Q must be \(K, nq\)"):
+        fast.kinematics_batch(q[:, :-1], v)

@@ -324,6 +324,18 @@ public:
     return out;
   }
 
+  // kinematics(q_k, v) for every row q_k of Q (K, nq): (K, 7 + 16 n_bodies), row by row the same call
+  // (the env's controller-rate keep-out check reads the body placements of a step's inner states).
+  RowMat kinematics_batch(const Eigen::Ref<const RowMat> & Q, const VectorXd & v)
+  {
+    if (Q.cols() != plant.nq || v.size() != plant.nv)
+      throw std::invalid_argument("kinematics_batch: Q must be (K, nq) and v (nv,)");
+    RowMat out(Q.rows(), 7 + 16 * static_cast<long>(geom_joint_.size()));
+    for (Eigen::Index k = 0; k < Q.rows(); ++k)
+      out.row(k) = kinematics(Q.row(k).transpose(), v).transpose();
+    return out;
+  }
+
   // Seconds for n repetitions of one inner step's Pinocchio calls (4 ABA on the plant, CRBA and 2 RNEA on
   // the nominal model) at (q, v): the floor of FastLoop::step, for cfsr-bench.
   double time_calls(const VectorXd & q, const VectorXd & v, int n)
@@ -1190,6 +1202,7 @@ PYBIND11_MODULE(_fastloop, m)
     .def("step", &FastLoop::step)
     .def("set_kinematics", &FastLoop::set_kinematics)
     .def("kinematics", &FastLoop::kinematics)
+    .def("kinematics_batch", &FastLoop::kinematics_batch)
     .def("time_calls", &FastLoop::time_calls);
   py::class_<SceneBounds>(m, "SceneBounds")
     .def(py::init<

@@ -860,7 +860,14 @@ class CollisionScene:
         if flat.min() >= stop:
             return best
         order = np.argsort(flat)
-        lo_all, hi_all = self._body_aabbs(T)  # the nesting test of mesh obstacles reads the AABBs
+        # coal's primitive pairs read the placement alone; python-fcl's (a mesh on either side) read the fcl
+        # objects, and the nesting test of mesh obstacles the AABBs: those are moved only where needed
+        coal_only = all(
+            self._coal_bodies[i] is not None and self._coal_objs[int(c)] is not None
+            for i in range(nb)
+            for c in cols
+        )
+        lo_all, hi_all = (None, None) if coal_only else self._body_aabbs(T)
         saved = (self._T.copy(), self._lo, self._hi)
         touched: set[int] = set()
         try:
@@ -869,15 +876,21 @@ class CollisionScene:
                     break
                 k, i = divmod(idx, nb)
                 self._T[i] = T[k, i]
-                self._lo, self._hi = lo_all[k], hi_all[k]
-                self._move(i)
                 touched.add(i)
+                if coal_only:
+                    self._prim_dirty[i] = self._mesh_dirty[i] = True  # the fcl objects follow lazily
+                else:
+                    self._lo, self._hi = lo_all[k], hi_all[k]
+                    self._move(i)
                 for c in cols:
                     best = min(best, self._exact(i, int(c))[0])
         finally:
             self._T[:], self._lo, self._hi = saved
             for i in touched:
-                self._move(i)
+                if coal_only:
+                    self._prim_dirty[i] = self._mesh_dirty[i] = True
+                else:
+                    self._move(i)
         return best
 
     def com_center_distances(self, points: np.ndarray, include_target: bool = False) -> np.ndarray:

@@ -563,8 +563,8 @@ class CFSREnv(gym.Env):
             return math.inf
         fast = self.sim._fast
         if fast is not None and self.scene.body_names == self.plant.body_names:
-            zero = np.zeros(self.nq)
-            T = np.stack([fast.kinematics(qk, zero)[7:].reshape(-1, 4, 4) for qk in q])
+            # kinematics(q_k, 0) of every inner state in one compiled call (the same placements)
+            T = fast.kinematics_batch(q, np.zeros(self.nq))[:, 7:].reshape(len(q), -1, 4, 4)
         else:
             fk = self.task.kinematics().forward(q).body_placements
             T = np.stack([fk[n] for n in self.scene.body_names], axis=1)
