@@ -548,6 +548,8 @@ class CollisionScene:
         # Broad phase: AABB overlap, vectorised over all body-object and self pairs.
         if self._pre is not None:
             overlap = self._pre[0]
+            if not overlap.any() and not (len(self._self_pairs) and self._pre[2].any()):
+                return CollisionReport(is_collision=False, pairs=[], grasp_contact=False)  # nothing near
         else:
             overlap = np.all(
                 (self._lo[:, None] <= self._obj_hi[None] + eps)

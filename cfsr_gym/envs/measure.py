@@ -123,14 +123,13 @@ def measure(
         collision = scene.check()
         dist = scene.distances()
         clearance_obstacles = dist.clearance_to_obstacles
-        target = dist.clearance_to_target.copy()
+        target = dist.clearance_to_target  # (a copy)
+        ee_clearance = CLEARANCE_CAP
         if dist.ee_row is not None:
+            ee_clearance = float(target[dist.ee_row])
             target[dist.ee_row] = np.inf  # the EE approaches the target on purpose
         clearance = np.minimum(clearance_obstacles, target)
         self_clearance = scene.self_distances()
-        ee_clearance = (
-            float(dist.clearance_to_target[dist.ee_row]) if dist.ee_row is not None else CLEARANCE_CAP
-        )
     goal_vec = goal - ee
     approach_vec = task_mod.approach_vector(goal_vec, np.asarray(scenario.approach_direction, float))
     d = math.sqrt(float(goal_vec @ goal_vec))  # np.linalg.norm's own sqrt(dot) for one vector
