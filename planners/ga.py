@@ -203,6 +203,12 @@ def _crowding_compiled(F: np.ndarray) -> np.ndarray:
     return np.sum(_ga.crowding_terms(F), axis=1) / n_obj
 
 
+#: The operators the loop runs: compiled where ``planners._ga`` is built, numpy's otherwise.
+_SBX, _PM, _CROWDING = (
+    (_sbx_compiled, _pm_compiled, _crowding_compiled) if _ga is not None else (_sbx, _pm, _crowding_distance)
+)
+
+
 class ArrayNSGA2:
     """NSGA-II on arrays (module docstring).
 
@@ -285,10 +291,10 @@ class ArrayNSGA2:
         cross = rs.random(n_matings) < 0.9
         Xp = np.copy(X)
         if np.any(cross):
-            Q = (_sbx_compiled if _ga is not None else _sbx)(X, prob.xl, prob.xu, rs, SBX_ETA)
+            Q = _SBX(X, prob.xl, prob.xu, rs, SBX_ETA)
             Xp[:, cross] = Q[:, cross]
         Xp = Xp.reshape(-1, X.shape[-1])
-        Xm = (_pm_compiled if _ga is not None else _pm)(Xp, prob.xl, prob.xu, rs, PM_ETA)
+        Xm = _PM(Xp, prob.xl, prob.xu, rs, PM_ETA)
         mut = rs.random(size=len(Xp)) <= 0.9
         Xp[mut] = Xm[mut]
         return Xp
@@ -308,9 +314,8 @@ class ArrayNSGA2:
             F = pop.F[feasible]
             n_feas = min(len(feasible), n_survive)
             fronts = self.nds.do(F, n_stop_if_ranked=n_feas)
-            crowding = _crowding_compiled if _ga is not None else _crowding_distance
             for k, front in enumerate(fronts):
-                cd = crowding(F[front, :])
+                cd = _CROWDING(F[front, :])
                 if n_keep + len(front) > n_feas:
                     n_remove = n_keep + len(front) - n_feas
                     idx = randomized_argsort(cd, order="descending", method="numpy", random_state=self.rs)

@@ -243,14 +243,6 @@ def test_proximity_term_warns_before_contact():
     assert task.self_proximity(c, -0.05) == 5.0
     assert task.self_proximity(c, np.array([0.02, 0.4])) == 0.5
     assert np.isnan(task.keepout_proximity(np.array([0.3, np.nan]), 0.1))
-    # The limit count compares in q's own dtype: float32 q as numpy compares it, float64 as Python floats.
-    robot = task.RobotParams()
-    q = np.zeros(12)
-    q[3], q[8] = robot.base_attitude_limit * 1.01, -robot.joint_limit * 1.01
-    assert task.limit_violations(q, robot) == 2
-    q32 = np.zeros(12, np.float32)
-    q32[3] = np.float32(robot.base_attitude_limit)  # rounds up past the float64 limit: numpy counts it
-    assert task.limit_violations(q32, robot) == int(np.abs(q32[3]) > robot.base_attitude_limit)
     # Separate terms: a robot close to itself *and* inside a keep-out zone pays both (one max hid one).
     w = task.RewardWeights()
     terms = task.reward_terms(w, 0.3, 0.3, 0.0, False, 0, False, proximity=0.9, keepout=0.2)

@@ -888,10 +888,8 @@ class CollisionScene:
                     best = min(best, self._exact(i, int(c))[0])
         finally:
             self._T[:], self._lo, self._hi = saved
-            for i in touched:
-                if coal_only:
-                    self._prim_dirty[i] = self._mesh_dirty[i] = True
-                else:
+            if not coal_only:  # (coal's pairs left the fcl objects marked to follow the placements lazily)
+                for i in touched:
                     self._move(i)
         return best
 

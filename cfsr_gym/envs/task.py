@@ -742,14 +742,10 @@ def segment_of(d: float, obstacle_clearance: float, scenario: ScenarioParams) ->
 
 def limit_violations(q: np.ndarray, robot: RobotParams) -> int:
     """Number of joints beyond ±joint_limit plus base Euler angles beyond ±base_attitude_limit."""
-    if type(q) is not np.ndarray or q.dtype != np.float64 or q.ndim != 1:  # compared in q's own dtype
-        a = np.abs(q[3:])
-        return int(
-            np.count_nonzero(a[3:] > robot.joint_limit) + np.count_nonzero(a[:3] > robot.base_attitude_limit)
-        )
-    a = np.abs(q[3:]).tolist()  # the env's float64 state: Python floats compare the same, cheaper
-    base, limit = robot.base_attitude_limit, robot.joint_limit
-    return sum(x > base for x in a[:3]) + sum(x > limit for x in a[3:])
+    a = np.abs(q[3:])
+    return int(
+        np.count_nonzero(a[3:] > robot.joint_limit) + np.count_nonzero(a[:3] > robot.base_attitude_limit)
+    )
 
 
 def precision_term(weights: RewardWeights, d_a, d):

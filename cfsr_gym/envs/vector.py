@@ -204,88 +204,72 @@ def batch_infos(num_envs: int, sources: list[tuple[int, dict]]) -> dict[str, Any
     the same dtypes, values and ``"_" + key`` masks; ``final_obs`` an object array), built a key at a time
     instead of a dozen Python operations per key and sub-env.
 
-    The common step (every sub-env reports the same keys in the same order) is transposed in one go;
-    anything else goes key by key, and what neither handles (one key holding a dict in one sub-env and a
-    value in another, arrays of different shapes) is folded by Gymnasium itself."""
-    names = {k for _, info in sources for k in info}
-    if any(k[:1] == "_" and k[1:] in names for k in names):
-        return _fold_infos(num_envs, sources)  # a key named like another's mask: Gymnasium's fold
-    if [i for i, _ in sources] == list(range(num_envs)):
-        keys = list(sources[0][1])
-        if all(list(info) == keys for _, info in sources[1:]):
-            columns = zip(*(info.values() for _, info in sources), strict=True)
-            out = _batch_columns(num_envs, keys, columns)
-            if out is not None:
-                return out
-    values: dict[str, list[tuple[int, Any]]] = {}
-    for i, info in sources:
-        for key, value in info.items():
-            values.setdefault(key, []).append((i, value))
-    out = {}
-    for key, pairs in values.items():
-        first = pairs[0][1]
-        idx = [i for i, _ in pairs]
-        if key == "final_obs" or not (isinstance(first, dict) or _numeric(first)):
-            # an object array, one element at a time (a list value stays one element)
-            array: Any = np.full(num_envs, fill_value=None, dtype=object)
-            for i, value in pairs:
-                if isinstance(value, dict) and key != "final_obs":
-                    return _fold_infos(num_envs, sources)
-                array[i] = value
-        elif isinstance(first, dict):
-            if not all(isinstance(v, dict) for _, v in pairs):
-                return _fold_infos(num_envs, sources)
-            array = batch_infos(num_envs, pairs)
-        else:
-            array = _typed(num_envs, first, [v for _, v in pairs], idx)
-            if array is None:  # (a dict under the key in another sub-env included)
-                return _fold_infos(num_envs, sources)
+    The common step (one info per sub-env, in order, all with the same keys in the same order) is
+    transposed in one go; what the batching does not handle (a key holding a dict in one sub-env and a value
+    in another, arrays of different shapes, a key named like another's mask) is folded by Gymnasium itself."""
+    keys = list(sources[0][1]) if sources else []
+    if [i for i, _ in sources] == list(range(num_envs)) and all(list(info) == keys for _, info in sources):
+        columns = zip(*(info.values() for _, info in sources), strict=True)
+        every = range(num_envs)  # every row: assigned as a slice, not a fancy index
+        per_key = [(key, every, list(col)) for key, col in zip(keys, columns, strict=True)]
+    else:
+        grouped: dict[str, tuple[list[int], list]] = {}  # key -> (rows, values)
+        for i, info in sources:
+            for key, value in info.items():
+                idx, vals = grouped.setdefault(key, ([], []))
+                idx.append(i)
+                vals.append(value)
+        per_key = [(key, idx, vals) for key, (idx, vals) in grouped.items()]
+    names = {key for key, _, _ in per_key}
+    if any(key[:1] == "_" and key[1:] in names for key in names):
+        return _fold_infos(num_envs, sources)  # a key named like another's mask
+    out: dict[str, Any] = {}
+    for key, idx, values in per_key:
+        array = _batch_key(num_envs, key, idx, values)
+        if array is None:
+            return _fold_infos(num_envs, sources)
         mask = np.zeros(num_envs, dtype=np.bool_)
-        mask[idx] = True
+        mask[_rows(idx)] = True
         out[key], out[f"_{key}"] = array, mask
     return out
 
 
-def _batch_columns(num_envs: int, keys: list[str], columns) -> dict[str, Any] | None:
-    """:func:`batch_infos` of ``num_envs`` infos with the same ``keys``, given one column of values per key
-    (sub-env order); None where a column needs the general path (a nested dict, a key holding a dict in one
-    sub-env only, arrays of different shapes)."""
-    out: dict[str, Any] = {}
-    every = np.ones(num_envs, dtype=np.bool_)
-    for key, col in zip(keys, columns, strict=True):
-        first = col[0]
-        if key == "final_obs" or not (isinstance(first, dict) or _numeric(first)):
-            if any(isinstance(v, dict) for v in col) and key != "final_obs":
-                return None
-            array: Any = np.empty(num_envs, dtype=object)  # None-filled
-            for i, value in enumerate(col):
-                array[i] = value  # one element each: a list value stays one element
-        elif isinstance(first, dict):
+def _rows(idx: range | list[int]) -> slice | list[int]:
+    """``idx`` as an index: every row (a range) as a slice, else the list."""
+    return slice(None) if isinstance(idx, range) else idx
+
+
+def _batch_key(num_envs: int, key: str, idx: range | list[int], values: list) -> Any:
+    """One key's batch in :func:`batch_infos` (rows ``idx``), or None where Gymnasium's fold must do it."""
+    first = values[0]
+    if key == "final_obs" or not (isinstance(first, dict) or _numeric(first)):
+        if key != "final_obs" and any(isinstance(v, dict) for v in values):
             return None
-        else:
-            array = _typed(num_envs, first, col, None)
-            if array is None:
-                return None
-        out[key], out[f"_{key}"] = array, every.copy()
-    return out
+        array = np.empty(num_envs, dtype=object)  # None-filled
+        for i, value in zip(idx, values, strict=True):
+            array[i] = value  # one element each: a list value stays one element
+        return array
+    if isinstance(first, dict):
+        if not all(isinstance(v, dict) for v in values):
+            return None
+        return batch_infos(num_envs, list(zip(idx, values, strict=True)))
+    return _typed(num_envs, first, values, idx)
 
 
-def _typed(num_envs: int, first: Any, values, idx: list[int] | None) -> np.ndarray | None:
+def _typed(num_envs: int, first: Any, values: list, idx: range | list[int]) -> np.ndarray | None:
     """The typed array ``VectorEnv._add_info`` builds from ``first``'s type (an array: its shape and dtype)
-    holding ``values`` at rows ``idx`` (None: every row); None where the arrays' shapes differ (Gymnasium
-    broadcasts each into the first's shape) or a scalar key holds a dict elsewhere: its fold handles those."""
+    holding ``values`` at rows ``idx``; None where the arrays' shapes differ (Gymnasium broadcasts each into
+    the first's shape) or a scalar key holds a dict elsewhere: its fold handles those."""
+    if dict in map(type, values):
+        return None  # Gymnasium recurses into the array with it
     if isinstance(first, np.ndarray):
-        if not all(isinstance(v, np.ndarray) and v.shape == first.shape for v in values):
-            return None
         array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
     else:
-        if any(isinstance(v, dict) for v in values):
-            return None  # Gymnasium recurses into the array with it
         array = np.zeros(num_envs, dtype=type(first))
-    if idx is None:
-        array[:] = values
-    else:
-        array[idx] = values
+    try:
+        array[_rows(idx)] = values
+    except (TypeError, ValueError):  # shapes Gymnasium broadcasts one by one, values it recurses into
+        return None
     return array
 
 
